@@ -68,9 +68,9 @@ def main() -> None:
 
 def _per_pass_cost() -> None:
     """Key computation and a cache read, per pass, in this process (no rendering)."""
-    from validate import cache as c
+    from validate.reference import cache as c
     from validate.runner import RunSettings, reference_requests
-    from validate.scene_loader import load_scene, scene_files
+    from validate.scene.loader import load_scene, scene_files
 
     scenes = [load_scene(p) for p in scene_files([ROOT / "reference_scenes"])]
     with tempfile.TemporaryDirectory(prefix="bench-cache-") as tmp:
@@ -82,7 +82,7 @@ def _per_pass_cost() -> None:
         t_key = (time.perf_counter() - start) / len(requests)
         import numpy as np
 
-        from validate.mitsuba.adapter import ReferenceImage
+        from validate.reference.mitsuba.adapter import ReferenceImage
 
         rgb = np.zeros((256, 256, 3), np.float32)
         ref = ReferenceImage(rgb=rgb, variance=rgb, noise_sample=rgb, time_s=0.0, spp=256,

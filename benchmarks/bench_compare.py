@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from validate import cli, imageio
-from validate import imagecompare as ic
+from validate.cli import main as cli
+from validate.judge import imagecompare as ic
+from validate.scene import imageio
 
 
 def make_pair(n: int) -> tuple[np.ndarray, np.ndarray]:

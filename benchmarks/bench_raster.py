@@ -17,7 +17,7 @@ from pathlib import Path
 
 import rt_shading
 from rt_shading.context import gl_info
-from validate.scene_loader import parse_scene, scene_files
+from validate.scene.loader import parse_scene, scene_files
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from validate.mitsuba import adapter, variants
-from validate.passes import model_passes
-from validate.scene_loader import load_scene, scene_files
+from validate.reference.mitsuba import adapter, variants
+from validate.scene.loader import load_scene, scene_files
+from validate.scene.passes import model_passes
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -28,10 +28,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from tests.test_cache_processes import _HALF_WRITER, _RUNNER, _wait_for  # noqa: E402
-from validate import cache as c  # noqa: E402
-from validate import imageio  # noqa: E402
-from validate.passes import model_passes  # noqa: E402
-from validate.scene_loader import load_scene, scene_files  # noqa: E402
+from validate.reference import cache as c  # noqa: E402
+from validate.scene import imageio  # noqa: E402
+from validate.scene.loader import load_scene, scene_files  # noqa: E402
+from validate.scene.passes import model_passes  # noqa: E402
 
 
 def kill_mid_write(tmp: Path, scene_file: Path) -> None:

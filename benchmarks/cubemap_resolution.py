@@ -36,7 +36,7 @@ SIZES = (32, 64, 128, 256, 512, 1024)
 def ldr_flip(reference: np.ndarray, test: np.ndarray) -> float:
     import flip_evaluator
 
-    from validate import imageio
+    from validate.scene import imageio
 
     def prep(img: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(imageio.linear_to_srgb(img), np.float32)
@@ -47,9 +47,9 @@ def ldr_flip(reference: np.ndarray, test: np.ndarray) -> float:
 
 def measure(scene, refs, lookup: str, frames: int) -> dict[str, object]:  # type: ignore[no-untyped-def]
     import rt_shading
-    from validate import metrics as m
-    from validate.masks import pass_mask
-    from validate.passes import PassSpec, raster_options_for
+    from validate.judge import metrics as m
+    from validate.judge.masks import pass_mask
+    from validate.scene.passes import PassSpec, raster_options_for
 
     t0 = time.perf_counter()
     full = rt_shading.render(scene, rt_shading.RenderOptions(
@@ -80,9 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
 
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import PassSpec
-    from validate.scene_loader import load_scene
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.loader import load_scene
+    from validate.scene.passes import PassSpec
 
     results: dict[str, object] = {"sizes": sizes, "scenes": {}}
     lines = []

@@ -29,10 +29,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from validate import metrics  # noqa: E402
-from validate.passes import model_passes  # noqa: E402
-from validate.scene import Scene  # noqa: E402
-from validate.scene_loader import load_scene  # noqa: E402
+from validate.judge import metrics  # noqa: E402
+from validate.scene.loader import load_scene  # noqa: E402
+from validate.scene.model import Scene  # noqa: E402
+from validate.scene.passes import model_passes  # noqa: E402
 
 FILTERS = ("nearest", "bilinear", "trilinear", "anisotropic")
 MODES = ("exact", "native")
@@ -48,7 +48,7 @@ def with_filter(scene: Scene, texture_filter: str, mode: str) -> Scene:
 
 
 def reference(scene: Scene, seed: int | None = None) -> tuple[np.ndarray, float]:
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     total, seconds = 0.0, 0.0
     for spec in model_passes(scene):
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import rt_shading
     from rt_shading.context import gl_info
-    from validate.mitsuba import variants
+    from validate.reference.mitsuba import variants
 
     scene = load_scene(args.scene)
     if args.supersample:

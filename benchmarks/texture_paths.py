@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from validate.runner import RunSettings, run_scene  # noqa: E402
-from validate.scene import Scene  # noqa: E402
-from validate.scene_loader import load_scene, scene_files  # noqa: E402
+from validate.scene.loader import load_scene, scene_files  # noqa: E402
+from validate.scene.model import Scene  # noqa: E402
 
 
 def exact_textured(scene: Scene) -> bool:

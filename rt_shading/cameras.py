@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from validate.scene import Camera
+from validate.scene.model import Camera
 
 
 def camera_basis(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

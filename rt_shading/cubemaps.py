@@ -32,8 +32,8 @@ import numpy as np
 
 from rt_shading.context import get_context
 from rt_shading.gpu_cache import ResourceCache, release_object
-from validate import environments
-from validate.scene import Environment
+from validate.scene import environments
+from validate.scene.model import Environment
 
 GL_TEXTURE_CUBE_MAP_SEAMLESS = 0x884F
 CubeFilter = Literal["box", "point"]

@@ -17,7 +17,7 @@ import numpy as np
 from rt_shading import cubemaps
 from rt_shading.cubemaps import EnvironmentLookup
 from rt_shading.programs import ProgramKey, programs
-from validate.scene import Scene
+from validate.scene.model import Scene
 
 
 @dataclass

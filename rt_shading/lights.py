@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from validate.scene import AmbientLight, DirectionalLight, Light, PointLight, SpotLight
+from validate.scene.model import AmbientLight, DirectionalLight, Light, PointLight, SpotLight
 
 
 @dataclass

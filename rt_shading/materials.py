@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import moderngl
 
 from rt_shading import normalmaps, textures
-from validate.scene import Material, SceneObject
+from validate.scene.model import Material, SceneObject
 
 WRAP_MODES = {"repeat": 0, "mirror": 1, "clamp": 2}
 NORMAL_MAP_FRAMES = {"mitsuba": 1, "vertex": 2}

@@ -26,8 +26,8 @@ import moderngl
 import numpy as np
 
 from rt_shading.gpu_cache import ResourceCache, release_object
-from validate import assets, shapes
-from validate.scene import Material, SceneObject
+from validate.scene import assets, shapes
+from validate.scene.model import Material, SceneObject
 
 
 @dataclass(frozen=True)

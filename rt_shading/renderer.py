@@ -23,8 +23,8 @@ from rt_shading.gpu_cache import ResourceCache, release_object
 from rt_shading.lights import pack_lights
 from rt_shading.materials import material_maps, material_uniforms
 from rt_shading.programs import ProgramKey, programs
-from validate import shapes
-from validate.scene import Scene, SceneObject
+from validate.scene import shapes
+from validate.scene.model import Scene, SceneObject
 
 
 @dataclass(frozen=True)

@@ -30,8 +30,8 @@ import numpy as np
 
 from rt_shading.errors import RtShadingError
 from rt_shading.gpu_cache import ResourceCache, release_object
-from validate import shapes
-from validate.scene import Material, SceneObject, ShadingMode
+from validate.scene import shapes
+from validate.scene.model import Material, SceneObject, ShadingMode
 
 # (vertex shader, fragment shader) per mode
 PROGRAM_FILES: dict[ShadingMode, tuple[str, str]] = {

@@ -38,8 +38,8 @@ import numpy as np
 from rt_shading.context import get_context
 from rt_shading.errors import RtShadingError
 from rt_shading.gpu_cache import ResourceCache, release_object
-from validate import assets, imageio
-from validate.scene import Material, TextureFilter, TextureMode, TextureWrap
+from validate.scene import assets, imageio
+from validate.scene.model import Material, TextureFilter, TextureMode, TextureWrap
 
 MapKind = Literal["color", "data"]
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from validate.scene import Scene
-from validate.scene_loader import load_scene
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
 
 pytest_plugins = ["pytester"]  # tests of the rt_validate plugin run pytest inside pytest
 
@@ -42,7 +42,7 @@ def gl_context():  # type: ignore[no-untyped-def]
 
 @pytest.fixture(scope="session")
 def mitsuba_variant() -> str:
-    from validate.mitsuba import variants
+    from validate.reference.mitsuba import variants
 
     return variants.activate().variant
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from validate.scene import AmbientLight, DirectionalLight, Material, Scene, SpotLight
+from validate.scene.model import AmbientLight, DirectionalLight, Material, Scene, SpotLight
 
 
 def _rotation(deg: tuple[float, float, float]) -> np.ndarray:

@@ -31,9 +31,9 @@ def handle(path: str) -> dict[str, object]:
 
     import rt_shading
     from validate.errors import SceneError
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
-    from validate.scene_loader import load_scene
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.loader import load_scene
+    from validate.scene.passes import model_passes
 
     try:
         scene = load_scene(path)
@@ -61,7 +61,7 @@ def handle(path: str) -> dict[str, object]:
 def main() -> None:
     out = sys.stdout
     sys.stdout = sys.stderr  # keep the protocol channel clean
-    from validate.mitsuba import variants
+    from validate.reference.mitsuba import variants
 
     variants.activate(os.environ.get("RT_WORKER_VARIANT") or None)
     _reply(out, {"ready": True})

@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from validate import metrics, report, results
 from validate.jsonio import dumps
+from validate.judge import metrics
+from validate.report import page as report
+from validate.report import results
 
 W, H = 48, 32
 XSS_NAME = "<script>alert(1)</script>"
@@ -76,7 +78,7 @@ def _toml(s: Synthetic) -> str:
 def regression(folder: Path) -> dict[str, Any]:
     """A real ``validate.baselines`` comparison: alpha regressed (pass -> fail), beta unchanged,
     and a baseline scene that this run lacks."""
-    from validate import baselines
+    from validate.judge import baselines
 
     def rec(name: str, status: str, value: float) -> dict[str, Any]:
         return {"file": str(folder / f"{name}.toml"), "status": status, "exact": True,

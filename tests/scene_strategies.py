@@ -105,7 +105,7 @@ BAD_ASSETS = ("broken.png", "missing.png", "adir", "../outside.png", "/etc/hostn
 
 def write_assets(folder: Path) -> None:
     """The files generated scenes name, good and bad, in ``folder`` (which must be empty)."""
-    from validate import imageio
+    from validate.scene import imageio
 
     rng = np.random.default_rng(3)
     imageio.write_png(folder / "tex.png", rng.integers(0, 256, (4, 5, 3), dtype=np.uint8))

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from tests.oracle import camera_rays as pixel_rays
-from validate.passes import deviation_passes
+from validate.scene.passes import deviation_passes
 
 SCENE = """
 [render]
@@ -71,7 +71,7 @@ def test_ambient_occlusion_pass_matches_the_closed_form(make_scene, gl_context,
     from scipy import ndimage
 
     import rt_shading
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     scene = make_scene(SCENE)
     (spec,) = [s for s in deviation_passes(scene) if s.name == "ambient_occlusion"]

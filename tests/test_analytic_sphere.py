@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from tests.oracle import camera_rays as pixel_rays
-from validate import shapes
+from validate.scene import shapes
 
 SCENE = """
 [render]
@@ -41,7 +41,7 @@ def test_analytic_sphere_position_and_uv_layout(make_scene, mitsuba_variant) -> 
     obj = scene.objects[0]
     import mitsuba as mi
 
-    from validate.mitsuba.adapter import object_shape, sensor_dict, stratified_sampler
+    from validate.reference.mitsuba.adapter import object_shape, sensor_dict, stratified_sampler
 
     mi_scene = mi.load_dict({
         "type": "scene",

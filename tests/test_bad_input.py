@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import imageio
-from validate.cli import main
+from validate.cli.main import main
 from validate.errors import AssetError, SceneError
-from validate.scene_loader import load_scene
+from validate.scene import imageio
+from validate.scene.loader import load_scene
 
 SCENE = """
 name = "{name}"

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import cache as c
-from validate.mitsuba.adapter import ReferenceImage
-from validate.passes import PassSpec, model_passes
-from validate.scene import Scene
-from validate.scene_loader import load_scene
+from validate.reference import cache as c
+from validate.reference.mitsuba.adapter import ReferenceImage
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec, model_passes
 
 ASSET = Path(__file__).resolve().parent / "conformance" / "assets" / "checker_marked.png"
 LIGHT0 = PassSpec("light[0]", "delta", 0)
@@ -118,7 +118,7 @@ def test_key_changes_with_everything_that_affects_the_pass(write_scene, tmp_path
     # the asset's BYTES matter, not its name or time stamp
     png = tmp_path / "checker.png"
     data = bytearray(png.read_bytes())
-    from validate import imageio
+    from validate.scene import imageio
 
     img = imageio.read_png(png).copy()
     img[0, 0, :3] = 255 - img[0, 0, :3]
@@ -176,7 +176,7 @@ def test_corrupt_entry_is_detected_and_rerendered(write_scene, tmp_path, caplog,
     assert [p for p, _ in cache.verify()] == [path]
     fresh = c.ReferenceCache.open(tmp_path / "cache", render=fake, variant="llvm_ad_rgb")
     calls = fake.calls
-    with caplog.at_level(logging.WARNING, logger="validate.cache"):
+    with caplog.at_level(logging.WARNING, logger="validate.reference.cache"):
         _ref, cached = fresh.get(scene, LIGHT0)
     assert not cached and fake.calls == calls + 1
     assert fresh.stats.corrupt == 1
@@ -231,7 +231,7 @@ def test_unusable_cache_folder_is_a_clear_error(tmp_path) -> None:  # type: igno
 
 
 def test_real_reference_round_trips_bit_for_bit(make_scene, tmp_path, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     scene = make_scene("""
         [render]

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from tests.conftest import REFERENCE_SCENES, ROOT
-from validate import cache as c
-from validate import imageio
-from validate.passes import model_passes
-from validate.scene_loader import load_scene
+from validate.reference import cache as c
+from validate.scene import imageio
+from validate.scene.loader import load_scene
+from validate.scene.passes import model_passes
 
 SCENE = REFERENCE_SCENES / "point_sphere_falloff.toml"
 
@@ -26,9 +26,9 @@ SCENE = REFERENCE_SCENES / "point_sphere_falloff.toml"
 # cache's single write call), tell the parent, and wait to be killed.
 _HALF_WRITER = textwrap.dedent("""
     import os, pathlib, sys, time
-    from validate import cache as c
-    from validate.passes import model_passes
-    from validate.scene_loader import load_scene
+    from validate.reference import cache as c
+    from validate.scene.passes import model_passes
+    from validate.scene.loader import load_scene
 
     ready = pathlib.Path(sys.argv[3])
 
@@ -92,8 +92,8 @@ def test_kill_mid_write_leaves_no_entry_and_the_next_run_recovers(tmp_path, mits
 # Child: everything loaded and warmed up, then wait for the parent's "go" and run `validate run`.
 _RUNNER = textwrap.dedent("""
     import json, pathlib, sys, time
-    from validate import cli
-    from validate.mitsuba import variants
+    from validate.cli import main as cli
+    from validate.reference.mitsuba import variants
     import rt_shading.context
 
     variants.activate()

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from validate import imageio
-from validate.cli import main
+from validate.cli.main import main
+from validate.scene import imageio
 
 SMALL = """
 name = "{name}"

@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import cli, imageio
+from validate.cli import main as cli
 from validate.errors import ImageError
+from validate.scene import imageio
 
 REF = np.full((16, 16, 3), 0.5, np.float32)
 

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import REFERENCE_SCENES
-from validate import baselines, cli
+from validate.cli import main as cli
+from validate.judge import baselines
 
 SCENE = REFERENCE_SCENES / "point_plane_red.toml"
 OTHER = REFERENCE_SCENES / "spot_plane_cone.toml"

@@ -18,8 +18,8 @@ FLOAT32 = 2e-6  # relative, a few ulps of float32 through ~10 operations
 
 def _render_both(scene):  # type: ignore[no-untyped-def]
     import rt_shading
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     raster = rt_shading.render(scene).rgb.astype(np.float64)
     mitsuba = sum(render_pass(scene, p).rgb.astype(np.float64) for p in model_passes(scene))
@@ -105,7 +105,7 @@ def test_spot_ramp_at_chosen_angles(make_scene, gl_context, mitsuba_variant, ang
     f = oracle.spot_falloff(scene.lights[0], (p[y, x] - (0, 1, 0)) / np.linalg.norm(p[y, x] - (0, 1, 0)))
     raster, mitsuba = _render_both(scene)
     # Round-off in cos(theta) is amplified by the ramp's slope: the comparison allows it
-    from validate.compare import spot_floor
+    from validate.judge.tolerances import spot_floor
 
     tol = max(FLOAT32, spot_floor(scene.lights[0]) * 1e-3 / max(float(f), 1e-3))
     for name, image in (("raster", raster), ("mitsuba", mitsuba)):
@@ -118,7 +118,7 @@ def test_spot_ramp_at_chosen_angles(make_scene, gl_context, mitsuba_variant, ang
 def test_whole_spot_image_matches_the_closed_form(make_scene, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     scene = make_scene(SPOT_PLANE)
     expected, hit = oracle.shade_plane(scene)
-    from validate import metrics
+    from validate.judge import metrics
 
     for name, image in zip(("raster", "mitsuba"), _render_both(scene), strict=True):
         m = metrics.compute(image, expected, hit)

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import imageio
-from validate.scene_loader import load_scene
+from validate.scene import imageio
+from validate.scene.loader import load_scene
 
 CONFORMANCE = Path(__file__).resolve().parent / "conformance"
 SCENES = sorted(p.stem for p in CONFORMANCE.glob("*.toml"))
@@ -49,8 +49,8 @@ def test_raster_matches_expected(name: str, gl_context) -> None:  # type: ignore
 
 @pytest.mark.parametrize("name", SCENES)
 def test_mitsuba_matches_expected(name: str, mitsuba_variant: str) -> None:
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     scene = load_scene(CONFORMANCE / f"{name}.toml")
     expected, mask = _expected(name)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from rt_shading import cubemaps
-from validate import environments as env
-from validate.lookups import EPS32, LOOKUP_COORD_ULPS, lookup_bound
+from validate.judge.lookups import EPS32, LOOKUP_COORD_ULPS, lookup_bound
+from validate.scene import environments as env
 
 FLOAT32_FILTER = 2e-6  # llvmpipe's bilinear weights vs the float64 CPU lookup (values ~1)
 
@@ -172,7 +172,7 @@ def test_glsl_latlong_lookup_is_mitsubas(gl_context, mitsuba_variant, name) -> N
     import mitsuba as mi
 
     from tests.conftest import REFERENCE_SCENES
-    from validate import assets
+    from validate.scene import assets
 
     ll = np.array(assets.load_environment(REFERENCE_SCENES / "envmaps" / name))
     rng = np.random.default_rng(6)
@@ -202,7 +202,7 @@ def test_the_latlong_check_detects_a_half_texel_offset(gl_context) -> None:  # t
     """Test the tester: the (u + 0.5) / H row convention instead of align-corners, or a
     missing half-texel column shift, breaks the bound above by orders of magnitude."""
     from tests.conftest import REFERENCE_SCENES
-    from validate import assets
+    from validate.scene import assets
 
     ll = np.array(assets.load_environment(REFERENCE_SCENES / "envmaps" / "gradient.exr"))
     h, w = ll.shape[:2]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from validate.errors import MitsubaError
-from validate.mitsuba import variants
+from validate.reference.mitsuba import variants
 
 
 def test_probe_detects_a_process_abort(monkeypatch) -> None:  # type: ignore[no-untyped-def]
@@ -72,8 +72,8 @@ def test_no_gl_is_a_clear_error_not_a_crash() -> None:
 def test_spot_pointing_along_the_up_vector_renders(make_scene, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     # look_at with an up vector parallel to the axis gives NaN in Mitsuba: the adapter must
     # pick another up vector. A spot straight down the world Y axis:
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     scene = make_scene("""
 [render]
@@ -102,7 +102,7 @@ def test_analytic_sphere_has_the_mesh_uv_layout(make_scene, mitsuba_variant) -> 
     # follow DESIGN.md's layout (u = atan2(-z, x) / 2pi, v = acos(y / r) / pi).
     import mitsuba as mi
 
-    from validate.mitsuba import adapter
+    from validate.reference.mitsuba import adapter
 
     text = """
 [camera]
@@ -123,7 +123,7 @@ reference_geometry = "analytic"
     # points on the rotated sphere and their expected uv in object space
     local = np.stack([np.sin(theta) * np.cos(phi), np.cos(theta), -np.sin(theta) * np.sin(phi)],
                      axis=1)
-    from validate import shapes
+    from validate.scene import shapes
 
     m = shapes.world_from_object(scene.objects[0])
     world = (m[:3, :3] @ (0.8 * local).T).T + m[:3, 3]

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import imageio
 from validate.errors import AssetError, SceneError
-from validate.scene_loader import load_scene
+from validate.scene import imageio
+from validate.scene.loader import load_scene
 
 BASE = """
 [camera]
@@ -120,7 +120,7 @@ def test_environment_expectations(tmp_path: Path, expect: str, key: str, message
 
 
 def test_environment_tolerances(tmp_path: Path) -> None:
-    from validate import compare
+    from validate.judge import tolerances as compare
 
     imageio.write_exr(tmp_path / "sky.exr", np.full((5, 8, 3), 0.25, np.float32))
     scene = load_scene(scene_with(tmp_path, 'map = "sky.exr"\nmipmaps = true'))

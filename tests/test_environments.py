@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from rt_shading import cubemaps
-from validate import environments as env
-from validate.lookups import EPS32, LOOKUP_COORD_ULPS, lookup_bound
+from validate.judge.lookups import EPS32, LOOKUP_COORD_ULPS, lookup_bound
+from validate.scene import environments as env
 
 FLOAT32_VALUE = 2e-6  # relative: one float32 lookup (a few roundings of values near 1)
 

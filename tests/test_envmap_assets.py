@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import REFERENCE_SCENES, ROOT
-from validate import environments as env
-from validate import imageio
+from validate.scene import environments as env
+from validate.scene import imageio
 
 ENVMAPS = REFERENCE_SCENES / "envmaps"
 SCRIPT = ROOT / "tools" / "make_envmaps.py"
@@ -93,7 +93,7 @@ def test_gradient_assets_are_the_function() -> None:
 
 
 def test_cc0_copies_have_no_negative_radiance() -> None:
-    from validate import assets
+    from validate.scene import assets
 
     for name in ("courtyard.exr", "sunset.exr"):
         data = assets.load_environment(ENVMAPS / name)  # the loader rejects negative values

@@ -19,11 +19,11 @@ import pytest
 
 from tests import oracle
 from tests.conftest import REFERENCE_SCENES
-from validate import compare
-from validate import metrics as m
+from validate.judge import metrics as m
+from validate.judge import tolerances as compare
 from validate.runner import RunSettings, run_scene
-from validate.scene import DirectionalLight, Expectation, PointLight, Scene
-from validate.scene_loader import load_scene
+from validate.scene.loader import load_scene
+from validate.scene.model import DirectionalLight, Expectation, PointLight, Scene
 
 U32 = 2.0**-24  # float32 unit round-off
 FLOAT32 = 2e-6  # relative round-off of a few float32 operations
@@ -45,8 +45,8 @@ def _raster(scene: Scene, lights: tuple[int, ...] | None = None):  # type: ignor
 
 
 def _mitsuba(scene: Scene, lights: tuple[int, ...] | None = None) -> np.ndarray:
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     passes = [p for p in model_passes(scene)
               if lights is None or (p.light_index is not None and p.light_index in lights)]
@@ -317,7 +317,7 @@ def test_degenerate_faces_are_invisible_in_both(tmp_path: Path, gl_context, mits
 
 def test_unnormalized_normals_render_as_their_unit_versions(tmp_path: Path, gl_context,
                                                             mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    from validate import shapes
+    from validate.scene import shapes
 
     scene = load_scene(REFERENCE_SCENES / "hard_degenerate_mesh.toml")
     mesh = shapes.object_mesh(scene.objects[0])
@@ -345,7 +345,7 @@ def test_zero_normals_are_black_and_edges_in_both(gl_context, mitsuba_variant) -
     raster = _raster(scene)
     mitsuba = _mitsuba(scene)
     assert np.all(np.isfinite(raster.rgb)) and np.all(np.isfinite(mitsuba))
-    from validate import shapes
+    from validate.scene import shapes
 
     mesh = shapes.object_mesh(scene.objects[0])
     zero_faces = np.flatnonzero(np.all(np.linalg.norm(mesh.normals[mesh.indices], axis=2) == 0,
@@ -463,8 +463,8 @@ def test_hdr_scene_is_exact_and_its_metrics_are_scale_free(gl_context, mitsuba_v
 def test_every_metric_is_finite_and_scale_free_up_to_float32_max(level: float) -> None:
     # A ramp image with one 1e-3 error, at brightness `level`: relative metrics are the same at
     # every level, rmse scales with it and psnr does not; nothing overflows (float64 inside)
-    from validate import falsecolor
-    from validate.results import dumps
+    from validate.judge import falsecolor
+    from validate.report.results import dumps
 
     rng = np.random.default_rng(8)
     ref1 = rng.uniform(0.1, 1.0, size=(6, 7, 3))
@@ -483,7 +483,7 @@ def test_every_metric_is_finite_and_scale_free_up_to_float32_max(level: float) -
     expected_psnr = 20 * math.log10(ref1.max() / (ref1[2, 3, 1] * 1e-3 / math.sqrt(6 * 7 * 3)))
     assert metrics.psnr == pytest.approx(expected_psnr, abs=1e-3)
     # the budget and the error beyond it scale the same way
-    from validate.scene import Camera, RenderSettings
+    from validate.scene.model import Camera, RenderSettings
 
     scene = Scene(file="x", path=None, name="x", render=RenderSettings("render", 7, 6, 1),
                   camera=Camera("camera", (0, 0, 1), (0, 0, 0)), lights=(), materials={},
@@ -498,7 +498,7 @@ def test_every_metric_is_finite_and_scale_free_up_to_float32_max(level: float) -
     dumps({"metrics": metrics.to_dict()})
     srgb = falsecolor.relative_error_image(test, ref, mask)
     assert srgb.dtype == np.uint8
-    from validate import imageio
+    from validate.scene import imageio
 
     with np.errstate(all="raise"):
         display = imageio.to_srgb8(ref)
@@ -512,7 +512,7 @@ def test_hdr_and_nonfinite_values_through_results_json(tmp_path: Path, gl_contex
     # JSON, every number finite or null with a reason
     import json
 
-    from validate.results import write_run
+    from validate.report.results import write_run
 
     results = [run_scene(_load("hard_hdr_bright", width=24, height=24), EXACT),
                run_scene(_r0_scene(), EXACT)]
@@ -613,7 +613,7 @@ def _cell_mask(scene: Scene, obj_index: int, cell: tuple[int, int], margin: floa
                ) -> np.ndarray:
     """(H, W) pixels (ssaa 1) whose centre ray hits object ``obj_index`` of the uv-degenerate
     quad (object space y = 0, cells of 1 x 1 from -1) inside grid cell ``cell`` = (i, j)."""
-    from validate import shapes
+    from validate.scene import shapes
 
     obj = scene.objects[obj_index]
     m = shapes.world_from_object(obj)
@@ -700,7 +700,7 @@ def test_zero_normal_map_texel_is_black_in_both(gl_context, mitsuba_variant) -> 
 def test_nonfinite_pixels_through_every_metric_without_warnings() -> None:
     # NaN and Inf in either image, or both at the same pixel: counted, excluded from the
     # sums, and computed with no floating-point warning (warnings are errors in this suite)
-    from validate.scene import Camera, RenderSettings
+    from validate.scene.model import Camera, RenderSettings
 
     ref = np.full((4, 5, 3), 0.5, np.float32)
     test = ref.copy()

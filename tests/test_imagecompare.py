@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import imagecompare as ic
-from validate import imageio
 from validate.errors import ComparisonError, ImageError, ImageMismatchError
+from validate.judge import imagecompare as ic
+from validate.scene import imageio
 
 # A 2 x 2 picture whose every difference is a power of two, so float32 stores all values
 # exactly and the expected metrics below are exact decimal arithmetic.
@@ -269,7 +269,7 @@ def test_black_hdr_reference_reports_flip_undefined(tmp_path: Path) -> None:
 @pytest.mark.parametrize("kind", ["relative", "absolute", "flip"])
 def test_heatmap_has_image_and_legend(pair: tuple[ic.InputImage, ic.InputImage],
                                       kind: ic.HeatmapKind) -> None:
-    from validate import falsecolor
+    from validate.judge import falsecolor
 
     r = ic.compare_images(*pair)
     img = ic.heatmap(r, kind)

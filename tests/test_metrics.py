@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from validate import compare
-from validate import metrics as m
 from validate.errors import ComparisonError
+from validate.judge import metrics as m
+from validate.judge import tolerances as compare
 
 
 def _img(values) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -84,7 +84,7 @@ def test_check_metrics_uses_the_excess_beyond_the_budget() -> None:
 
 
 def test_float32_budget_scales_with_the_gradient() -> None:
-    from validate.scene import Camera, RenderSettings, Scene
+    from validate.scene.model import Camera, RenderSettings, Scene
 
     scene = Scene(file="x", path=None, name="x", render=RenderSettings("render", 4, 1, 1),
                   camera=Camera("camera", (0, 0, 1), (0, 0, 0), fov=90.0), lights=(),
@@ -100,7 +100,7 @@ def test_float32_budget_scales_with_the_gradient() -> None:
 
 
 def test_spot_floor_formula() -> None:
-    from validate.scene import SpotLight
+    from validate.scene.model import SpotLight
 
     light = SpotLight("lights[0]", (0, 1, 0), (0, 0, 0), (1, 1, 1), 30.0, 20.0)
     expected = 8 * 2.0**-24 / (math.sin(math.radians(30)) * math.radians(10) * 1e-3)

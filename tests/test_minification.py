@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import metrics
-from validate.scene import Scene
-from validate.scene_loader import load_scene
+from validate.judge import metrics
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
 
 SCENE = Path(__file__).resolve().parent.parent / "reference_scenes" / \
     "checker_horizon_minification.toml"
@@ -31,8 +31,8 @@ def with_filter(scene: Scene, texture_filter: str) -> Scene:
 
 
 def _reference(scene: Scene, seed: int) -> np.ndarray:
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     return sum(render_pass(scene, p, seed=seed).rgb.astype(np.float64)
                for p in model_passes(scene))  # type: ignore[return-value]

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from validate import noise
+from validate.judge import noise
 
 EXACT = {"rel_mae_tol": 2e-5, "max_rel_tol": 1e-4}  # the suite's exact-scene tolerance
 

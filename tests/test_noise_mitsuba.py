@@ -16,9 +16,9 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from validate import noise
-from validate.passes import PassSpec
-from validate.scene import Scene
+from validate.judge import noise
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec
 
 KA = np.array([0.8, 0.5, 0.2])
 CENTRE = np.array([0.0, 1.0, 0.0])
@@ -94,7 +94,7 @@ def closed_form_ao(scene: Scene, sub: int = 8) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture
 def ao_floor(make_scene, mitsuba_variant):  # type: ignore[no-untyped-def]
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     scene = floor_scene(make_scene)
     expected, mask = closed_form_ao(scene)
@@ -121,7 +121,7 @@ def test_stochastic_pass_carries_variance_and_noise_sample(ao_floor) -> None:  #
 
 
 def test_variance_estimate_matches_the_spread_over_seeds(make_scene, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     scene = floor_scene(make_scene, size=32)
     renders = [render_pass(scene, AO, spp=64, seed=100 + 2 * i) for i in range(10)]
@@ -153,7 +153,7 @@ def test_one_percent_bias_is_caught_at_the_default_spp(ao_floor) -> None:  # typ
 
 
 def test_too_few_reference_samples_are_reported(make_scene, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     scene = floor_scene(make_scene, spp=4)
     expected, mask = closed_form_ao(scene)

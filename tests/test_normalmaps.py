@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 from rt_shading import normalmaps
-from validate import imageio, metrics, shapes
-from validate.scene import Scene
-from validate.scene_loader import load_scene
+from validate.judge import metrics
+from validate.scene import imageio, shapes
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
 
 ROOT = Path(__file__).resolve().parent.parent
 FLOAT32 = 1e-5  # relative: float32 frames, normalizations and a texel decode
@@ -73,8 +74,8 @@ def _scene(tmp_path: Path, maps: str, direction: tuple[float, float, float],
 
 def _render_both(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     import rt_shading
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     image = rt_shading.render(scene)
     mitsuba = sum(render_pass(scene, p).rgb.astype(np.float64) for p in model_passes(scene))
@@ -243,8 +244,8 @@ def test_ambient_term_under_a_normal_map(tmp_path: Path, gl_context, mitsuba_var
     scene = _scene(tmp_path, maps, (0.0, -1.0, 0.0),
                    extra="[[lights]]\ntype = \"ambient\"\nradiance = 0.25\n")
     import rt_shading
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     ambient = next(p for p in model_passes(scene) if p.kind == "ambient")
     reference = render_pass(scene, ambient).rgb
@@ -296,8 +297,8 @@ def _small(scene: Scene) -> Scene:
 def _error(test_scene: Scene, reference_scene: Scene) -> float:
     """rel_mae of the raster rendering ``test_scene`` against Mitsuba's ``reference_scene``."""
     import rt_shading
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     reference = sum(render_pass(reference_scene, p).rgb.astype(np.float64)
                     for p in model_passes(reference_scene))

@@ -12,9 +12,10 @@ import flip_evaluator
 import numpy as np
 import pytest
 
-from validate import imagecompare as ic
-from validate import imageio, perceptual
 from validate.errors import ComparisonError
+from validate.judge import imagecompare as ic
+from validate.judge import perceptual
+from validate.scene import imageio
 
 
 def _pair(seed: int = 3, shape: tuple[int, int] = (40, 48)) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import REFERENCE_SCENES
-from validate import cache as c
+from validate.reference import cache as c
 
 pytestmark = pytest.mark.usefixtures("gl_context", "mitsuba_variant")
 

@@ -9,7 +9,7 @@ import pytest
 
 from tests.conftest import reference_scene_files
 from validate.runner import RunSettings, run_scene
-from validate.scene_loader import load_scene
+from validate.scene.loader import load_scene
 
 FILES = reference_scene_files()
 

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from tests.conftest import REFERENCE_SCENES
-from validate import imageio
-from validate import metrics as m
-from validate.masks import background_mask, pass_mask
-from validate.passes import PassSpec, deviation_passes, model_passes, raster_options_for
+from validate.judge import metrics as m
+from validate.judge.masks import background_mask, pass_mask
 from validate.runner import RunSettings, run_scene
-from validate.scene import Scene
-from validate.scene_loader import load_scene
+from validate.scene import imageio
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec, deviation_passes, model_passes, raster_options_for
 
 REFLECTION = PassSpec("reflection", "reflection")
 BACKGROUND = PassSpec("background", "background")
@@ -74,7 +74,7 @@ def render(scene: Scene, spec: PassSpec, lookup: str = "cube"):  # type: ignore[
 
 
 def reference(scene: Scene, spec: PassSpec) -> np.ndarray:
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     return render_pass(scene, spec).rgb
 
@@ -107,7 +107,7 @@ def test_baseline_residual_on_a_sharp_environment_is_float32(env_scene, gl_conte
     baseline - Mitsuba (validate.lookups): each side's lookup agrees with the float64
     convention at its own direction within the float32 lookup bound, so what is left is the
     two renderers' float32 direction difference, read at texels that hold a step."""
-    from validate.lookups import lookup_attribution
+    from validate.judge.lookups import lookup_attribution
 
     scene = env_scene(environment='map = "envmaps/sky_markers.exr"', size=48)
     for spec in (REFLECTION, BACKGROUND):
@@ -152,7 +152,7 @@ def _face_region(scene: Scene, spec: PassSpec, faces: tuple[int, ...]) -> np.nda
     """(H, W) bool: pixels all of whose k x k samples look the environment up in ``faces``
     (from the raster's own lookup directions, rendered per sample)."""
     import rt_shading
-    from validate import environments
+    from validate.scene import environments
 
     k = scene.render.ssaa
     hi = replace(scene, render=replace(scene.render, width=scene.render.width * k,
@@ -185,7 +185,7 @@ def test_a_rotated_or_swapped_face_raises_the_error_tenfold(env_scene, gl_contex
     or two faces swapped. Over the pixels that look up the faulty faces, each fault must raise
     the error at least 10x."""
     from rt_shading import cubemaps
-    from validate import assets
+    from validate.scene import assets
 
     map_scene = env_scene(shape=shape, object_extra=CUBE_OBJECT if shape == "cube" else "",
                           environment=f'map = "envmaps/{envmap}"\n    cube_size = {size}')
@@ -263,7 +263,7 @@ def test_the_background_is_the_environment_and_objects_cover_it(env_scene, gl_co
 
 def test_kr_without_an_environment_reflects_nothing(env_scene, gl_context) -> None:  # type: ignore[no-untyped-def]
     import rt_shading
-    from validate import compare
+    from validate.judge import tolerances as compare
 
     scene = replace(env_scene(kr="1.0"), environment=None)
     assert [p.name for p in model_passes(scene)] == []

@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 
 from tests import runfolder
-from validate import cli, imageio, report
+from validate.cli import main as cli
 from validate.errors import ReportError
+from validate.report import page as report
+from validate.scene import imageio
 
 
 @pytest.fixture

@@ -192,7 +192,7 @@ def test_swipe_slider_and_ab_flip(report_page: Page) -> None:
 def test_difference_modes(report_page: Page) -> None:
     p = report_page
     viewer = p.viewer("v1")
-    from validate import falsecolor
+    from validate.judge import falsecolor
 
     # relative error: 2 in every interior pixel (B 0.75 against 0.25) -> top of the scale
     top = tuple(int(c) for c in falsecolor.lut("viridis")[-1])
@@ -305,7 +305,7 @@ def test_scene_name_with_markup_shows_as_text(report_page: Page) -> None:
 def test_real_run_report_in_the_browser(browser: Any, gl_context: Any, mitsuba_variant: str,
                                         tmp_path: Path) -> None:
     """`validate run` on one 32x32 scene, then the page it wrote, in the browser."""
-    from validate import cli
+    from validate.cli import main as cli
 
     scene = tmp_path / "tiny.toml"
     scene.write_text(

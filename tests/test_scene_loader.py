@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from validate.errors import AssetError, SceneError
-from validate.scene import AmbientLight, DirectionalLight, PointLight, SpotLight
-from validate.scene_loader import load_scene
+from validate.scene.loader import load_scene
+from validate.scene.model import AmbientLight, DirectionalLight, PointLight, SpotLight
 
 MINIMAL = """
 [camera]
@@ -242,7 +242,7 @@ def test_missing_and_unreadable_assets(tmp_path: Path) -> None:
 def test_normal_and_bump_maps_are_exclusive(tmp_path: Path) -> None:
     import numpy as np
 
-    from validate.imageio import write_png
+    from validate.scene.imageio import write_png
 
     write_png(tmp_path / "n.png", np.full((4, 4, 3), 128, np.uint8))
     text = MINIMAL.replace("[materials.m]",

@@ -17,9 +17,9 @@ import pytest
 
 from tests.oracle import camera_rays as pixel_rays
 from tests.oracle import model
-from validate import shapes
 from validate.errors import SceneError
-from validate.scene import Scene
+from validate.scene import shapes
+from validate.scene.model import Scene
 
 # float32 round-off of positions, directions and the interpolation (a few ulp of each, amplified
 # by the Phong lobe's shininess 20 to ~1e-6), plus the GL rasterizer's fixed-point pixel
@@ -236,7 +236,7 @@ def test_vertex_lit_modes_with_a_diffuse_map(make_scene, gl_context, tmp_path) -
     """kd * map multiplies the interpolated diffuse term per fragment: with a constant map of
     value c the image equals the untextured one with kd * c."""
     import rt_shading
-    from validate import imageio
+    from validate.scene import imageio
 
     imageio.write_exr(tmp_path / "grey.exr", np.full((4, 4, 3), 0.5, np.float32))
     base = SCENE.format(shading="gouraud", shape="plane", camera="[0.0, 2.5, 1.5]",
@@ -263,7 +263,7 @@ def test_vertex_lit_modes_with_a_diffuse_map(make_scene, gl_context, tmp_path) -
 def _with_shading(scene: Scene, mode: str) -> Scene:
     import tomllib
 
-    from validate.scene_loader import parse_scene
+    from validate.scene.loader import parse_scene
 
     data = tomllib.loads(scene.source_text)
     data["objects"][0]["shading"] = mode

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import shapes
-from validate.scene import SceneObject
+from validate.scene import shapes
+from validate.scene.model import SceneObject
 
 
 def _winding_agrees(mesh: shapes.TriangleMesh) -> bool:

@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from validate import scene_keys as keys
-from validate import tradeoffs
 from validate.errors import SceneError
+from validate.scene import keys
+from validate.sweeps import tradeoffs
 
 DOC = {
     "render": {"width": 64},

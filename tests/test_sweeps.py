@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from tests.conftest import REFERENCE_SCENES
-from validate import sweeps
 from validate.errors import SceneError, SweepError
-from validate.passes import model_passes
+from validate.scene.passes import model_passes
+from validate.sweeps import run as sweeps
 
 SPHERE = """
 name = "tiny_sphere"
@@ -217,7 +217,7 @@ def test_default_sweeps_load_and_every_point_validates() -> None:
 def test_raster_only_fields_do_not_change_the_reference(key, a, b, tmp_path: Path,
                                                         mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     """The fingerprint's claim, checked by rendering: same fingerprint, identical images."""
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     path = _write(tmp_path, SPHERE.format(extra='reference_geometry = "analytic"'))
     spec = _spec(path, [(key, [a, b], [])])
@@ -250,7 +250,7 @@ def test_downsample_to_is_the_finer_ordered_grid() -> None:
 # -- running -------------------------------------------------------------------------------
 def test_shading_sweep_against_the_analytic_sphere(tmp_path: Path, gl_context,
                                                    mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    from validate import sweep_outputs
+    from validate.sweeps import outputs as sweep_outputs
 
     path = _write(tmp_path, SPHERE.format(extra='reference_geometry = "analytic"'))
     spec = _spec(path, [("objects[0].shading", ["flat", "phong"], []),
@@ -351,7 +351,7 @@ def test_peak_memory_sees_an_allocation() -> None:
 
 # -- command line ---------------------------------------------------------------------------
 def test_cli_sweep_writes_the_outputs(tmp_path: Path, gl_context, mitsuba_variant, capsys) -> None:  # type: ignore[no-untyped-def]
-    from validate.cli import main
+    from validate.cli.main import main
 
     path = _write(tmp_path, SPHERE.format(extra='reference_geometry = "analytic"'))
     code = main(["sweep", str(path), "--vary", "objects[0].shading=gouraud,phong", "--vary",
@@ -375,7 +375,7 @@ def test_cli_sweep_writes_the_outputs(tmp_path: Path, gl_context, mitsuba_varian
 def test_cli_sweep_bad_input_exits_2(argv, message, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     import re
 
-    from validate.cli import main
+    from validate.cli.main import main
 
     path = _write(tmp_path, SPHERE.format(extra=""))
     assert main(["sweep", str(path), *argv, "--out", str(tmp_path / "o")]) == 2
@@ -384,7 +384,7 @@ def test_cli_sweep_bad_input_exits_2(argv, message, tmp_path: Path, capsys) -> N
 
 
 def test_run_includes_the_folders_sweeps(tmp_path: Path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    from validate.cli import main
+    from validate.cli.main import main
 
     scenes = tmp_path / "scenes"
     (scenes / "sweeps").mkdir(parents=True)
@@ -426,7 +426,7 @@ def test_converged_reference_at_a_multiple_of_the_resolution_and_its_floor(
         tmp_path: Path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     """A checkerboard plane: the raster's ssaa against a reference with 8 x 8 samples per
     pixel (twice the resolution at ssaa 4), whose distance to the 4 x 4 one is the floor."""
-    from validate import imageio
+    from validate.scene import imageio
 
     checker = np.kron([[0.02, 0.8], [0.8, 0.02]], np.ones((1, 1)))
     imageio.write_exr(tmp_path / "c.exr", np.repeat(checker[..., None], 3, -1).astype(np.float32))

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import compare
-from validate import metrics as m
+from validate.judge import metrics as m
+from validate.judge import tolerances as compare
 from validate.runner import RunSettings, SceneResult, run_scene
-from validate.scene_loader import load_scene
+from validate.scene.loader import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 REQUIRED_RATIO = 100.0
@@ -130,8 +130,8 @@ def test_gaussian_reconstruction_filter(wide_scene: SceneResult) -> None:
 def test_emitter_samples_two_on_the_reference(spot_scene: SceneResult) -> None:
     import mitsuba as mi
 
-    from validate.mitsuba import adapter
-    from validate.passes import deviation_passes
+    from validate.reference.mitsuba import adapter
+    from validate.scene.passes import deviation_passes
 
     scene = spot_scene.scene
     spec = next(p for p in deviation_passes(scene) if p.kind == "shadow")

@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from validate import imageio, metrics
 from validate.errors import AssetError, SceneError
-from validate.scene_loader import load_scene
+from validate.judge import metrics
+from validate.scene import imageio
+from validate.scene.loader import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 TEXTURES = ROOT / "reference_scenes" / "textures"
@@ -160,8 +161,8 @@ def test_supersampled_reference_of_a_constant_image_is_exact(tmp_path: Path,
                                                              mitsuba_variant: str) -> None:
     """A lit plane seen from above under a directional light is one constant colour: the
     jittered (k N)^2-sample pixel integral must equal the k x k grid's value."""
-    from validate.mitsuba.adapter import render_pass
-    from validate.passes import model_passes
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene.passes import model_passes
 
     scene = plane_scene(tmp_path, obj="scale = 4.0", extra="[reference]\nsupersample = 6\n")
     spec = model_passes(scene)[0]
@@ -269,7 +270,7 @@ def test_mip_chain_averages_areas() -> None:
 ])
 def test_exact_and_approximate_texture_settings(tmp_path: Path, material: str, extra: str,
                                                 exact: bool) -> None:
-    from validate import compare
+    from validate.judge import tolerances as compare
 
     imageio.write_png(tmp_path / "t.png", np.full((4, 4, 3), 128, np.uint8))
     imageio.write_png(tmp_path / "h.png", np.full((4, 4), 128, np.uint8))

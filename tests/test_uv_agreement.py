@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import reference_scene_files
-from validate.scene import Scene
-from validate.scene_loader import load_scene
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
 
 EPS32 = 2.0**-24
 GRAZING_COS = 0.05  # lighting.glsl: samples below it are not interior
@@ -42,7 +42,7 @@ def mitsuba_uv_and_cos(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """((H, W, 2) uv, (H, W) |n.v| with the shading normal) of Mitsuba's first hits."""
     import mitsuba as mi
 
-    from validate.mitsuba import adapter
+    from validate.reference.mitsuba import adapter
 
     d = {"type": "scene",
          "sensor": adapter.sensor_dict(scene, {"type": "stratified", "sample_count": 1,

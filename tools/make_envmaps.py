@@ -40,7 +40,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from validate import environments, imageio  # noqa: E402
+from validate.scene import (
+    environments,
+    imageio,
+)
 
 SUN_DIRECTION = np.array([0.55, 0.5, -0.67])  # elevation ~30 degrees, between +X and -Z
 SUN_RADIUS_DEG = 3.0

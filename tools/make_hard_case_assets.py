@@ -127,7 +127,7 @@ def normal_maps() -> None:
     wrong tangent frame shows. textures/zero_texel_normal.exr: a flat 4 x 4 float map (0.5, 0.5,
     1) whose top-left 2 x 2 texels are (0.5, 0.5, 0.5): the decoded normal 2 c - 1 is exactly
     zero there."""
-    from validate import imageio
+    from validate.scene import imageio
 
     a = np.radians(35.0)
     m = np.array([np.sin(a) / np.sqrt(2), np.sin(a) / np.sqrt(2), np.cos(a)])

@@ -144,7 +144,7 @@ def png_bytes(image: np.ndarray) -> bytes:
 def exr_bytes(image: np.ndarray) -> bytes:
     import tempfile
 
-    from validate import imageio
+    from validate.scene import imageio
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "a.exr"

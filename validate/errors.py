@@ -2,37 +2,16 @@
 
 Library code raises these; only the CLI (``validate.cli``) turns them into messages and exit codes.
 Every error about user input names where the bad value came from: ``file: key: what is wrong``.
+The base class and the errors about scenes, assets and images live in ``validate.scene.errors``
+(the scene package imports nothing else of validate) and are re-exported here.
 """
 
 from __future__ import annotations
 
+from validate.scene.errors import AssetError, ImageError, SceneError, SweepError, ValidateError
 
-class ValidateError(Exception):
-    """Base class of every error this suite raises on purpose."""
-
-
-class SceneError(ValidateError):
-    """A scene file is malformed or invalid. ``str(err)`` is ``file: key: message``."""
-
-    def __init__(self, file: str, key: str, message: str) -> None:
-        self.file = file
-        self.key = key
-        self.message = message
-        where = f"{file}: {key}" if key else file
-        super().__init__(f"{where}: {message}")
-
-
-class AssetError(SceneError):
-    """An asset (texture, mesh, environment) named by a scene is missing or unreadable."""
-
-
-class ImageError(ValidateError):
-    """An image file cannot be read or written, or has the wrong shape."""
-
-    def __init__(self, path: str, message: str) -> None:
-        self.path = path
-        self.message = message
-        super().__init__(f"{path}: {message}")
+__all__ = ["AssetError", "ComparisonError", "ImageError", "ImageMismatchError", "MitsubaError",
+           "ReportError", "SceneError", "SweepError", "ValidateError"]
 
 
 class MitsubaError(ValidateError):
@@ -50,7 +29,3 @@ class ImageMismatchError(ComparisonError):
 
 class ReportError(ValidateError):
     """A run folder cannot be turned into a report (no or a malformed results.json)."""
-
-
-class SweepError(SceneError):
-    """A sweep definition (file or command line) is malformed: ``file: key: message``."""

@@ -52,7 +52,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def _cache(config: pytest.Config) -> Any:
     cache = config.stash.get(_CACHE, None)
     if cache is None:
-        from validate.cache import ReferenceCache
+        from validate.reference.cache import ReferenceCache
 
         cache = ReferenceCache.open(config.getoption("rt_cache_dir"),
                                     variant=config.getoption("rt_variant"),
@@ -95,9 +95,9 @@ def rt_validate(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[...,
     config = request.config
 
     def check(scene_file: str | Path) -> Any:
-        from validate import results as results_io
+        from validate.report import results as results_io
         from validate.runner import RunSettings, run_scene
-        from validate.scene_loader import load_scene
+        from validate.scene.loader import load_scene
 
         scene = load_scene(scene_file)
         settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,

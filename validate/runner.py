@@ -13,14 +13,20 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from validate import compare
-from validate import metrics as m
 from validate.errors import ValidateError
-from validate.masks import background_mask, erode, pass_mask
-from validate.mitsuba.adapter import ReferenceImage, render_pass
-from validate.noise import NoiseCheck
-from validate.passes import COVERAGE, PassSpec, deviation_passes, model_passes, raster_options_for
-from validate.scene import Scene
+from validate.judge import metrics as m
+from validate.judge import tolerances as compare
+from validate.judge.masks import background_mask, erode, pass_mask
+from validate.judge.noise import NoiseCheck
+from validate.reference.mitsuba.adapter import ReferenceImage, render_pass
+from validate.scene.model import Scene
+from validate.scene.passes import (
+    COVERAGE,
+    PassSpec,
+    deviation_passes,
+    model_passes,
+    raster_options_for,
+)
 
 
 @dataclass(frozen=True)
@@ -264,7 +270,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         compare.check_metrics("background", result.background,
                               compare.background_tolerance(scene), result.verdict)
     if scene.environment is not None:
-        from validate.lookups import environment_diagnostics
+        from validate.judge.lookups import environment_diagnostics
 
         result.environment = environment_diagnostics(scene, full, result.passes, interior)
         for name in guarded_baselines(scene):

@@ -39,13 +39,14 @@ from typing import Any
 
 import numpy as np
 
-from validate import devices, tradeoffs
-from validate import metrics as m
-from validate import scene_keys as keys
+from validate import devices
 from validate.errors import ComparisonError, SceneError, SweepError
+from validate.judge import metrics as m
 from validate.memory import PeakMemory
-from validate.passes import PassSpec, deviation_passes, model_passes
-from validate.scene import Scene
+from validate.scene import keys
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec, deviation_passes, model_passes
+from validate.sweeps import tradeoffs
 
 SCHEMA_VERSION = 1
 HIGHLIGHT_FRACTION = 1e-2  # highlight: reference specular >= this fraction of its maximum
@@ -145,7 +146,7 @@ def is_sweep_file(data: dict[str, Any]) -> bool:
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep definition file (docs/sweeps.md). Errors name the file and the key."""
-    from validate.scene_loader import _Context, _Table
+    from validate.scene.loader import _Context, _Table
 
     path = Path(path)
     file = str(path)
@@ -343,7 +344,7 @@ def _read_scene(path: Path) -> tuple[dict[str, Any], str]:
 # -- the grid --------------------------------------------------------------------------------
 def points(spec: SweepSpec) -> list[Point]:
     """Every point of the grid as validated scenes (all built before anything renders)."""
-    from validate.scene_loader import parse_scene
+    from validate.scene.loader import parse_scene
 
     doc, text = _read_scene(spec.scene_path)
     file = str(spec.scene_path)
@@ -587,7 +588,7 @@ def run_sweep(spec: SweepSpec, *, variant: str | None = None, references: Any = 
               progress: Callable[[int, int, Point], None] | None = None) -> SweepResult:
     """Render and measure every point of ``spec`` (see the module docstring)."""
     import rt_shading
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
     from validate.runner import DirectReferences
 
     start = time.perf_counter()
@@ -667,7 +668,7 @@ def _timed_pass(scene: Scene, spec: PassSpec, variant: str | None) -> tuple[Any,
     """(the pass's image, the median of its render times). Cheap renders are repeated (up to
     ``PASS_REPEATS`` while their total is under ``PASS_REPEAT_S``) so a scheduling hiccup of the
     machine does not become the point's cost; the seed is the same, so is the image."""
-    from validate.mitsuba.adapter import render_pass
+    from validate.reference.mitsuba.adapter import render_pass
 
     first = render_pass(scene, spec, variant=variant)
     times = [first.time_s]

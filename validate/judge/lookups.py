@@ -28,11 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from validate import environments
-from validate import metrics as m
-from validate.masks import pass_mask
-from validate.passes import PassSpec, raster_options_for
-from validate.scene import Scene
+from validate.judge import metrics as m
+from validate.judge.masks import pass_mask
+from validate.scene import environments
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec, raster_options_for
 
 # Texel-coordinate shift the float32 lookup arithmetic of EACH side can cause, in units of
 # the map width W (x = u W - 0.5 from an atan2 good to ~2 ulp of u, then the product rounds):
@@ -150,7 +150,7 @@ def lookup_attribution(scene: Scene, spec: PassSpec, *, variant: str | None = No
     into its direction and lookup parts (see ``Attribution``). Samples next to a silhouette or a
     change of object are left out (coverage can differ there)."""
     import rt_shading
-    from validate.mitsuba import adapter, variants
+    from validate.reference.mitsuba import adapter, variants
 
     env = scene.environment
     if env is None or spec.kind not in ("reflection", "background"):

@@ -24,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from validate import baselines, compare, imageio
 from validate.devices import package_versions
 from validate.jsonio import dumps, json_safe
+from validate.judge import baselines
+from validate.judge import tolerances as compare
 from validate.runner import RunSettings, SceneResult
+from validate.scene import imageio
 
 SCHEMA_VERSION = 1
 
@@ -142,8 +144,8 @@ def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
     LDR-FLIP of the sRGB display images at exposure 0, mean over the interior, or None where
     there is no reference; ``{"mean": null, "note": why}`` where FLIP is undefined).
     """
-    from validate import falsecolor, perceptual
     from validate.errors import ComparisonError
+    from validate.judge import falsecolor, perceptual
 
     rel = f"scenes/{folder.name}"
     out: dict[str, str] = {}
@@ -207,7 +209,7 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
     rendered from the staged folder alone (results.json and the files it names, plus any
     ``sweeps/*/sweep.json``), so ``validate report DIR`` can re-render it later.
     """
-    from validate import report
+    from validate.report import page as report
 
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -248,8 +250,8 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
 def _write_sweeps(folder: Path, sweeps: Sequence[Any]) -> list[dict[str, Any]]:
     """Each sweep's files into folder/sweeps/<name>/ and its results.json entry (a failed sweep:
     name, file and error only)."""
-    from validate.sweep_outputs import write_sweep
-    from validate.sweeps import SweepFailure
+    from validate.sweeps.outputs import write_sweep
+    from validate.sweeps.run import SweepFailure
 
     out = []
     for s in sweeps:

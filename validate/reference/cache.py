@@ -9,8 +9,8 @@ canonical JSON document (``CacheKey.material``) holding everything that affects 
 - the bytes of every asset the scene names (textures, meshes, environments), by SHA-256;
 - the pass (name, kind, light, model pass) and the requested spp override;
 - the Mitsuba and drjit versions, the variant and its LLVM version;
-- the source of the modules that build the reference (every module of ``validate/mitsuba/``
-  and ``REFERENCE_CODE``), so that a change to the adapter or the shapes cannot be served a
+- the source of the modules that build the reference (``REFERENCE_CODE``: the Mitsuba adapter
+  package and the scene package), so that a change to the adapter or the shapes cannot be served a
   stale image.
 Changing any of them selects another entry (a re-render); nothing else does.
 
@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.util
 import io
 import json
 import logging
@@ -53,11 +54,11 @@ import numpy as np
 
 from validate.devices import package_versions
 from validate.errors import ValidateError
-from validate.mitsuba.adapter import ReferenceImage
-from validate.passes import PassSpec
-from validate.scene import Scene
+from validate.reference.mitsuba.adapter import ReferenceImage
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec
 
-log = logging.getLogger("validate.cache")
+log = logging.getLogger(__name__)
 
 ENV_VAR = "VALIDATE_CACHE_DIR"
 APP_NAME = "rt-shading-validate"
@@ -65,16 +66,15 @@ KEY_FORMAT = 1  # bump when the key material or the entry layout changes meaning
 MAGIC = b"RTVREF01"
 ENTRY_SUFFIX = ".ref"
 
-# Modules whose source decides what a reference pass looks like (package-relative): every
-# module of validate/mitsuba/ (found when the key is computed, so new ones count too) and these.
+# Modules whose source decides what a reference pass looks like, by importable name: a package
+# stands for every module under it (found when the key is computed, so new ones count too).
+# tests/test_cache.py checks that every module of validate the adapter imports is covered.
 REFERENCE_CODE = (
-    "passes.py",
-    "scene.py",
-    "shapes.py",
-    "assets.py",
-    "imageio.py",
-    "environments.py",  # the lat-long map Mitsuba gets for six-face environments
+    "validate.reference.mitsuba",  # the adapter, its plugins, variants, moments, textures
+    "validate.scene",  # the model, the pass and light registries, shapes, assets, environments
 )
+# Modules the adapter imports that cannot change an image (exception types, provenance).
+NOT_REFERENCE_CODE = ("validate.errors", "validate.devices")
 
 # Scene fields that describe or judge a scene but do not change any pass.
 _NOT_RENDERED = {
@@ -145,19 +145,29 @@ def canonical(value: Any) -> Any:
     raise TypeError(f"cannot key a {type(value).__name__} scene value: {value!r}")
 
 
-def reference_code_files() -> list[str]:
-    root = resources.files("validate")
-    mitsuba = sorted(f"mitsuba/{p.name}" for p in root.joinpath("mitsuba").iterdir()
-                     if p.name.endswith(".py"))
-    return mitsuba + list(REFERENCE_CODE)
+def module_files(name: str) -> list[Path]:
+    """The source files of module or package ``name`` (a package: every module under it)."""
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.origin is None:
+        raise ValidateError(f"reference code module {name!r} is not importable")
+    if spec.submodule_search_locations:
+        return sorted(p for folder in spec.submodule_search_locations
+                      for p in Path(folder).rglob("*.py"))
+    return [Path(spec.origin)]
+
+
+def reference_code_files() -> list[tuple[str, Path]]:
+    """(name relative to the validate package, path) of every module in REFERENCE_CODE."""
+    root = Path(resources.files("validate"))  # type: ignore[arg-type]
+    return [(path.relative_to(root).as_posix(), path)
+            for name in REFERENCE_CODE for path in module_files(name)]
 
 
 def reference_code_digest() -> str:
     h = hashlib.sha256()
-    root = resources.files("validate")
-    for rel in reference_code_files():
+    for rel, path in reference_code_files():
         h.update(rel.encode() + b"\0")
-        h.update(root.joinpath(rel).read_bytes())
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 
@@ -315,7 +325,7 @@ class ReferenceCache:
         return self.root / "references"
 
     def key(self, scene: Scene, spec: PassSpec, spp: int | None = None) -> CacheKey:
-        from validate.mitsuba import variants
+        from validate.reference.mitsuba import variants
 
         choice = variants.choose_variant(self.variant)
         return make_key(scene, spec, spp, choice.variant, choice.llvm_version)
@@ -359,7 +369,7 @@ class ReferenceCache:
     def _render(self, scene: Scene, spec: PassSpec, spp: int | None) -> ReferenceImage:
         if self.render is not None:
             return self.render(scene, spec, variant=self.variant, spp=spp)
-        from validate.mitsuba.adapter import render_pass
+        from validate.reference.mitsuba.adapter import render_pass
 
         return render_pass(scene, spec, variant=self.variant, spp=spp)
 

@@ -100,7 +100,7 @@ def worst_relative_error(test: np.ndarray, ref: np.ndarray, mask: np.ndarray) ->
     NaN where an input value is non-finite; +inf where the reference is 0 over the whole mask
     (tau P = 0) and the test is not.
     """
-    from validate import metrics as m
+    from validate.judge import metrics as m
 
     rel, _ = m.relative_error(test, ref, mask)
     worst = np.max(np.where(np.isnan(rel), -1.0, rel), axis=-1)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from validate.scene import SceneObject
+from validate.scene.model import SceneObject
 
 MAX_OBJ_COORDINATE = 1e6  # |v| and |vt| in an OBJ file (as scene lengths: validate.scene)
 

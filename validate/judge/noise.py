@@ -61,7 +61,7 @@ from typing import Literal
 
 import numpy as np
 
-from validate import metrics as m
+from validate.judge import metrics as m
 
 ALPHA = 0.01  # family-wise false-alarm probability of each test
 POWER = 0.99  # probability with which a converged reference detects a bias of detect_bias

@@ -32,8 +32,9 @@ from typing import Any
 import numpy as np
 from jinja2 import Environment, PackageLoader, select_autoescape
 
-from validate import falsecolor, imageio
 from validate.errors import ImageError, ReportError
+from validate.judge import falsecolor
+from validate.scene import imageio
 
 ERROR_LOG10_RANGE = falsecolor.ERROR_LOG10_RANGE  # colour scale of the error maps
 ASSETS = ("report.js", "report.css")
@@ -430,7 +431,7 @@ def sweep_views(folder: Path, data: dict[str, Any]) -> list[dict[str, Any]]:
 
 # -- the page ---------------------------------------------------------------------------------
 def _environment() -> Environment:
-    env = Environment(loader=PackageLoader("validate", "templates"),
+    env = Environment(loader=PackageLoader("validate.report", "templates"),
                       autoescape=select_autoescape(default=True, default_for_string=True),
                       trim_blocks=True, lstrip_blocks=True)
     env.filters["fmt"] = _fmt
@@ -501,7 +502,7 @@ def write_report(folder: str | Path) -> Path:
     assets = folder / "assets"
     assets.mkdir(exist_ok=True)
     for name in ASSETS:
-        source = resources.files("validate").joinpath("templates", name)
+        source = resources.files("validate.report").joinpath("templates", name)
         with resources.as_file(source) as src:
             shutil.copyfile(src, assets / name)
     path = folder / "index.html"

@@ -174,7 +174,7 @@ def choose_variant(requested: str | None = None) -> VariantChoice:
         else:
             ok, llvm, detail = probe_variant(variant)
             try:
-                from validate.imageio import write_bytes_atomic
+                from validate.scene.imageio import write_bytes_atomic
 
                 write_bytes_atomic(cache, json.dumps(
                     {"key": key, "ok": ok, "llvm": llvm, "detail": detail}).encode())
@@ -200,7 +200,7 @@ def activate(requested: str | None = None) -> VariantChoice:
 
     if mi.variant() != choice.variant:
         mi.set_variant(choice.variant)
-    from validate.mitsuba import plugins
+    from validate.reference.mitsuba import plugins
 
     plugins.register()
     return choice

@@ -19,7 +19,7 @@ import re
 import tomllib
 from typing import Any
 
-from validate.errors import SceneError
+from validate.scene.errors import SceneError
 
 _PART = re.compile(r"([A-Za-z_][A-Za-z0-9_-]*)((?:\[\d+\])*)")
 _INDEX = re.compile(r"\[(\d+)\]")

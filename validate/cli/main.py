@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 from validate.errors import ValidateError
 
 if TYPE_CHECKING:
-    from validate.imagecompare import ImageComparison
+    from validate.judge.imagecompare import ImageComparison
 
 DEFAULT_SCENES = "reference_scenes"
 DEFAULT_OUT = "reports/latest"
@@ -67,7 +67,7 @@ def _console():  # type: ignore[no-untyped-def]
 def _load_all(paths: Sequence[str]) -> list:  # type: ignore[type-arg]
     """Load every scene first: a bad file stops the run before anything is rendered."""
     from validate.errors import SceneError
-    from validate.scene_loader import load_scene, scene_files
+    from validate.scene.loader import load_scene, scene_files
 
     files = scene_files(paths)
     if not files:
@@ -87,13 +87,13 @@ def _references(args: argparse.Namespace, update: bool = False):  # type: ignore
 
     if getattr(args, "no_cache", False):
         return DirectReferences(args.variant)
-    from validate.cache import ReferenceCache
+    from validate.reference.cache import ReferenceCache
 
     return ReferenceCache.open(args.cache_dir, variant=args.variant, update=update)
 
 
 def _cache_summary(references) -> dict | None:  # type: ignore[no-untyped-def,type-arg]
-    from validate.cache import ReferenceCache
+    from validate.reference.cache import ReferenceCache
 
     if not isinstance(references, ReferenceCache):
         return None
@@ -102,7 +102,7 @@ def _cache_summary(references) -> dict | None:  # type: ignore[no-untyped-def,ty
 
 
 def _baseline_path(args: argparse.Namespace, scenes: list) -> Path:  # type: ignore[type-arg]
-    from validate import baselines
+    from validate.judge import baselines
 
     if args.baseline:
         return Path(args.baseline)
@@ -137,8 +137,10 @@ def _print_regression(console, regression: dict) -> None:  # type: ignore[no-unt
 def cmd_run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from validate import baselines, results, sweeps
+    from validate.judge import baselines
+    from validate.report import results
     from validate.runner import RunSettings, run_scene
+    from validate.sweeps import run as sweeps
 
     scenes = _load_all(args.scenes or [DEFAULT_SCENES])
     sweep_specs = ([] if args.no_sweeps else
@@ -215,7 +217,7 @@ def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ig
     source, so the cache serves them); an error in one is reported and the others still run."""
     import traceback
 
-    from validate import sweeps
+    from validate.sweeps import run as sweeps
 
     out: list = []  # type: ignore[type-arg]
     if not specs:
@@ -243,7 +245,7 @@ def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ig
 def cmd_refs(args: argparse.Namespace) -> int:
     import time
 
-    from validate.cache import ReferenceCache
+    from validate.reference.cache import ReferenceCache
     from validate.runner import RunSettings, reference_requests
 
     console = _console()
@@ -275,7 +277,8 @@ def cmd_refs(args: argparse.Namespace) -> int:
 def cmd_baseline(args: argparse.Namespace) -> int:
     import json
 
-    from validate import baselines, results
+    from validate.judge import baselines
+    from validate.report import results
     from validate.runner import RunSettings, run_scene
 
     console = _console()
@@ -325,8 +328,8 @@ def cmd_baseline(args: argparse.Namespace) -> int:
 def cmd_render(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from validate import imageio
-    from validate.scene_loader import load_scene
+    from validate.scene import imageio
+    from validate.scene.loader import load_scene
 
     scene = load_scene(args.scene)
     console = _console()
@@ -338,8 +341,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         console.print(f"wrote {args.out} ({scene.render.width}x{scene.render.height}, "
                       f"raster {img.timing.median_ms:.2f} ms on {img.meta['gl_renderer']})")
     else:
-        from validate.mitsuba.adapter import render_pass
-        from validate.passes import model_passes
+        from validate.reference.mitsuba.adapter import render_pass
+        from validate.scene.passes import model_passes
 
         total = np.zeros((scene.render.height, scene.render.width, 3))
         seconds = 0.0
@@ -356,7 +359,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from validate import report
+    from validate.report import page as report
 
     path = report.write_report(args.folder)
     _console().print(f"wrote {_esc(path)}")
@@ -373,8 +376,8 @@ class _AxisAction(argparse.Action):
 
 
 def _assignments(texts: Sequence[str], option: str) -> dict:  # type: ignore[type-arg]
-    from validate import scene_keys
     from validate.errors import SweepError
+    from validate.scene import keys as scene_keys
 
     out = {}
     for text in texts:
@@ -392,8 +395,9 @@ def _sweep_spec(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     import dataclasses
     import tomllib
 
-    from validate import scene_keys, sweeps
     from validate.errors import SweepError
+    from validate.scene import keys as scene_keys
+    from validate.sweeps import run as sweeps
 
     path = Path(args.file)
     if args.frames is not None and args.frames < 1:
@@ -454,7 +458,8 @@ def _sweep_spec(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 def cmd_sweep(args: argparse.Namespace) -> int:
     from rich.table import Table
 
-    from validate import sweep_outputs, sweeps
+    from validate.sweeps import outputs as sweep_outputs
+    from validate.sweeps import run as sweeps
 
     spec = _sweep_spec(args)
     console = _console()
@@ -570,10 +575,10 @@ def _print_comparison(result: ImageComparison, code: int) -> None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from validate import imagecompare as ic
-    from validate import imageio
     from validate.errors import ComparisonError, ImageError, ImageMismatchError
     from validate.jsonio import dumps
+    from validate.judge import imagecompare as ic
+    from validate.scene import imageio
 
     console = _console()
 
@@ -659,7 +664,7 @@ def _positive_float(text: str) -> float:
 
 
 def _add_compare_parser(sub: argparse._SubParsersAction[_ArgumentParser]) -> None:
-    from validate.imagecompare import DEFAULT_THRESHOLD
+    from validate.judge.imagecompare import DEFAULT_THRESHOLD
 
     p = sub.add_parser(
         "compare", help="compare two images (EXR or PNG): metrics, idiff-like thresholds",

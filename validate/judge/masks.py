@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from validate.passes import PassSpec
+from validate.scene.passes import PassSpec
 
 
 def erode_with(mask: np.ndarray, edge_value: bool) -> np.ndarray:

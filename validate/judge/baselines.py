@@ -68,7 +68,7 @@ def fp_margin(value: float | None, exact: bool, shininess: float) -> float:
 
 def record(result: Any) -> dict[str, Any]:
     """What a scene's result contributes to a baseline (``validate.runner.SceneResult``)."""
-    from validate import compare
+    from validate.judge import tolerances as compare
 
     scene = result.scene
     exact = not compare.approximations(scene)
@@ -139,8 +139,8 @@ def build(records: dict[str, dict[str, Any]], path: Path, provenance: dict[str, 
 
 
 def write(path: Path, data: dict[str, Any]) -> None:
-    from validate.imageio import write_bytes_atomic
     from validate.jsonio import dumps
+    from validate.scene.imageio import write_bytes_atomic
 
     write_bytes_atomic(path, (dumps(data) + "\n").encode())
 

@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from validate import assets
-from validate.scene import Environment
+from validate.scene import assets
+from validate.scene.model import Environment
 
 FACE_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from validate.scene import AmbientLight, Scene
+from validate.scene.model import AmbientLight, Scene
 
 PassKind = Literal["delta", "ambient", "reflection", "background", "shadow",
                    "ambient_occlusion", "parallax", "coverage"]

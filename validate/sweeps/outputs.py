@@ -19,7 +19,7 @@ from typing import Any
 
 from validate.devices import package_versions
 from validate.jsonio import dumps
-from validate.sweeps import (
+from validate.sweeps.run import (
     ERROR_METRIC,
     HIGHLIGHT_FRACTION,
     SCHEMA_VERSION,

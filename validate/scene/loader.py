@@ -16,9 +16,9 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, get_args
 
-from validate import assets, environments
-from validate.errors import AssetError, SceneError
-from validate.scene import (
+from validate.scene import assets, environments
+from validate.scene.errors import AssetError, SceneError
+from validate.scene.model import (
     MAX_COLOR,
     MAX_LENGTH,
     MAX_RESOLUTION,

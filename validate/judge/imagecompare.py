@@ -39,9 +39,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from validate import imageio, perceptual
-from validate import metrics as m
 from validate.errors import ComparisonError, ImageError, ImageMismatchError
+from validate.judge import metrics as m
+from validate.judge import perceptual
+from validate.scene import imageio
 
 REL_MSE_EPSILON = 0.01  # relMSE = d^2 / (ref^2 + epsilon)
 DEFAULT_THRESHOLD = 1e-6  # idiff's default fail / warn threshold
@@ -438,7 +439,7 @@ HeatmapKind = Literal["relative", "absolute", "flip"]
 
 def heatmap(result: ImageComparison, kind: HeatmapKind = "relative") -> np.ndarray:
     """(H', W', 3) uint8: the false-colour error of ``result`` above its legend."""
-    from validate import falsecolor
+    from validate.judge import falsecolor
 
     mask = result.mask
     r, t = result.reference.linear, result.test.linear

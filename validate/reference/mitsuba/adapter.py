@@ -32,11 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from validate import environments, shapes
 from validate.errors import MitsubaError
-from validate.mitsuba import moments, textures, variants
-from validate.passes import PassSpec
-from validate.scene import (
+from validate.reference.mitsuba import moments, textures, variants
+from validate.scene import environments, shapes
+from validate.scene.model import (
     AmbientLight,
     DirectionalLight,
     Environment,
@@ -47,6 +46,7 @@ from validate.scene import (
     SceneObject,
     SpotLight,
 )
+from validate.scene.passes import PassSpec
 
 
 @dataclass

@@ -23,9 +23,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from validate import metrics as m
-from validate import noise
-from validate.scene import Scene, SpotLight
+from validate.judge import metrics as m
+from validate.judge import noise
+from validate.scene.model import Scene, SpotLight
 
 EPS32 = 2.0**-24  # float32 unit round-off
 EXACT_REL_MAE = 2e-5

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from validate import imageio
-from validate.errors import ImageError
+from validate.scene import imageio
+from validate.scene.errors import ImageError
 
 
 class AssetDecodeError(Exception):
@@ -158,7 +158,7 @@ def check_environment(path: Path) -> None:
 
 
 def check_obj(path: Path) -> None:
-    from validate import shapes
+    from validate.scene import shapes
 
     try:
         shapes.load_obj(path)

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from validate import assets
-from validate.scene import Material, SceneObject
+from validate.scene import assets
+from validate.scene.model import Material, SceneObject
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from validate.errors import ImageError
+from validate.scene.errors import ImageError
 
 
 # -- sRGB transfer (IEC 61966-2-1), float64 internally ------------------------------------
