@@ -21,8 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from validate import sweeps
 from validate.sweeps import outputs as sweep_outputs
-from validate.sweeps import run as sweeps
 
 ROOT = Path(__file__).resolve().parent.parent
 SPHERE = ROOT / "reference_scenes" / "sphere_highlight.toml"

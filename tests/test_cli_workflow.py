@@ -11,6 +11,7 @@ import pytest
 
 from tests.conftest import REFERENCE_SCENES
 from validate.cli import main as cli
+from validate.cli.common import EXIT_TOO_NOISY
 from validate.judge import baselines
 
 SCENE = REFERENCE_SCENES / "point_plane_red.toml"
@@ -163,7 +164,7 @@ def test_too_noisy_reference_exits_3(make_scene, tmp_path, capsys, gl_context,
     out = tmp_path / "out"
     code = run("run", scene.file, "--out", str(out), "--cache-dir", str(tmp_path / "c"),
                "--frames", "0", "--no-baseline")
-    assert code == cli.EXIT_TOO_NOISY
+    assert code == EXIT_TOO_NOISY
     entry = results(out)["scenes"][0]
     assert entry["status"] == "too_noisy" and entry["passed"] is False
     assert entry["too_noisy"] and "too noisy" in entry["too_noisy"][0]

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from tests.conftest import REFERENCE_SCENES
+from validate import sweeps
 from validate.errors import SceneError, SweepError
 from validate.scene.passes import model_passes
-from validate.sweeps import run as sweeps
 
 SPHERE = """
 name = "tiny_sphere"

@@ -40,7 +40,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from validate.scene import (
+from validate.scene import (  # noqa: E402
     environments,
     imageio,
 )

@@ -19,16 +19,9 @@ from typing import Any
 
 from validate.devices import package_versions
 from validate.jsonio import dumps
-from validate.sweeps.run import (
-    ERROR_METRIC,
-    HIGHLIGHT_FRACTION,
-    SCHEMA_VERSION,
-    SweepResult,
-    floor_values,
-    fmt_value,
-    series,
-    x_values,
-)
+from validate.sweeps.analysis import ERROR_METRIC, floor_values, series, x_values
+from validate.sweeps.run import HIGHLIGHT_FRACTION, SweepResult
+from validate.sweeps.spec import SCHEMA_VERSION, fmt_value
 
 REGION_STYLES = {"interior": "-", "highlight": "--", "elsewhere": ":"}
 

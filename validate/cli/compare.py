@@ -1,0 +1,220 @@
+"""``validate compare``: two images (EXR or PNG) -> metrics, idiff-like thresholds, exit codes.
+
+Exit codes (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel mismatch, 4 an input could not be
+read (or the arguments are invalid).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING, Any
+
+from validate.cli.common import esc, make_console
+
+if TYPE_CHECKING:
+    from validate.judge.imagecompare import ImageComparison
+
+COMPARE_EXIT = {"pass": 0, "warn": 1, "fail": 2}
+COMPARE_EXIT_MISMATCH = 3
+COMPARE_EXIT_UNREADABLE = 4
+
+
+def _fmt_value(value: object, digits: int = 6) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def _print_comparison(result: ImageComparison, code: int) -> None:
+    from rich.console import Console
+
+    out = Console(highlight=False, soft_wrap=True)
+    mt = result.metrics
+    w, h = result.reference.size
+    out.print(f"Comparing {esc(result.reference.path)} (reference) and {esc(result.test.path)}")
+    out.print(f"  size {w}x{h}, mask: {esc(result.mask_source)} ({result.mask_pixels} pixels)")
+    rows: list[tuple[str, str]] = [
+        ("RMSE", _fmt_value(mt.rmse)),
+        ("PSNR (dB, peak = reference max)", _fmt_value(mt.psnr)),
+        ("rel_mae", _fmt_value(mt.rel_mae)),
+        ("max_rel", _fmt_value(mt.max_rel) + (f" @ {mt.max_rel_pixel} (ref {mt.max_rel_values[0]:.6g}, "
+                                               f"test {mt.max_rel_values[1]:.6g})"
+                                               if mt.max_rel_pixel and mt.max_rel_values else "")),
+        ("relMSE", _fmt_value(result.rel_mse)),
+    ]
+    ma = result.max_abs
+    rows.append(("max abs error", f"{ma.value:.6g} @ ({ma.pixel[0]}, {ma.pixel[1]}, {ma.channel}) "
+                 f"(ref {ma.reference:.6g}, test {ma.test:.6g})" if ma else "-"))
+    rows.append(("mean abs error", _fmt_value(result.mean_abs)))
+    rows.append(("mean luminance difference (%)", _fmt_value(result.mean_luminance_diff_pct)))
+    rows.append(("SSIM (sRGB display)", _fmt_value(result.ssim.mean if result.ssim else None)))
+    rows.append(("FLIP (LDR)", _fmt_value(result.flip_ldr.mean if result.flip_ldr else None)))
+    if result.reference.hdr or result.test.hdr:
+        rows.append(("FLIP (HDR)", _fmt_value(result.flip_hdr.mean if result.flip_hdr else None)))
+    if mt.nonfinite:
+        rows.append(("non-finite values", f"reference {mt.nonfinite_reference}, test "
+                                          f"{mt.nonfinite_test}"))
+    for label, value in rows:
+        out.print(f"  {label:<32} {esc(value)}")
+    n = max(result.mask_pixels, 1)
+    th = result.thresholds
+    out.print(f"  {result.pixels_failing} pixels ({100 * result.pixels_failing / n:.3g}%) over fail "
+              f"threshold abs {th.fail:g} / rel {th.fail_relative:g}")
+    out.print(f"  {result.pixels_warning} pixels ({100 * result.pixels_warning / n:.3g}%) over warn "
+              f"threshold abs {th.warn:g} / rel {th.warn_relative:g}")
+    for name, why in result.notes.items():
+        out.print(f"  [dim]{esc(name)}: {esc(why)}[/]")
+    colour = {"pass": "green", "warn": "yellow", "fail": "red"}[result.verdict]
+    out.print(f"[{colour}]{result.verdict.upper()}[/] (exit {code})")
+    for reason in result.reasons:
+        out.print(f"  [{colour}]{esc(reason)}[/]")
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from validate.errors import ComparisonError, ImageError, ImageMismatchError
+    from validate.jsonio import dumps
+    from validate.judge import imagecompare as ic
+    from validate.scene import imageio
+
+    console = make_console()
+
+    def refuse(code: int, message: str, **extra: object) -> int:
+        """Exit 3 / 4: one message on stderr (and a JSON document with --json)."""
+        if args.json:
+            print(dumps({"verdict": "mismatch" if code == COMPARE_EXIT_MISMATCH else "error",
+                         "exit_code": code, "reasons": [message], **extra}))
+        console.print(f"[red]error:[/] {esc(message)}")
+        return code
+
+    try:
+        thresholds = ic.Thresholds(
+            fail=args.fail, fail_relative=args.fail_relative, fail_percent=args.fail_percent,
+            hard_fail=args.hard_fail, allow_failures=args.allow_failures, warn=args.warn,
+            warn_relative=args.warn_relative, warn_percent=args.warn_percent,
+            hard_warn=args.hard_warn)
+        reference = ic.load_image(args.reference)
+        test = ic.load_image(args.test)
+        mask = ic.load_mask(args.mask, reference.size) if args.mask else None
+        result = ic.compare_images(
+            reference, test, mask=mask,
+            mask_source=f"mask image {args.mask}" if args.mask else None,
+            use_stored_mask=not args.no_mask, thresholds=thresholds, flip_ppd=args.ppd,
+            with_flip=not args.no_flip, with_hdr_flip=not args.no_hdr_flip)
+    except ImageMismatchError as err:
+        return refuse(COMPARE_EXIT_MISMATCH, str(err))
+    except ImageError as err:
+        return refuse(COMPARE_EXIT_UNREADABLE, f"cannot read {err}")
+    except ComparisonError as err:
+        return refuse(COMPARE_EXIT_UNREADABLE, str(err))
+    code = COMPARE_EXIT[result.verdict]
+    if args.heatmap:
+        try:
+            imageio.write_png(args.heatmap, ic.heatmap(result, args.heatmap_metric))
+        except (ComparisonError, ImageError, OSError) as err:
+            return refuse(COMPARE_EXIT_UNREADABLE, f"heatmap {args.heatmap}: {err}")
+    if args.json:
+        doc = result.to_dict()
+        doc["exit_code"] = code
+        if args.heatmap:
+            doc["heatmap"] = {"path": args.heatmap, "metric": args.heatmap_metric}
+        print(dumps(doc))
+    else:
+        _print_comparison(result, code)
+        if args.heatmap:
+            console.print(f"wrote {esc(args.heatmap)} ({args.heatmap_metric} error)")
+    return code
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value >= 0:  # also rejects NaN
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _percent(text: str) -> float:
+    value = _nonneg_float(text)
+    if value > 100:
+        raise argparse.ArgumentTypeError(f"a percentage is in [0, 100], got {text}")
+    return value
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _nonneg_float(text)
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def add_parser(sub: Any) -> None:
+    from validate.judge.imagecompare import DEFAULT_THRESHOLD
+
+    p = sub.add_parser(
+        "compare", help="compare two images (EXR or PNG): metrics, idiff-like thresholds",
+        description="Compare TEST against REFERENCE (EXR linear or PNG sRGB, any combination): "
+                    "RMSE, PSNR, rel_mae, max_rel, relMSE, max abs error, mean luminance "
+                    "difference, SSIM, FLIP (LDR; HDR when an input is EXR). A pixel fails "
+                    "when a channel is over --fail absolutely AND over --fail-relative "
+                    "relatively (DESIGN.md's relative error). Exit status: 0 pass, 1 warn, "
+                    "2 fail, 3 size or channel mismatch, 4 unreadable input or bad arguments.")
+    p.add_argument("reference", metavar="REFERENCE", help="the reference image (.exr or .png)")
+    p.add_argument("test", metavar="TEST", help="the image under test (.exr or .png)")
+    g = p.add_argument_group("thresholds (idiff semantics; over the mask)")
+    g.add_argument("--fail", type=_nonneg_float, default=DEFAULT_THRESHOLD, metavar="A",
+                   help=f"absolute difference a failing channel exceeds (default {DEFAULT_THRESHOLD:g})")
+    g.add_argument("--fail-relative", type=_nonneg_float, default=0.0, metavar="R",
+                   help="relative error a failing channel also exceeds (default 0)")
+    g.add_argument("--fail-percent", type=_percent, default=0.0, metavar="P",
+                   help="allow this percentage of masked pixels to fail (default 0)")
+    g.add_argument("--hard-fail", type=_nonneg_float, default=float("inf"), metavar="H",
+                   help="fail if any channel differs by more than H (default inf)")
+    g.add_argument("--allow-failures", type=_nonneg_int, default=0, metavar="N",
+                   help="allow this many pixels to fail by any amount (default 0)")
+    g.add_argument("--warn", type=_nonneg_float, default=DEFAULT_THRESHOLD, metavar="A",
+                   help=f"absolute warning threshold (default {DEFAULT_THRESHOLD:g})")
+    g.add_argument("--warn-relative", type=_nonneg_float, default=0.0, metavar="R",
+                   help="relative warning threshold (default 0)")
+    g.add_argument("--warn-percent", type=_percent, default=0.0, metavar="P",
+                   help="allow this percentage of masked pixels over the warn thresholds")
+    g.add_argument("--hard-warn", type=_nonneg_float, default=float("inf"), metavar="H",
+                   help="warn if any channel differs by more than H (default inf)")
+    g = p.add_argument_group("mask")
+    m = g.add_mutually_exclusive_group()
+    m.add_argument("--mask", metavar="IMAGE",
+                   help="compare only where this image is set (PNG first channel > 50%%, or EXR "
+                        "channel interior/Y/R/A > 0.5); default: the 'interior' channel stored "
+                        "in EXRs from validate render/run, else every pixel")
+    m.add_argument("--no-mask", action="store_true",
+                   help="ignore stored interior masks and compare every pixel")
+    g = p.add_argument_group("output")
+    g.add_argument("--json", action="store_true",
+                   help="print one JSON document (no NaN or Infinity: null + a reason)")
+    g.add_argument("--heatmap", metavar="OUT.png",
+                   help="write a false-colour error image with a legend")
+    g.add_argument("--heatmap-metric", choices=("relative", "absolute", "flip"),
+                   default="relative", help="what the heatmap shows (default relative)")
+    g.add_argument("--ppd", type=_positive_float, default=None, metavar="PPD",
+                   help="FLIP's pixels per degree of visual angle (default 67: 0.7 m from a "
+                        "0.7 m wide 4K monitor)")
+    g.add_argument("--no-flip", action="store_true", help="skip FLIP (LDR and HDR)")
+    g.add_argument("--no-hdr-flip", action="store_true",
+                   help="skip HDR-FLIP, the slowest metric: one LDR-FLIP per exposure stop, and a "
+                        "black background widens the exposure range to ~25 stops")
+    p.set_defaults(func=cmd_compare)
+
+

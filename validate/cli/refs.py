@@ -1,0 +1,68 @@
+"""``validate refs``: build, refresh or verify the cached Mitsuba references."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from validate.cli.common import (
+    DEFAULT_SCENES,
+    EXIT_FAILED,
+    EXIT_OK,
+    cache_options,
+    esc,
+    load_all,
+    make_console,
+)
+
+
+def cmd_refs(args: argparse.Namespace) -> int:
+    import time
+
+    from validate.reference.cache import ReferenceCache
+    from validate.runner import RunSettings, reference_requests
+
+    console = make_console()
+    cache = ReferenceCache.open(args.cache_dir, variant=args.variant, update=args.update)
+    if args.verify:
+        bad = cache.verify()
+        for path, why in bad:
+            console.print(f"[red]corrupt[/] {esc(path)}: {esc(why)}")
+        console.print(f"{len(cache.entries())} entries in {esc(cache.folder)}, "
+                      f"{len(bad)} corrupt")
+        return EXIT_FAILED if bad else EXIT_OK
+    scenes = load_all(args.scenes or [DEFAULT_SCENES])
+    settings = RunSettings(variant=args.variant, reference_spp=args.reference_spp)
+    for scene in scenes:
+        start = time.perf_counter()
+        before = (cache.stats.hits, cache.stats.rendered)
+        for spec, spp in reference_requests(scene, settings):
+            cache.get(scene, spec, spp=spp)
+        hits = cache.stats.hits - before[0]
+        rendered = cache.stats.rendered - before[1]
+        if not args.quiet:
+            console.print(f"{esc(scene.name):<36} {rendered} rendered, {hits} cached  "
+                          f"{time.perf_counter() - start:.2f} s")
+    console.print(f"reference cache {esc(cache.folder)}: {cache.stats.rendered} rendered, "
+                  f"{cache.stats.hits} already cached, {cache.stats.corrupt} corrupt replaced")
+    return EXIT_OK
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("refs", help="build or refresh the cached Mitsuba references",
+                       description="Render every reference pass the scenes need that the cache "
+                                   "lacks (or all of them with --update), so that later runs "
+                                   "read them. Entries are keyed by everything that affects a "
+                                   "pass; see validate/cache.py.")
+    p.add_argument("scenes", nargs="*", metavar="SCENE.toml|DIR",
+                   help=f"scene files or folders (default: {DEFAULT_SCENES}/)")
+    p.add_argument("--update", action="store_true",
+                   help="re-render every pass even if it is cached, replacing the entries")
+    p.add_argument("--verify", action="store_true",
+                   help="check every entry's checksum instead (exit 1 if one is corrupt)")
+    p.add_argument("--variant", default=None, help="Mitsuba variant")
+    p.add_argument("--reference-spp", type=int, default=None, metavar="N",
+                   help="samples per pixel of stochastic reference passes")
+    cache_options(p, no_cache=False)
+    p.add_argument("-q", "--quiet", action="store_true", help="no per-scene output")
+    p.set_defaults(func=cmd_refs)
