@@ -1,5 +1,10 @@
 """Light uniforms: the scene's lights packed into the arrays the specialized shader declares.
 
+``PACKERS`` holds, for each delta light type of ``validate.scene.lights.LIGHT_TYPES``, the
+uniform arrays its GLSL loop in ``shaders/lighting.glsl`` reads (``<type>_<name>``, one entry
+per light); the light counts become the program's ``NUM_<TYPE>`` defines (0 compiles the type's
+loop out). Ambient lights are summed into ``ambient_radiance``.
+
 Spot constants are computed in float32 the way Mitsuba's ``spot`` plugin stores them
 (deg_to_rad, cos of the float32 angle, 1 / (cutoff - beam)), so both sides threshold the same
 numbers.
@@ -7,25 +12,32 @@ numbers.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from validate.scene.model import AmbientLight, DirectionalLight, Light, PointLight, SpotLight
+from validate.scene.lights import (
+    LIGHT_TYPES,
+    AmbientLight,
+    DirectionalLight,
+    Light,
+    PointLight,
+    SpotLight,
+)
 
 
 @dataclass
 class LightUniforms:
-    num_point: int = 0
-    num_spot: int = 0
-    num_directional: int = 0
+    counts: dict[str, int] = field(default_factory=dict)  # delta light type -> lights packed
     has_ambient: bool = False
     values: dict[str, object] = field(default_factory=dict)
 
-
-def _f32(x: float) -> float:
-    return float(np.float32(x))
+    def defines(self) -> tuple[tuple[str, int], ...]:
+        """(NUM_<TYPE>, count) for every delta light type, in the registry's order."""
+        return tuple((f"NUM_{name.upper()}", self.counts.get(name, 0))
+                     for name, t in LIGHT_TYPES.items() if t.delta)
 
 
 def spot_constants(light: SpotLight) -> dict[str, float]:
@@ -49,45 +61,48 @@ def spot_axis(light: SpotLight) -> tuple[float, float, float]:
     return (float(d[0]), float(d[1]), float(d[2]))
 
 
+# -- one packer per delta light type: light -> {uniform name without the type prefix: value} --
+def _point(light: PointLight) -> dict[str, Any]:
+    return {"position_world": light.position, "intensity": light.intensity}
+
+
+def _spot(light: SpotLight) -> dict[str, Any]:
+    return {"position_world": light.position, "axis_world": spot_axis(light),
+            "intensity": light.intensity, **spot_constants(light)}
+
+
+def _directional(light: DirectionalLight) -> dict[str, Any]:
+    return {"to_light_world": tuple(-c for c in light.direction),
+            "irradiance": light.irradiance}
+
+
+PACKERS: dict[str, Callable[[Any], dict[str, Any]]] = {
+    "point": _point,
+    "spot": _spot,
+    "directional": _directional,
+}
+
+
 def pack_lights(lights: Sequence[Light], include: Sequence[int] | None, ambient: bool) -> LightUniforms:
     """Uniform values for the delta lights whose indices are in ``include`` (None: all) and,
     when ``ambient``, the summed ambient radiance."""
     out = LightUniforms()
-    points: list[PointLight] = []
-    spots: list[SpotLight] = []
-    directionals: list[DirectionalLight] = []
+    per_type: dict[str, list[dict[str, Any]]] = {}
     ambient_sum = np.zeros(3)
     for i, light in enumerate(lights):
-        if isinstance(light, AmbientLight):
+        if not LIGHT_TYPES[light.type].delta:
+            assert isinstance(light, AmbientLight)
             if ambient:
                 out.has_ambient = True
                 ambient_sum += light.radiance
             continue
         if include is not None and i not in include:
             continue
-        if isinstance(light, PointLight):
-            points.append(light)
-        elif isinstance(light, SpotLight):
-            spots.append(light)
-        else:
-            directionals.append(light)
-    v = out.values
-    if points:
-        out.num_point = len(points)
-        v["point_position_world"] = [p.position for p in points]
-        v["point_intensity"] = [p.intensity for p in points]
-    if spots:
-        out.num_spot = len(spots)
-        consts = [spot_constants(s) for s in spots]
-        v["spot_position_world"] = [s.position for s in spots]
-        v["spot_axis_world"] = [spot_axis(s) for s in spots]
-        v["spot_intensity"] = [s.intensity for s in spots]
-        for name in ("cos_cutoff", "cos_beam", "cutoff_rad", "inv_transition_rad"):
-            v[f"spot_{name}"] = [c[name] for c in consts]
-    if directionals:
-        out.num_directional = len(directionals)
-        v["directional_to_light_world"] = [tuple(-c for c in d.direction) for d in directionals]
-        v["directional_irradiance"] = [d.irradiance for d in directionals]
+        per_type.setdefault(light.type, []).append(PACKERS[light.type](light))
+    for name, packed in per_type.items():
+        out.counts[name] = len(packed)
+        for uniform in packed[0]:
+            out.values[f"{name}_{uniform}"] = [p[uniform] for p in packed]
     if out.has_ambient:
-        v["ambient_radiance"] = tuple(float(c) for c in ambient_sum)
+        out.values["ambient_radiance"] = tuple(float(c) for c in ambient_sum)
     return out

@@ -17,6 +17,7 @@ import moderngl
 
 from rt_shading.context import get_context
 from rt_shading.errors import ShaderError
+from validate.scene.lights import LIGHT_TYPES
 
 _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.MULTILINE)
 
@@ -25,9 +26,8 @@ _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.MULTILINE)
 class ProgramKey:
     """Compile-time features of one surface program (each becomes a #define)."""
 
-    num_point: int = 0
-    num_spot: int = 0
-    num_directional: int = 0
+    # (NUM_<TYPE>, count) per delta light type (rt_shading.lights.LightUniforms.defines)
+    light_counts: tuple[tuple[str, int], ...] = ()
     has_ambient: bool = False
     has_specular: bool = False
     model_blinn: bool = False
@@ -45,7 +45,8 @@ class ProgramKey:
     vertex: str = "surface.vert"
 
     def defines(self) -> dict[str, int]:
-        out: dict[str, int] = {}
+        out = {f"NUM_{name.upper()}": 0 for name, t in LIGHT_TYPES.items() if t.delta}
+        out.update(self.light_counts)
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool | int):

@@ -20,7 +20,7 @@ import numpy as np
 from rt_shading import cameras, cubemaps, environments, gpu_cache, normalmaps, shading_modes
 from rt_shading.context import get_context, gl_info
 from rt_shading.gpu_cache import ResourceCache, release_object
-from rt_shading.lights import pack_lights
+from rt_shading.lights import LightUniforms, pack_lights
 from rt_shading.materials import material_maps, material_uniforms
 from rt_shading.programs import ProgramKey, programs
 from validate.scene import shapes
@@ -208,8 +208,7 @@ def _object_draw(
     scene: Scene,
     obj: SceneObject,
     options: RenderOptions,
-    light_values: dict[str, object],
-    light_counts: dict[str, int | bool],
+    lights: LightUniforms,
     frame_uniforms: dict[str, object],
     env: environments.GpuEnvironment | None = None,
 ) -> _Draw:
@@ -231,7 +230,8 @@ def _object_draw(
         reflects = env is not None and options.reflection and material.has_reflection
         key = ProgramKey(
             **shading_modes.program_files(obj.shading),
-            **light_counts,  # type: ignore[arg-type]
+            light_counts=lights.defines(),
+            has_ambient=lights.has_ambient,
             has_specular=material.has_specular,
             model_blinn=material.model == "blinn-phong",
             two_sided=material.two_sided,
@@ -241,14 +241,14 @@ def _object_draw(
             environment_lookup=env.lookup_code if reflects and env is not None else 0,
         )
         uniforms.update(material_uniforms(material))
-        uniforms.update(light_values)
+        uniforms.update(lights.values)
         uniforms.update(maps.uniforms(obj))
         bound.extend(maps.textures())
         if reflects and env is not None:
             uniforms.update(env.uniforms)
             uniforms["kr"] = material.kr
             bound.append((env.sampler_name, env.texture))  # type: ignore[arg-type]
-    if not light_counts.get("has_ambient"):
+    if not lights.has_ambient:
         uniforms.pop("ambient_radiance", None)
     program = programs.get(key)
     if options.shader == "model" and obj.shading == "flat":
@@ -340,12 +340,6 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     fbo = _framebuffer(ctx, width * k, height * k, dtype)
 
     lights = pack_lights(scene.lights, options.lights, options.ambient)
-    light_counts: dict[str, int | bool] = {
-        "num_point": lights.num_point,
-        "num_spot": lights.num_spot,
-        "num_directional": lights.num_directional,
-        "has_ambient": lights.has_ambient,
-    }
     clip_from_world = cameras.clip_from_world(scene.camera, width, height)
     if options.subpixel_offset != (0.0, 0.0):
         # Moving the image content by (-dx, -dy) pixels moves the samples by (+dx, +dy)
@@ -363,7 +357,7 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     if options.shader == "model" and (options.reflection or options.background):
         env = environments.prepare(scene, options.environment_lookup)
     draws = [
-        _object_draw(ctx, scene, obj, options, lights.values, light_counts, frame_uniforms, env)
+        _object_draw(ctx, scene, obj, options, lights, frame_uniforms, env)
         for obj in scene.objects
     ]
     background = (environments.BackgroundDraw(ctx, env, clip_from_world, scene.camera.position,

@@ -50,7 +50,7 @@ def _phong(p, n, light, camera, intensity, shininess=10.0) -> float:  # type: ig
 def test_probe_reproduces_the_closed_form(gl_context) -> None:  # type: ignore[no-untyped-def]
     p = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, -0.2], [0.1, 0.2, 0.0]])
     n = np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.3, 0.9, 0.1]])
-    rgb, flags = evaluate_surface(ProgramKey(num_point=1, has_specular=True),
+    rgb, flags = evaluate_surface(ProgramKey(light_counts=(("NUM_POINT", 1),), has_specular=True),
                                   _point((0.2, 1.0, 0.1)), p, n)
     expected = [_phong(p[i], n[i], (0.2, 1.0, 0.1), (0.0, 2.0, 1.0), 2.0) for i in range(3)]
     np.testing.assert_allclose(rgb[:, 0], expected, rtol=FLOAT32)
@@ -63,7 +63,7 @@ def test_zero_and_underflowing_normals_shade_black_and_are_flagged(gl_context) -
     # whose squared length underflows float32 (|n| < ~1e-19) is zero to the shader.
     p = np.zeros((4, 3))
     n = np.array([[0.0, 0.0, 0.0], [0.0, 1e-25, 0.0], [0.0, 1e-15, 0.0], [0.0, 7.0, 0.0]])
-    rgb, flags = evaluate_surface(ProgramKey(num_point=1, has_specular=True),
+    rgb, flags = evaluate_surface(ProgramKey(light_counts=(("NUM_POINT", 1),), has_specular=True),
                                   _point((0.0, 1.0, 0.0)), p, n)
     assert np.all(np.isfinite(rgb))
     assert np.all(rgb[:2] == 0.0) and np.all(flags[:2] & FLAG_NEAR)
@@ -76,7 +76,7 @@ def test_zero_and_underflowing_normals_shade_black_and_are_flagged(gl_context) -
 def test_camera_on_the_surface_point_is_black_not_nan(gl_context) -> None:  # type: ignore[no-untyped-def]
     # v = normalize(camera - p) with camera == p: a zero view vector, n.v = 0
     p = np.array([[0.25, 0.0, 0.5]])
-    rgb, flags = evaluate_surface(ProgramKey(num_point=1, has_specular=True),
+    rgb, flags = evaluate_surface(ProgramKey(light_counts=(("NUM_POINT", 1),), has_specular=True),
                                   _point((0.0, 1.0, 0.0), camera=(0.25, 0.0, 0.5)), p,
                                   np.array([[0.0, 1.0, 0.0]]))
     assert np.all(rgb == 0.0) and flags[0] & FLAG_NEAR
@@ -92,13 +92,13 @@ def test_light_on_the_shading_point_adds_nothing_and_is_flagged(gl_context, kind
     n = np.tile([0.0, 1.0, 0.0], (3, 1))
     other = (0.0, 1.0, 0.0)
     if kind == "point":
-        key = ProgramKey(num_point=2, has_specular=True)
+        key = ProgramKey(light_counts=(("NUM_POINT", 2),), has_specular=True)
         uniforms = {**MATERIAL, "camera_position_world": (0.0, 2.0, 1.0),
                     "point_position_world": [on, other],
                     "point_intensity": [(2.0,) * 3, (0.0,) * 3]}
         lone = dict(uniforms, point_intensity=[(2.0,) * 3, (1.0,) * 3])
     else:
-        key = ProgramKey(num_spot=1, num_point=1, has_specular=True)
+        key = ProgramKey(light_counts=(("NUM_SPOT", 1), ("NUM_POINT", 1)), has_specular=True)
         uniforms = {**MATERIAL, "camera_position_world": (0.0, 2.0, 1.0),
                     "spot_position_world": [on], "spot_axis_world": [(0.0, -1.0, 0.0)],
                     "spot_intensity": [(2.0,) * 3], "spot_cos_cutoff": [0.0],
@@ -163,14 +163,14 @@ def test_overflowing_irradiance_is_clamped_and_flagged_not_inf(gl_context) -> No
     uniforms = _point((0.0, 1e-15, 0.0), intensity=1e15, camera=(0.0, 2.0, 2.0),
                       coordinate_scale_world=0.0)
     uniforms["ks"] = (0.0, 0.0, 0.0)
-    rgb, flags = evaluate_surface(ProgramKey(num_point=1), uniforms, p, n)
+    rgb, flags = evaluate_surface(ProgramKey(light_counts=(("NUM_POINT", 1),)), uniforms, p, n)
     assert np.all(np.isfinite(rgb))
     assert np.all(rgb[0] == np.float32(FLT_MAX)) and flags[0] == FLAG_CLAMPED
     # n = -Y faces away from the camera: n.v < 0, every term zero, and no NaN either way
     assert np.all(rgb[1] == 0.0) and not flags[1] & (FLAG_CLAMPED | FLAG_NAN)
     # seen from below, lit from above: f_cos = 0 times an infinite E
     below = dict(uniforms, camera_position_world=(0.0, -2.0, 2.0))
-    rgb, flags = evaluate_surface(ProgramKey(num_point=1), below, p[1:], n[1:])
+    rgb, flags = evaluate_surface(ProgramKey(light_counts=(("NUM_POINT", 1),)), below, p[1:], n[1:])
     assert np.all(rgb == 0.0) and flags[0] == 0
 
 
@@ -196,7 +196,7 @@ def test_highlight_exactly_at_the_mirror_direction(gl_context, shininess: float)
     # the lobe underflows to 0 for large n (0.5^1e4), never to NaN.
     p = np.zeros((1, 3))
     n = np.array([[0.0, 1.0, 0.0]])
-    key = ProgramKey(num_point=1, has_specular=True)
+    key = ProgramKey(light_counts=(("NUM_POINT", 1),), has_specular=True)
     uniforms = _point((0.0, 1.0, -1.0), intensity=2.0, camera=(0.0, 1.0, 1.0))
     uniforms.update(kd=(0.0, 0.0, 0.0), shininess=shininess)
     rgb, _ = evaluate_surface(key, uniforms, p, n)

@@ -33,13 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from validate.errors import ValidateError
+from validate.scene.lights import EPS32
 
 BASELINE_FORMAT = 1
 BASELINE_NAME = "baseline.json"
 METRICS = ("rel_mae", "max_rel")
 Z_REGRESSION = 4.0  # two-sided false alarm ~6e-5 per metric under Gaussian noise
 FP_ULPS = 4  # round-off a reordering may add per pixel channel: 2 ulps on each side
-EPS32 = 2.0**-24
 _STATUS_RANK = {"pass": 0, "too_noisy": 1, "fail": 2}
 
 

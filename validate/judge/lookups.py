@@ -31,6 +31,7 @@ import numpy as np
 from validate.judge import metrics as m
 from validate.judge.masks import pass_mask
 from validate.scene import environments
+from validate.scene.lights import EPS32
 from validate.scene.model import Scene
 from validate.scene.passes import PassSpec, raster_options_for
 
@@ -38,7 +39,6 @@ from validate.scene.passes import PassSpec, raster_options_for
 # the map width W (x = u W - 0.5 from an atan2 good to ~2 ulp of u, then the product rounds):
 LOOKUP_COORD_ULPS = 4.0
 VALUE_ULPS = 4.0  # the bilinear sum and the kr / scale products, rounded on each side
-EPS32 = 2.0**-24
 
 
 def environment_diagnostics(scene: Scene, full: Any, passes: dict[str, Any],

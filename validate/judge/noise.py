@@ -62,12 +62,12 @@ from typing import Literal
 import numpy as np
 
 from validate.judge import metrics as m
+from validate.scene.lights import EPS32
 
 ALPHA = 0.01  # family-wise false-alarm probability of each test
 POWER = 0.99  # probability with which a converged reference detects a bias of detect_bias
 OUTLIER_FRACTION = 0.0025  # share of (pixel, channel) outliers tolerated, as in Mitsuba's tests
 MIN_SPP = 16  # below this the per-pixel variance estimate is too unreliable to test with
-EPS32 = 2.0**-24
 DEFAULT_DETECT_BIAS = 0.01  # the suite's default for expect.detect_bias (docs/scene-format.md)
 
 Status = Literal["pass", "fail", "too_noisy"]

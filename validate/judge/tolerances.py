@@ -25,9 +25,10 @@ import numpy as np
 
 from validate.judge import metrics as m
 from validate.judge import noise
-from validate.scene.model import Scene, SpotLight
+from validate.scene import lights
+from validate.scene.lights import EPS32, LIGHT_TYPES, SpotLight
+from validate.scene.model import Scene
 
-EPS32 = 2.0**-24  # float32 unit round-off
 EXACT_REL_MAE = 2e-5
 EXACT_MAX_REL = 1e-4
 PRESENT_THRESHOLD = 1e-2  # a deviation is visible where it exceeds 1 % (relative)
@@ -82,11 +83,9 @@ def approximations(scene: Scene) -> list[str]:
 
 
 def spot_floor(light: SpotLight, tau: float = m.TAU) -> float:
-    """max_rel that float32 round-off in cos(theta) can cause on this spot's ramp."""
-    if light.cutoff_angle <= light.beam_width:
-        return 0.0
-    width = math.radians(light.cutoff_angle - light.beam_width)
-    return 8.0 * EPS32 / (math.sin(math.radians(light.cutoff_angle)) * width * tau)
+    """max_rel that float32 round-off in cos(theta) can cause on this spot's ramp
+    (``validate.scene.lights.spot_floor``)."""
+    return lights.spot_floor(light, tau)
 
 
 def default_tolerance(scene: Scene) -> Tolerance | None:
@@ -96,11 +95,12 @@ def default_tolerance(scene: Scene) -> Tolerance | None:
     n = scene.max_shininess
     max_rel = EXACT_MAX_REL * max(1.0, n / 100.0)
     why = f"exact scene: float32 round-off; max_rel 1e-4 * max(1, shininess {n:g} / 100)"
-    floors = [spot_floor(s) for s in scene.lights if isinstance(s, SpotLight)]
-    if floors and max(floors) > max_rel:
-        max_rel = max(floors)
-        why += (f"; raised to {max_rel:.2g} by the spot ramp's amplification of float32 cos "
-                "error, 8 eps / (sin(cutoff) (cutoff - beam) tau)")
+    floors = [(floor(light, m.TAU), LIGHT_TYPES[light.type].floor_why) for light in scene.lights
+              if (floor := LIGHT_TYPES[light.type].precision_floor) is not None]
+    worst = max(floors, default=None)
+    if worst is not None and worst[0] > max_rel:
+        max_rel = worst[0]
+        why += f"; raised to {max_rel:.2g} by {worst[1]}"
     rel_mae = EXACT_REL_MAE
     if scene.render.framebuffer == "f16":
         rel_mae += F16_REL
@@ -109,18 +109,24 @@ def default_tolerance(scene: Scene) -> Tolerance | None:
     return Tolerance(rel_mae, max_rel, why, "default")
 
 
+def _stated(base: Tolerance | None, rel_mae: float | None, max_rel: float | None,
+            why: str) -> Tolerance | None:
+    """``base`` with the bounds a scene states (None: not stated) in its place; None when a
+    bound is neither stated nor in ``base``."""
+    if rel_mae is None and max_rel is None:
+        return base
+    if base is None and (rel_mae is None or max_rel is None):
+        return None
+    return Tolerance(rel_mae if rel_mae is not None else base.rel_mae,  # type: ignore[union-attr]
+                     max_rel if max_rel is not None else base.max_rel,  # type: ignore[union-attr]
+                     why, "scene")
+
+
 def scene_tolerance(scene: Scene) -> Tolerance | None:
     """``[expect]`` bounds where given, else the default; None if neither applies."""
-    default = default_tolerance(scene)
     e = scene.expect
-    if e.rel_mae is None and e.max_rel is None:
-        return default
-    if default is None and (e.rel_mae is None or e.max_rel is None):
-        return None
-    rel_mae = e.rel_mae if e.rel_mae is not None else default.rel_mae  # type: ignore[union-attr]
-    max_rel = e.max_rel if e.max_rel is not None else default.max_rel  # type: ignore[union-attr]
-    why = e.note or "bounds stated by the scene's [expect]"
-    return Tolerance(rel_mae, max_rel, why, "scene")
+    return _stated(default_tolerance(scene), e.rel_mae, e.max_rel,
+                   e.note or "bounds stated by the scene's [expect]")
 
 
 def background_tolerance(scene: Scene) -> Tolerance | None:
@@ -128,16 +134,9 @@ def background_tolerance(scene: Scene) -> Tolerance | None:
     background_rel_mae / background_max_rel where given, else the scene's tolerance. (The
     background magnifies the cube map where mirrors mostly minify it, so its resampling error
     is usually the larger one.)"""
-    tol = scene_tolerance(scene)
     e = scene.expect
-    if e.background_rel_mae is None and e.background_max_rel is None:
-        return tol
-    if tol is None and (e.background_rel_mae is None or e.background_max_rel is None):
-        return None
-    rel_mae = e.background_rel_mae if e.background_rel_mae is not None else tol.rel_mae  # type: ignore[union-attr]
-    max_rel = e.background_max_rel if e.background_max_rel is not None else tol.max_rel  # type: ignore[union-attr]
-    return Tolerance(rel_mae, max_rel, e.note or "background bounds stated by the scene's [expect]",
-                     "scene")
+    return _stated(scene_tolerance(scene), e.background_rel_mae, e.background_max_rel,
+                   e.note or "background bounds stated by the scene's [expect]")
 
 
 @dataclass

@@ -14,10 +14,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-Vec3 = tuple[float, float, float]
-Color = tuple[float, float, float]
+from validate.scene.lights import (  # noqa: F401  (the model's light records)
+    EPS32,
+    LIGHT_TYPES,
+    AmbientLight,
+    Color,
+    DeltaLight,
+    DirectionalLight,
+    Light,
+    PointLight,
+    SpotLight,
+    Vec3,
+)
 
-LightType = Literal["point", "spot", "directional", "ambient"]
 ReflectionModel = Literal["phong", "blinn-phong"]
 TextureFilter = Literal["nearest", "bilinear", "trilinear", "anisotropic"]
 TextureWrap = Literal["repeat", "mirror", "clamp"]
@@ -63,44 +72,6 @@ class Camera:
     fov: float = 45.0  # horizontal, degrees
     near: float = 0.01
     far: float = 100.0
-
-
-@dataclass(frozen=True)
-class PointLight:
-    key: str
-    position: Vec3
-    intensity: Color  # W/sr
-    type: Literal["point"] = "point"
-
-
-@dataclass(frozen=True)
-class SpotLight:
-    key: str
-    position: Vec3
-    target: Vec3
-    intensity: Color  # W/sr on the axis
-    cutoff_angle: float  # degrees, half-angle
-    beam_width: float  # degrees, half-angle, <= cutoff_angle
-    type: Literal["spot"] = "spot"
-
-
-@dataclass(frozen=True)
-class DirectionalLight:
-    key: str
-    direction: Vec3  # direction of travel, normalized by the loader
-    irradiance: Color  # W/m^2 on a surface facing the light
-    type: Literal["directional"] = "directional"
-
-
-@dataclass(frozen=True)
-class AmbientLight:
-    key: str
-    radiance: Color
-    type: Literal["ambient"] = "ambient"
-
-
-Light = PointLight | SpotLight | DirectionalLight | AmbientLight
-DeltaLight = PointLight | SpotLight | DirectionalLight
 
 
 @dataclass(frozen=True)
@@ -241,21 +212,23 @@ class Scene:
 
     @property
     def delta_lights(self) -> tuple[DeltaLight, ...]:
-        return tuple(light for light in self.lights if not isinstance(light, AmbientLight))
+        return tuple(light for light in self.lights  # type: ignore[misc]
+                     if LIGHT_TYPES[light.type].delta)
 
     @property
     def ambient_radiance(self) -> Color:
         """Sum of all ambient lights' radiance (several ambient lights add up)."""
         total = [0.0, 0.0, 0.0]
         for light in self.lights:
-            if isinstance(light, AmbientLight):
+            if not LIGHT_TYPES[light.type].delta:
+                assert isinstance(light, AmbientLight)
                 for c in range(3):
                     total[c] += light.radiance[c]
         return (total[0], total[1], total[2])
 
     @property
     def has_ambient(self) -> bool:
-        return any(isinstance(light, AmbientLight) for light in self.lights)
+        return any(not LIGHT_TYPES[light.type].delta for light in self.lights)
 
     @property
     def max_shininess(self) -> float:

@@ -22,7 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from validate.scene.model import AmbientLight, Scene
+from validate.scene.lights import LIGHT_TYPES
+from validate.scene.model import Scene
 
 PassKind = Literal["delta", "ambient", "reflection", "background", "shadow",
                    "ambient_occlusion", "parallax", "coverage"]
@@ -48,7 +49,7 @@ def model_passes(scene: Scene) -> list[PassSpec]:
     out = [
         PassSpec(light_pass_name(i), "delta", i)
         for i, light in enumerate(scene.lights)
-        if not isinstance(light, AmbientLight)
+        if LIGHT_TYPES[light.type].delta
     ]
     if scene.has_ambient:
         out.append(PassSpec("ambient", "ambient"))

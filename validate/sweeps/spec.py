@@ -83,7 +83,7 @@ def is_sweep_file(data: dict[str, Any]) -> bool:
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep definition file (docs/sweeps.md). Errors name the file and the key."""
-    from validate.scene.loader import _Context, _Table
+    from validate.scene.tables import Context, Table
 
     path = Path(path)
     file = str(path)
@@ -95,8 +95,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise SweepError(file, "", f"cannot read sweep file: {err}") from None
     except tomllib.TOMLDecodeError as err:
         raise SweepError(file, "", f"TOML syntax error: {err}") from None
-    ctx = _Context(file, path.parent)
-    root = _Table(ctx, data, "")
+    ctx = Context(file, path.parent)
+    root = Table(ctx, data, "")
     try:
         name = root.string("name", path.stem)
         description = root.string("description", "")
@@ -113,7 +113,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
             raise root.error("vary", "must be a non-empty array of tables ([[vary]])")
         axes_def: list[tuple[str, list[Any], list[tuple[str, list[Any]]]]] = []
         for i, item in enumerate(axes_raw):
-            t = _Table(ctx, item, f"vary[{i}]")
+            t = Table(ctx, item, f"vary[{i}]")
             key = t.string("key")
             values = t.raw("values")
             if not isinstance(values, list) or not values:
@@ -128,7 +128,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
                 lockstep.append((wkey, wvalues))
             t.finish()
             axes_def.append((key, values, lockstep))
-        analysis = _analysis(_Table(ctx, root.raw("analysis", {}), "analysis"))
+        analysis = _analysis(Table(ctx, root.raw("analysis", {}), "analysis"))
         root.finish()
     except SceneError as err:
         raise SweepError(err.file, err.key, err.message) from None

@@ -27,6 +27,7 @@ resampled to lat-long by ``validate.environments``), ``scale`` as the environmen
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -128,29 +129,48 @@ def _up_not_parallel(axis: np.ndarray) -> list[float]:
     return candidates[int(np.argmin(np.abs(candidates @ axis)))].tolist()
 
 
+def _point(light: PointLight) -> dict[str, Any]:
+    return {"type": "point", "position": list(light.position),
+            "intensity": _rgb(light.intensity)}
+
+
+def _spot(light: SpotLight) -> dict[str, Any]:
+    axis = np.subtract(light.target, light.position).astype(np.float64)
+    axis /= np.linalg.norm(axis)
+    return {
+        "type": "spot",
+        "to_world": _mi().ScalarTransform4f().look_at(
+            origin=list(light.position), target=list(light.target), up=_up_not_parallel(axis)
+        ),
+        "intensity": _rgb(light.intensity),
+        "cutoff_angle": light.cutoff_angle,
+        "beam_width": light.beam_width,
+    }
+
+
+def _directional(light: DirectionalLight) -> dict[str, Any]:
+    return {"type": "directional", "direction": list(light.direction),
+            "irradiance": _rgb(light.irradiance)}
+
+
+def _ambient(light: AmbientLight) -> dict[str, Any]:
+    return {"type": "constant", "radiance": _rgb(light.radiance)}
+
+
+# The Mitsuba emitter of each light type of ``validate.scene.lights.LIGHT_TYPES``
+EMITTERS: dict[str, Callable[[Any], dict[str, Any]]] = {
+    "point": _point,
+    "spot": _spot,
+    "directional": _directional,
+    "ambient": _ambient,
+}
+
+
 def emitter_dict(light: Light) -> dict[str, Any]:
-    mi = _mi()
-    if isinstance(light, PointLight):
-        return {"type": "point", "position": list(light.position),
-                "intensity": _rgb(light.intensity)}
-    if isinstance(light, SpotLight):
-        axis = np.subtract(light.target, light.position).astype(np.float64)
-        axis /= np.linalg.norm(axis)
-        return {
-            "type": "spot",
-            "to_world": mi.ScalarTransform4f().look_at(
-                origin=list(light.position), target=list(light.target), up=_up_not_parallel(axis)
-            ),
-            "intensity": _rgb(light.intensity),
-            "cutoff_angle": light.cutoff_angle,
-            "beam_width": light.beam_width,
-        }
-    if isinstance(light, DirectionalLight):
-        return {"type": "directional", "direction": list(light.direction),
-                "irradiance": _rgb(light.irradiance)}
-    if isinstance(light, AmbientLight):
-        return {"type": "constant", "radiance": _rgb(light.radiance)}
-    raise MitsubaError(f"no Mitsuba emitter for {light!r}")
+    make = EMITTERS.get(light.type)
+    if make is None:
+        raise MitsubaError(f"no Mitsuba emitter for {light!r}")
+    return make(light)
 
 
 # -- materials ---------------------------------------------------------------------------
