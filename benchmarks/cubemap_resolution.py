@@ -47,9 +47,10 @@ def ldr_flip(reference: np.ndarray, test: np.ndarray) -> float:
 
 def measure(scene, refs, lookup: str, frames: int) -> dict[str, object]:  # type: ignore[no-untyped-def]
     import rt_shading
+    from rt_shading.passes import raster_options_for
     from validate.judge import metrics as m
     from validate.judge.masks import pass_mask
-    from validate.scene.passes import PassSpec, raster_options_for
+    from validate.scene.passes import PassSpec
 
     t0 = time.perf_counter()
     full = rt_shading.render(scene, rt_shading.RenderOptions(

@@ -76,11 +76,12 @@ cube_size = 256
 
 def sweep_point(folder: Path, neighbour: str, gap: float) -> dict[str, float]:
     import rt_shading
+    from rt_shading.passes import raster_options_for
     from validate.judge import metrics as m
     from validate.judge.masks import interior_core
     from validate.reference.mitsuba.adapter import render_pass
     from validate.scene.loader import load_scene
-    from validate.scene.passes import PassSpec, raster_options_for
+    from validate.scene.passes import PassSpec
 
     centre = DIRECTION * (MAIN_RADIUS + NEIGHBOUR_RADIUS + gap)
     path = folder / f"{neighbour}_{gap:g}.toml"

@@ -44,7 +44,7 @@ class _SameReference:
     """References of the original scene, whatever texture mode the raster uses."""
 
     def __init__(self, original: Scene) -> None:
-        from validate.runner import DirectReferences
+        from validate.reference.sources import DirectReferences
 
         self.original = original
         self.direct = DirectReferences()

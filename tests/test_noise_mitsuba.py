@@ -201,7 +201,7 @@ class StochasticAmbient:
     runner's full-frame noise-aware verdict is exercised."""
 
     def __init__(self) -> None:
-        from validate.runner import DirectReferences
+        from validate.reference.sources import DirectReferences
 
         self.direct = DirectReferences()
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rt_shading.passes import raster_options_for
 from tests.conftest import REFERENCE_SCENES
 from validate.judge import metrics as m
 from validate.judge.masks import background_mask, pass_mask
@@ -21,7 +22,7 @@ from validate.runner import RunSettings, run_scene
 from validate.scene import imageio
 from validate.scene.loader import load_scene
 from validate.scene.model import Scene
-from validate.scene.passes import PassSpec, deviation_passes, model_passes, raster_options_for
+from validate.scene.passes import PassSpec, deviation_passes, model_passes
 
 REFLECTION = PassSpec("reflection", "reflection")
 BACKGROUND = PassSpec("background", "background")

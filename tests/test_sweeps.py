@@ -116,7 +116,7 @@ class CountingReferences:
     """A ReferenceSource that renders directly and records what it was asked for."""
 
     def __init__(self) -> None:
-        from validate.runner import DirectReferences
+        from validate.reference.sources import DirectReferences
 
         self.inner = DirectReferences()
         self.calls: list[tuple[str, int, int]] = []

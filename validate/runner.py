@@ -9,24 +9,20 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
+from rt_shading.passes import raster_options_for
 from validate.errors import ValidateError
 from validate.judge import metrics as m
 from validate.judge import tolerances as compare
-from validate.judge.masks import background_mask, erode, pass_mask
+from validate.judge.masks import agreed_interior, background_mask, erode, pass_mask
 from validate.judge.noise import NoiseCheck
-from validate.reference.mitsuba.adapter import ReferenceImage, render_pass
+from validate.reference.mitsuba.adapter import ReferenceImage
+from validate.reference.sources import DirectReferences, ReferenceSource, model_sum
 from validate.scene.model import Scene
-from validate.scene.passes import (
-    COVERAGE,
-    PassSpec,
-    deviation_passes,
-    model_passes,
-    raster_options_for,
-)
+from validate.scene.passes import COVERAGE, PassSpec, deviation_passes, model_passes
 
 
 @dataclass(frozen=True)
@@ -38,24 +34,6 @@ class RunSettings:
     warmup_frames: int = 3
     reference_spp: int | None = None  # override scene.reference.spp for stochastic passes
     deviations: bool = True  # render the shadowed / occluded passes
-
-
-class ReferenceSource(Protocol):
-    """Where reference passes come from (a direct render, or a cache in front of one)."""
-
-    def get(self, scene: Scene, spec: PassSpec, *, spp: int | None = None) -> tuple[ReferenceImage, bool]:
-        """(image, cached)."""
-        ...
-
-
-class DirectReferences:
-    """Render every reference pass with Mitsuba, every time."""
-
-    def __init__(self, variant: str | None = None) -> None:
-        self.variant = variant
-
-    def get(self, scene: Scene, spec: PassSpec, *, spp: int | None = None) -> tuple[ReferenceImage, bool]:
-        return render_pass(scene, spec, variant=self.variant, spp=spp), False
 
 
 @dataclass
@@ -116,15 +94,12 @@ class SceneResult:
         return bool(self.passes) and all(p.cached for p in self.passes.values())
 
 
-# (the environment passes are deterministic too: delta BSDFs on the stratified grid)
-DETERMINISTIC_KINDS = frozenset({"delta", "ambient", "shadow", "coverage", "reflection",
-                                 "background", "parallax"})
 
 
 def reference_spp(spec: PassSpec, settings: RunSettings) -> int | None:
     """The spp override a pass is requested with (``--reference-spp`` applies to the stochastic
     passes only, so that it does not change the cache keys of deterministic ones)."""
-    return None if spec.kind in DETERMINISTIC_KINDS else settings.reference_spp
+    return settings.reference_spp if spec.info.stochastic else None
 
 
 def reference_requests(scene: Scene, settings: RunSettings) -> list[tuple[PassSpec, int | None]]:
@@ -133,29 +108,6 @@ def reference_requests(scene: Scene, settings: RunSettings) -> list[tuple[PassSp
     specs = [COVERAGE, *model_passes(scene),
              *(deviation_passes(scene) if settings.deviations else [])]
     return [(spec, reference_spp(spec, settings)) for spec in specs]
-
-
-def agreed_interior(scene: Scene, raster: Any, references: ReferenceSource,
-                    counts: dict[str, int]) -> np.ndarray:
-    """Pixels whose k x k samples hit the same object, on the same side, in BOTH renderers (and
-    none of which is near a discontinuity of the model in the raster). Where a sample lies on
-    an edge to within round-off, rasterization and ray casting may disagree about it (coverage
-    at a silhouette; a ray slipping through the crack between two triangles and hitting the
-    far side): such a pixel is an edge pixel, measured with the silhouettes."""
-    k = scene.render.ssaa
-    h, w = scene.render.height, scene.render.width
-    cov, _ = references.get(scene, COVERAGE)
-    mitsuba_ids = np.rint(cov.rgb[..., 0]).astype(np.int32)
-    mitsuba_back = cov.rgb[..., 1] > 0.5
-    same = (mitsuba_ids == raster.object_ids) & (mitsuba_back == raster.back_side)
-    agree = same.reshape(h, k, w, k).all(axis=(1, 3))
-    interior = raster.interior & agree
-    counts["interior"] = int(interior.sum())
-    counts["coverage_disagreement"] = int((~agree).sum())
-    counts["near_discontinuity"] = int(raster.discontinuity.sum())
-    counts["silhouette"] = int((~interior & ~raster.background).sum())
-    counts["saturated"] = int(np.count_nonzero(getattr(raster, "saturated", False)))
-    return interior
 
 
 def guarded_baselines(scene: Scene) -> tuple[str, ...]:
@@ -207,13 +159,11 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         result.verdict.fail(f"raster: {result.mask_counts['saturated']} pixels exceed the "
                             f"framebuffer's largest value {limit} and were clamped")
     detect_bias = scene.expect.detect_bias
-    total = np.zeros_like(full.rgb, dtype=np.float64)
-    noise_total = np.zeros_like(total)
-    sd_total = np.zeros_like(total)  # sum of standard deviations of the stochastic passes
+    noise_total = np.zeros_like(full.rgb, dtype=np.float64)
+    sd_total = np.zeros_like(noise_total)  # sum of standard deviations of the stochastic passes
     stochastic: list[ReferenceImage] = []
-    ref_time = 0.0
-    for spec in model_passes(scene):
-        ref, cached = references.get(scene, spec, spp=reference_spp(spec, settings))
+    summed = model_sum(scene, references, lambda spec: reference_spp(spec, settings))
+    for spec, ref, cached in summed.passes:
         raster_pass = rt_shading.render(scene, raster_options_for(spec)).rgb
         check = None
         if ref.stochastic:
@@ -228,10 +178,9 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         result.passes[spec.name] = PassResult(
             spec, m.compute(raster_pass, ref.rgb, pass_mask(spec, full, interior)), ref, cached,
             raster_pass, check)
-        total += ref.rgb
-        ref_time += 0.0 if cached else ref.time_s
-        result.reference_meta = dict(ref.meta)
-    reference = total.astype(np.float32)
+    ref_time = summed.seconds
+    result.reference_meta = summed.meta
+    reference = summed.rgb
     result.reference_rgb = reference
     result.metrics = m.compute(full.rgb, reference, interior)
     edges = ~interior & ~full.background
@@ -288,8 +237,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             assert spec.model_pass is not None
             real, cached = references.get(scene, spec, spp=reference_spp(spec, settings))
             ref_time += 0.0 if cached else real.time_s
-            expectation = {"shadow": scene.expect.shadow, "parallax": scene.expect.parallax,
-                           }.get(spec.kind, scene.expect.ambient_occlusion)
+            expectation = getattr(scene.expect, str(spec.info.expectation))
             model = result.passes[spec.model_pass].reference.rgb
             # A stochastic pass samples the whole pixel area, not the k x k grid: compare it
             # only where the pixel and its neighbours are interior (the area is one surface).

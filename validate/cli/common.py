@@ -62,7 +62,7 @@ def load_all(paths: Sequence[str]) -> list:  # type: ignore[type-arg]
 
 def references_for(args: argparse.Namespace, update: bool = False):  # type: ignore[no-untyped-def]
     """The reference cache (or, with --no-cache, direct renders)."""
-    from validate.runner import DirectReferences
+    from validate.reference.sources import DirectReferences
 
     if getattr(args, "no_cache", False):
         return DirectReferences(args.variant)

@@ -28,12 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from rt_shading.passes import raster_options_for
 from validate.judge import metrics as m
-from validate.judge.masks import pass_mask
+from validate.judge.masks import erode, pass_mask
 from validate.scene import environments
 from validate.scene.lights import EPS32
 from validate.scene.model import Scene
-from validate.scene.passes import PassSpec, raster_options_for
+from validate.scene.passes import PassSpec
 
 # Texel-coordinate shift the float32 lookup arithmetic of EACH side can cause, in units of
 # the map width W (x = u W - 0.5 from an atan2 good to ~2 ulp of u, then the product rounds):
@@ -133,16 +134,6 @@ class Attribution:
         }
 
 
-def _eroded(mask: np.ndarray) -> np.ndarray:
-    h, w = mask.shape
-    padded = np.pad(mask, 1, constant_values=False)
-    out = mask.copy()
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            out &= padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
-    return out
-
-
 def lookup_attribution(scene: Scene, spec: PassSpec, *, variant: str | None = None
                        ) -> Attribution:
     """Render ``spec`` (reflection or background) per sample (k x k times the resolution, one
@@ -162,7 +153,7 @@ def lookup_attribution(scene: Scene, spec: PassSpec, *, variant: str | None = No
     baseline_img = rt_shading.render(hi, options)
     d_raster = rt_shading.render(hi, replace(options, environment_lookup="direction")).rgb
     ids = baseline_img.object_ids
-    mask = _eroded(ids == 0) if spec.kind == "background" else _eroded(ids > 0)
+    mask = erode(ids == 0) if spec.kind == "background" else erode(ids > 0)
 
     mitsuba = adapter.render_pass(hi, spec, variant=variant).rgb
     variants.activate(variant)

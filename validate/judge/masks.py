@@ -1,7 +1,7 @@
 """Which pixels a comparison looks at: erosions of the raster's coverage masks.
 
-The interior both renderers agree on is built in ``validate.runner.agreed_interior`` (it needs
-the reference's coverage pass); these helpers derive the per-pass masks from a raster image
+``agreed_interior`` builds the interior both renderers agree on (from the raster's id buffer and
+the reference's coverage pass); the other helpers derive the per-pass masks from a raster image
 (``rt_shading.RasterImage``: ``interior``, ``background``, ``object_ids`` at k x the resolution).
 """
 
@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from validate.scene.passes import PassSpec
+from validate.scene.model import Scene
+from validate.scene.passes import COVERAGE, PassSpec
 
 
 def erode_with(mask: np.ndarray, edge_value: bool) -> np.ndarray:
@@ -62,3 +63,26 @@ def pass_mask(spec: PassSpec, raster: Any, interior: np.ndarray | None = None) -
 def erode(mask: np.ndarray) -> np.ndarray:
     """Pixels of ``mask`` whose 8 neighbours are in ``mask`` too."""
     return erode_with(mask, False)
+
+
+def agreed_interior(scene: Scene, raster: Any, references: Any,
+                    counts: dict[str, int]) -> np.ndarray:
+    """Pixels whose k x k samples hit the same object, on the same side, in BOTH renderers (and
+    none of which is near a discontinuity of the model in the raster). Where a sample lies on
+    an edge to within round-off, rasterization and ray casting may disagree about it (coverage
+    at a silhouette; a ray slipping through the crack between two triangles and hitting the
+    far side): such a pixel is an edge pixel, measured with the silhouettes."""
+    k = scene.render.ssaa
+    h, w = scene.render.height, scene.render.width
+    cov, _ = references.get(scene, COVERAGE)
+    mitsuba_ids = np.rint(cov.rgb[..., 0]).astype(np.int32)
+    mitsuba_back = cov.rgb[..., 1] > 0.5
+    same = (mitsuba_ids == raster.object_ids) & (mitsuba_back == raster.back_side)
+    agree = same.reshape(h, k, w, k).all(axis=(1, 3))
+    interior = raster.interior & agree
+    counts["interior"] = int(interior.sum())
+    counts["coverage_disagreement"] = int((~agree).sum())
+    counts["near_discontinuity"] = int(raster.discontinuity.sum())
+    counts["silhouette"] = int((~interior & ~raster.background).sum())
+    counts["saturated"] = int(np.count_nonzero(getattr(raster, "saturated", False)))
+    return interior

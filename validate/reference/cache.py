@@ -1,6 +1,6 @@
 """The reference cache: Mitsuba reference passes stored on disk, keyed by their content.
 
-``ReferenceCache`` is a ``validate.runner.ReferenceSource``. An entry's key is the SHA-256 of a
+``ReferenceCache`` is a ``validate.reference.sources.ReferenceSource``. An entry's key is the SHA-256 of a
 canonical JSON document (``CacheKey.material``) holding everything that affects the pass:
 
 - the resolved scene: every field of the frozen ``Scene`` records except those that only

@@ -20,13 +20,39 @@ Both renderers and the report use these names.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 from validate.scene.lights import LIGHT_TYPES
 from validate.scene.model import Scene
 
 PassKind = Literal["delta", "ambient", "reflection", "background", "shadow",
                    "ambient_occlusion", "parallax", "coverage"]
+
+
+@dataclass(frozen=True)
+class PassKindInfo:
+    """What a pass kind is: a term of the model (its sum is the raster's image), a deviation
+    (Mitsuba's real transport, measured against the model pass it shadows), or auxiliary."""
+
+    name: PassKind
+    role: Literal["model", "deviation", "auxiliary"]
+    stochastic: bool = False  # sampled with noise: judged by the noise-aware tests
+    expectation: str | None = None  # deviations: the ``[expect]`` field that states it
+
+
+# Every pass kind, in the order a scene's passes are listed
+PASS_KINDS: dict[str, PassKindInfo] = {k.name: k for k in (
+    PassKindInfo("delta", "model"),
+    PassKindInfo("ambient", "model"),
+    PassKindInfo("reflection", "model"),
+    PassKindInfo("background", "model"),
+    PassKindInfo("shadow", "deviation", expectation="shadow"),
+    PassKindInfo("ambient_occlusion", "deviation", stochastic=True,
+                 expectation="ambient_occlusion"),
+    PassKindInfo("parallax", "deviation", expectation="parallax"),
+    PassKindInfo("coverage", "auxiliary"),
+)}
+STOCHASTIC_KINDS = tuple(k for k, info in PASS_KINDS.items() if info.stochastic)
 
 
 @dataclass(frozen=True)
@@ -38,7 +64,11 @@ class PassSpec:
 
     @property
     def is_deviation(self) -> bool:
-        return self.kind in ("shadow", "ambient_occlusion", "parallax")
+        return PASS_KINDS[self.kind].role == "deviation"
+
+    @property
+    def info(self) -> PassKindInfo:
+        return PASS_KINDS[self.kind]
 
 
 def light_pass_name(index: int) -> str:
@@ -80,19 +110,3 @@ def deviation_passes(scene: Scene) -> list[PassSpec]:
 
 
 COVERAGE = PassSpec("coverage", "coverage")
-
-
-def raster_options_for(spec: PassSpec, environment_lookup: str = "cube") -> Any:
-    """The raster render of one model pass (``environment_lookup`` "latlong": the baseline)."""
-    from rt_shading import RenderOptions
-
-    only = {"reflection": False, "background": False, "environment_lookup": environment_lookup}
-    if spec.kind == "delta":
-        assert spec.light_index is not None
-        return RenderOptions(lights=(spec.light_index,), ambient=False, **only)  # type: ignore[arg-type]
-    if spec.kind == "ambient":
-        return RenderOptions(lights=(), ambient=True, **only)  # type: ignore[arg-type]
-    if spec.kind in ("reflection", "background"):
-        only[spec.kind] = True
-        return RenderOptions(lights=(), ambient=False, **only)  # type: ignore[arg-type]
-    raise ValueError(f"no raster counterpart for pass {spec.name}")

@@ -39,9 +39,11 @@ import numpy as np
 from validate import devices
 from validate.errors import ComparisonError, SweepError
 from validate.judge import metrics as m
+from validate.judge.masks import agreed_interior
 from validate.memory import PeakMemory
+from validate.reference.sources import DirectReferences, model_sum
 from validate.scene.model import Scene
-from validate.scene.passes import PassSpec, deviation_passes, model_passes
+from validate.scene.passes import PassSpec, deviation_passes
 from validate.sweeps.analysis import analyse
 from validate.sweeps.grid import Point, per_pixel, points, reference_fingerprint, specular_only
 from validate.sweeps.spec import SweepSpec
@@ -147,15 +149,9 @@ class _References:
         if fp in self.images:
             rgb, seconds, meta = self.images[fp]
             return rgb, seconds, True, meta
-        total = np.zeros((scene.render.height, scene.render.width, 3), np.float64)
-        seconds, meta, cached_all, spp = 0.0, {}, True, 0
-        for spec in model_passes(scene):
-            ref, cached = self.source.get(scene, spec)
-            total += ref.rgb
-            seconds += 0.0 if cached else ref.time_s
-            cached_all &= cached
-            meta, spp = dict(ref.meta), ref.spp
-        rgb = total.astype(np.float32)
+        summed = model_sum(scene, self.source)
+        rgb, seconds, meta, cached_all = summed.rgb, summed.seconds, summed.meta, summed.cached
+        spp = summed.passes[-1][1].spp if summed.passes else 0
         self.images[fp] = (rgb, seconds, meta)
         self.log.append({"kind": why, "time_s": seconds, "cached": cached_all, "spp": spp,
                          "ssaa": scene.render.ssaa})
@@ -174,7 +170,7 @@ class _References:
 
 
 class _CoverageCache:
-    """A ``ReferenceSource`` for ``validate.runner.agreed_interior`` that renders Mitsuba's
+    """A ``ReferenceSource`` for ``validate.judge.masks.agreed_interior`` that renders Mitsuba's
     coverage pass once per reference fingerprint (it depends on geometry, camera and ssaa)."""
 
     def __init__(self, source: Any, log: list[dict[str, Any]]) -> None:
@@ -198,7 +194,6 @@ def _interior(point: Point, image: Any, coverage: _CoverageCache) -> np.ndarray:
     object and side, no raster sample near a discontinuity), taken from the per-pixel render of
     the point's geometry so that all shading modes are measured on the same pixels."""
     import rt_shading
-    from validate.runner import agreed_interior
 
     if any(o.shading != "phong" for o in point.scene.objects):
         image = rt_shading.render(per_pixel(point.scene))
@@ -224,7 +219,6 @@ def run_sweep(spec: SweepSpec, *, variant: str | None = None, references: Any = 
     """Render and measure every point of ``spec`` (see the module docstring)."""
     import rt_shading
     from validate.reference.mitsuba.adapter import render_pass
-    from validate.runner import DirectReferences
 
     start = time.perf_counter()
     grid = points(spec)  # every scene validated before anything renders

@@ -12,10 +12,11 @@ from typing import Any
 
 from validate.errors import SceneError, SweepError
 from validate.scene import keys
+from validate.scene.passes import STOCHASTIC_KINDS
 
 SCHEMA_VERSION = 1
 REGIONS = ("interior", "highlight", "elsewhere")
-STOCHASTIC_PASSES = ("ambient_occlusion",)
+STOCHASTIC_PASSES = STOCHASTIC_KINDS  # the targets whose own convergence a sweep measures
 DEFAULT_ERROR_TARGET = 1e-2  # rel_mae the cost-at-target summary looks for
 
 @dataclass(frozen=True)

@@ -275,7 +275,7 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
     """(Mitsuba scene dict, spp, seed, stochastic) for one pass."""
     k2 = scene.render.ssaa**2
     seed = scene.reference.seed if seed is None else seed
-    stochastic = spec.kind == "ambient_occlusion"
+    stochastic = spec.info.stochastic
     if stochastic:
         spp = spp or scene.reference.spp
         sampler = independent_sampler(spp, seed)

@@ -1,0 +1,76 @@
+"""Where reference passes come from, and the one sum of a scene's model passes.
+
+A ``ReferenceSource`` hands out one pass of one scene (``DirectReferences`` renders it with
+Mitsuba every time; ``validate.reference.cache.ReferenceCache`` keeps it on disk by content).
+``model_sum`` is how both ``validate run`` and the sweeps sum a scene's model passes into the
+reference image the raster's frame is compared against.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from validate.reference.mitsuba.adapter import ReferenceImage, render_pass
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec, model_passes
+
+
+class ReferenceSource(Protocol):
+    """Where reference passes come from (a direct render, or a cache in front of one)."""
+
+    def get(self, scene: Scene, spec: PassSpec, *, spp: int | None = None) -> tuple[ReferenceImage, bool]:
+        """(image, cached)."""
+        ...
+
+
+class DirectReferences:
+    """Render every reference pass with Mitsuba, every time."""
+
+    def __init__(self, variant: str | None = None) -> None:
+        self.variant = variant
+
+    def get(self, scene: Scene, spec: PassSpec, *, spp: int | None = None) -> tuple[ReferenceImage, bool]:
+        return render_pass(scene, spec, variant=self.variant, spp=spp), False
+
+
+@dataclass
+class ModelSum:
+    """A scene's model passes and their sum.
+
+    rgb    : (H, W, 3) float32, the sum of the passes (accumulated in float64)
+    passes : (spec, image, cached) per model pass, in ``model_passes`` order
+    """
+
+    rgb: np.ndarray
+    passes: list[tuple[PassSpec, ReferenceImage, bool]] = field(default_factory=list)
+
+    @property
+    def seconds(self) -> float:
+        """Render time of the passes that were not cached."""
+        return sum(0.0 if cached else ref.time_s for _, ref, cached in self.passes)
+
+    @property
+    def cached(self) -> bool:
+        return all(cached for _, _, cached in self.passes)
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return dict(self.passes[-1][1].meta) if self.passes else {}
+
+
+def model_sum(scene: Scene, references: ReferenceSource,
+              spp_for: Callable[[PassSpec], int | None] = lambda spec: None) -> ModelSum:
+    """Every model pass of ``scene`` from ``references`` (``spp_for``: each pass's spp
+    override) and their sum."""
+    total = np.zeros((scene.render.height, scene.render.width, 3), np.float64)
+    out = ModelSum(total)
+    for spec in model_passes(scene):
+        ref, cached = references.get(scene, spec, spp=spp_for(spec))
+        total += ref.rgb
+        out.passes.append((spec, ref, cached))
+    out.rgb = total.astype(np.float32)
+    return out

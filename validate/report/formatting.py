@@ -1,0 +1,63 @@
+"""Formatting helpers of the report's template: numbers, JSON nulls with a non-finite reason,
+sort keys and the generic \"more data\" rows."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+SWEEP_FILE = "sweep.json"
+
+# -- formatting helpers used by the template ------------------------------------------------
+_NONFINITE_TEXT = {"+Infinity": "\u221e", "-Infinity": "-\u221e", "NaN": "NaN"}
+_NONFINITE_SORT = {"+Infinity": "Infinity", "-Infinity": "-Infinity", "NaN": ""}
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def _metric(d: dict[str, Any] | None, key: str, digits: int = 3) -> str:
+    """``d[key]`` formatted; a JSON null with a ``key_nonfinite`` reason shows that value."""
+    if not d:
+        return "-"
+    value = d.get(key)
+    if value is None:
+        return _NONFINITE_TEXT.get(d.get(f"{key}_nonfinite", ""), "-")
+    return _fmt(value, digits)
+
+
+def _sortval(d: dict[str, Any] | None, key: str) -> str:
+    """A number JavaScript's Number() parses ("" = missing, sorts last)."""
+    if not d:
+        return ""
+    value = d.get(key)
+    if value is None:
+        return _NONFINITE_SORT.get(d.get(f"{key}_nonfinite", ""), "")
+    if isinstance(value, bool):
+        return str(int(value))
+    if isinstance(value, int | float):
+        return repr(float(value))
+    return ""
+
+
+def _scalar_items(d: dict[str, Any], skip: frozenset[str]) -> list[tuple[str, str]]:
+    """(key, text) of entries the page does not lay out itself."""
+    out = []
+    for key, value in d.items():
+        if key in skip or key.endswith("_nonfinite"):
+            continue
+        if isinstance(value, dict | list):
+            text = json.dumps(value, allow_nan=False, default=str)
+        else:
+            text = _metric(d, key, 4)
+        out.append((key, text))
+    return out
+
+
