@@ -8,7 +8,7 @@ is largest, so small cube maps are box-prefiltered instead of aliased (a sun dis
 texel still contributes its energy). ``method="point"`` takes one lookup at the texel centre
 instead (the naive conversion, kept to measure what prefiltering buys).
 
-Face layout and seamless filtering: ``validate.environments`` (OpenGL's table, RenderMan's
+Face layout and seamless filtering: ``validate.scene.environments`` (OpenGL's table, RenderMan's
 left-handed orientation). Faces are uploaded as RGB32F with row 0 at t = 0, filtered GL_LINEAR
 (GL_LINEAR_MIPMAP_LINEAR with mipmaps: levels from glGenerateMipmap, a per-face 2x2 box), and
 sampled with GL_TEXTURE_CUBE_MAP_SEAMLESS enabled by the renderer for every frame.

@@ -1,7 +1,7 @@
 """Texture upload: the exact path and the GPU-filtered (native) path.
 
 Exact (``texture_mode = "exact"`` with ``nearest`` / ``bilinear``): float32 texel data (colour
-maps sRGB-decoded on the CPU by ``validate.assets``, data maps raw) in an R32F / RGB32F texture
+maps sRGB-decoded on the CPU by ``validate.scene.assets``, data maps raw) in an R32F / RGB32F texture
 that the shader reads with texelFetch and filters itself (textures.glsl) exactly like Mitsuba's
 ``bitmap``. No mipmaps, no GPU filtering.
 

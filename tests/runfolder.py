@@ -76,7 +76,7 @@ def _toml(s: Synthetic) -> str:
 
 
 def regression(folder: Path) -> dict[str, Any]:
-    """A real ``validate.baselines`` comparison: alpha regressed (pass -> fail), beta unchanged,
+    """A real ``validate.judge.baselines`` comparison: alpha regressed (pass -> fail), beta unchanged,
     and a baseline scene that this run lacks."""
     from validate.judge import baselines
 

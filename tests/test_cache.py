@@ -1,4 +1,4 @@
-"""The reference cache (validate.cache): what its key depends on, hits and misses, corrupt and
+"""The reference cache (validate.reference.cache): what its key depends on, hits and misses, corrupt and
 truncated entries, explicit updates, and its location."""
 
 from __future__ import annotations

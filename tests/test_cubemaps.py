@@ -167,7 +167,7 @@ def test_mipmap_level_one_is_the_2x2_box(gl_context) -> None:  # type: ignore[no
 def test_glsl_latlong_lookup_is_mitsubas(gl_context, mitsuba_variant, name) -> None:  # type: ignore[no-untyped-def]
     """Same float32 directions into the shader's lat-long lookup and Mitsuba's envmap eval: they
     agree within the float32 bound of the lookup arithmetic (texel coordinates of each side
-    within 4 ulp of max(W, H), validate.lookups), i.e. the conventions are identical."""
+    within 4 ulp of max(W, H), validate.judge.lookups), i.e. the conventions are identical."""
     import drjit as dr
     import mitsuba as mi
 

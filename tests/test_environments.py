@@ -1,4 +1,4 @@
-"""The environment conventions on the CPU (validate.environments): OpenGL's cube-face table,
+"""The environment conventions on the CPU (validate.scene.environments): OpenGL's cube-face table,
 Mitsuba's lat-long orientation and texel convention, seamless bilinear cube lookups, and the
 lat-long <-> cube conversions, each against closed forms or Mitsuba itself."""
 
@@ -102,12 +102,12 @@ def test_latlong_lookup_equals_mitsubas_envmap(mitsuba_variant: str) -> None:
     si.wi = mi.Vector3f(-d[:, 0], -d[:, 1], -d[:, 2])
     theirs = np.array(emitter.eval(si), np.float64).T  # drjit returns (3, n)
     ours = env.sample_latlong(ll, d.astype(np.float64))
-    # float32 bound (validate.lookups): Mitsuba computes texel coordinates in float32, which
+    # float32 bound (validate.judge.lookups): Mitsuba computes texel coordinates in float32, which
     # shifts them by <= 4 ulp of max(W, H); the value moves by that times the texel difference
     shift = np.full(len(d), LOOKUP_COORD_ULPS * EPS32 * 16)
     bound = lookup_bound(ll, d.astype(np.float64), shift) + 4 * EPS32 * np.abs(ours)
     excess = np.abs(theirs - ours) - bound
-    assert excess.max() <= 0, (f"Mitsuba's envmap and validate.environments disagree beyond "
+    assert excess.max() <= 0, (f"Mitsuba's envmap and validate.scene.environments disagree beyond "
                                f"float32 by {excess.max():.3g} at {d[np.argmax(excess.max(1))]}")
     # and the bound is tight enough to matter: it is far below the texel differences
     assert bound.max() < 1e-4

@@ -1,4 +1,4 @@
-"""Tests of the tester: the noise-aware comparison (validate.noise) on synthetic references with
+"""Tests of the tester: the noise-aware comparison (validate.judge.noise) on synthetic references with
 known noise, then on real Mitsuba ambient-occlusion renders against a closed form."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """One regression test per reference scene: rt_shading against the Mitsuba reference, judged by
-the scene's tolerance and its expected deviations (validate.compare)."""
+the scene's tolerance and its expected deviations (validate.judge.tolerances)."""
 
 from __future__ import annotations
 

@@ -105,7 +105,7 @@ def test_baseline_matches_mitsuba_on_a_smooth_environment(env_scene, gl_context,
 def test_baseline_residual_on_a_sharp_environment_is_float32(env_scene, gl_context,
                                                              mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     """On the sharp marker sky the baseline exceeds 1e-4 on a few samples. Per sample, split
-    baseline - Mitsuba (validate.lookups): each side's lookup agrees with the float64
+    baseline - Mitsuba (validate.judge.lookups): each side's lookup agrees with the float64
     convention at its own direction within the float32 lookup bound, so what is left is the
     two renderers' float32 direction difference, read at texels that hold a step."""
     from validate.judge.lookups import lookup_attribution

@@ -226,7 +226,7 @@ def test_a_scene_that_never_rendered_still_reports(tmp_path: Path) -> None:
 
 
 def test_sweeps_listed_in_results_json(tmp_path: Path) -> None:
-    """validate run's sweeps (results.json "sweeps", validate.sweep_outputs.write_sweep's
+    """validate run's sweeps (results.json "sweeps", validate.sweeps.outputs.write_sweep's
     entries): plots, links, the error-target table, the points; a failed sweep's error."""
     folder = tmp_path / "run"
     sweep = folder / "sweeps" / "sphere_shading"

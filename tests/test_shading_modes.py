@@ -103,7 +103,7 @@ def _barycentrics(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
 
 def _plane_triangle(p_obj: np.ndarray, margin: float) -> np.ndarray:
     """Triangle index of the plane mesh under each object-space hit (-1 near an edge). The
-    plane's triangles are (0, 2, 1) where x > z and (0, 3, 2) where x < z (validate.shapes)."""
+    plane's triangles are (0, 2, 1) where x > z and (0, 3, 2) where x < z (validate.scene.shapes)."""
     x, z = p_obj[..., 0], p_obj[..., 2]
     inside = (np.abs(x) < 0.5 - margin) & (np.abs(z) < 0.5 - margin) & (np.abs(x - z) > margin)
     return np.where(inside, np.where(x > z, 0, 1), -1)

@@ -3,7 +3,7 @@
 ``json_safe`` turns a tree of dicts / lists / numpy scalars into plain JSON values: a
 non-finite float stored under key ``k`` becomes ``null`` with ``k_nonfinite`` beside it
 (``"NaN"``, ``"+Infinity"`` or ``"-Infinity"``); inside a list it becomes ``null``.
-Shared by ``results.json`` (``validate.results``) and ``validate compare --json``.
+Shared by ``results.json`` (``validate.report.results``) and ``validate compare --json``.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A pytest plugin for users' own scenes (entry point ``pytest11``: ``rt_validate``).
 
 The ``rt_validate`` fixture renders a scene file with rt_shading, compares it against its Mitsuba
-reference from the reference cache (``validate.cache``; rendered and stored on a miss), judges it
+reference from the reference cache (``validate.reference.cache``; rendered and stored on a miss), judges it
 exactly as ``validate run`` does, writes the images, and fails the test with the metrics, the
 reasons and the image paths::
 

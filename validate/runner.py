@@ -1,5 +1,5 @@
 """Running a scene end to end: raster (timed) and per-pass renders, the Mitsuba passes, the
-comparison and the verdict. ``run_scene`` returns a ``SceneResult``; ``validate.results``
+comparison and the verdict. ``run_scene`` returns a ``SceneResult``; ``validate.report.results``
 turns results into files.
 """
 
@@ -114,7 +114,7 @@ def guarded_baselines(scene: Scene) -> tuple[str, ...]:
     """The environment passes whose lat-long baseline must meet the exact rel_mae bound. Not
     the reflection of a normal- or bump-mapped mirror: the two renderers' float32 uv, read
     through the map's steep texel-to-texel normal changes, tilt their reflection directions
-    apart by up to ~2e-4 rad (median 5e-7; env_normalmap_mirror, validate.lookups), more
+    apart by up to ~2e-4 rad (median 5e-7; env_normalmap_mirror, validate.judge.lookups), more
     than the lookups themselves ever differ. Its baseline is reported, not judged."""
     perturbed = any(scene.material_of(o).has_reflection
                     and (scene.material_of(o).normal_map or scene.material_of(o).bump_map)
@@ -225,7 +225,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         for name in guarded_baselines(scene):
             baseline = result.environment.get(name, {}).get("latlong_baseline")
             # The baseline does Mitsuba's lookups: apart from float32 it is exact, so the exact
-            # scenes' rel_mae bound holds (max_rel does not: validate.lookups, texel steps)
+            # scenes' rel_mae bound holds (max_rel does not: validate.judge.lookups, texel steps)
             if baseline is not None and not baseline["rel_mae"] <= compare.EXACT_REL_MAE:
                 result.verdict.fail(
                     f"{name}: the lat-long baseline differs from Mitsuba by rel_mae "

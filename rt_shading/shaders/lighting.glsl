@@ -37,7 +37,7 @@ uniform vec3 ambient_radiance;                    // sum of the scene's ambient 
 // Set to 1 when this sample lies within float32 reach of a discontinuity of the model (the
 // specular term's cut at n.l = 0, the cut at n.v = 0, a hard spot edge): a renderer whose hit
 // point differs by round-off may land on the other side, so the sample's pixel is measured
-// with the edge pixels, not the interior (validate.compare). DISCONTINUITY_EPS bounds the
+// with the edge pixels, not the interior (validate.judge.tolerances). DISCONTINUITY_EPS bounds the
 // float32 uncertainty of those cosines (about 1e-6 for the hit points of both renderers).
 const float DISCONTINUITY_EPS = 1e-5;
 const float GRAZING_COS = 0.05;   // n.v below this: within ~3 degrees of a grazing view

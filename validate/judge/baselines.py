@@ -6,7 +6,7 @@ The baseline (default ``reference_scenes/baseline.json``) is a small JSON file w
 ``rel_mae`` and ``max_rel`` with the two numbers the regression margin is derived from:
 
 - ``sd``: the metric's standard deviation due to reference noise (0 when every pass is
-  deterministic: the same inputs then give the same bits); from ``validate.noise``;
+  deterministic: the same inputs then give the same bits); from ``validate.judge.noise``;
 - ``fp``: how far float32 round-off alone can move the metric (a reordering of float32
   arithmetic, another LLVM or GL driver). In an approximate scene the error is the
   approximation's, which round-off moves by at most FP_ULPS ulps per pixel channel, times the
@@ -131,7 +131,7 @@ def build(records: dict[str, dict[str, Any]], path: Path, provenance: dict[str, 
     return {
         "format": BASELINE_FORMAT,
         "about": "Accepted metrics per scene; written only by `validate baseline --update`. "
-                 "See validate/baselines.py for the regression margins.",
+                 "See validate/judge/baselines.py for the regression margins.",
         "updated": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "provenance": provenance,
         "scenes": dict(sorted(scenes.items())),

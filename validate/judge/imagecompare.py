@@ -8,13 +8,13 @@ give the same display-space metrics.
 
 Metrics (``ImageComparison``), over the mask unless said otherwise:
 - DESIGN.md's ``rel_mae``, ``max_rel`` (with pixel and both values), ``rmse`` and ``psnr``
-  (the last two over the whole image, as DESIGN.md defines them), from ``validate.metrics``;
+  (the last two over the whole image, as DESIGN.md defines them), from ``validate.judge.metrics``;
 - ``rel_mse``: mean of (t - r)^2 / (r^2 + 0.01) (the epsilon keeps black pixels finite);
 - ``max_abs``: the largest |t - r| with its pixel, channel and both values; ``mean_abs``;
 - ``mean_luminance_diff_pct``: 100 (mean Y_test - mean Y_ref) / mean Y_ref, Y from linear
   RGB with Rec. 709 weights (signed: negative = the test is darker);
 - ``ssim`` and ``flip_ldr`` on the display encoding; ``flip_hdr`` on linear data when either
-  input is an EXR (``validate.perceptual`` documents both and their guards).
+  input is an EXR (``validate.judge.perceptual`` documents both and their guards).
 
 Thresholds follow OpenImageIO's ``idiff``: a pixel counts as a failure when some channel
 differs by more than ``fail`` absolutely AND by more than ``fail_relative`` relatively, where

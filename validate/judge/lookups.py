@@ -98,7 +98,7 @@ class Attribution:
     direction: CPU(d_raster) - CPU(d_mitsuba)          (the two renderers' lookup directions)
     lookup_raster: baseline - CPU(d_raster)            (GLSL lookup arithmetic)
     lookup_mitsuba: Mitsuba - CPU(d_mitsuba)           (Mitsuba's lookup arithmetic)
-    CPU(d) is the float64 lookup with Mitsuba's convention (validate.environments), times kr
+    CPU(d) is the float64 lookup with Mitsuba's convention (validate.scene.environments), times kr
     and the environment's scale. ``angle`` is the angle between the two directions (rad);
     ``bound_lookup`` the float32 lookup bound of each sample (both sides together).
     """

@@ -5,7 +5,7 @@
 - rel_mae: mean of that over the mask and the 3 channels; max_rel: its maximum (and where);
 - rmse over the whole image; psnr with peak = the reference's maximum;
 - non-finite values in either image are counted (and excluded from the sums): a comparison
-  with any of them fails (``validate.compare``).
+  with any of them fails (``validate.judge.tolerances``).
 Images are (H, W, 3) float arrays; masks (H, W) bool.
 """
 

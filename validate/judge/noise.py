@@ -1,7 +1,7 @@
 """Noise-aware comparison of a deterministic image with a stochastic reference.
 
 A stochastic reference pass (``ReferenceImage.stochastic``) is an estimate ``r`` of the truth with
-a per-pixel variance ``v`` of its mean (``validate.mitsuba.moments``). The deterministic side
+a per-pixel variance ``v`` of its mean (``validate.reference.mitsuba.moments``). The deterministic side
 ``e`` is the raster (for a model pass) or Mitsuba's deterministic model pass (for a deviation).
 One epsilon cannot judge such a pair; ``check`` runs three tests and reports what it used:
 
@@ -38,7 +38,7 @@ One epsilon cannot judge such a pair; ``check`` runs three tests and reports wha
    reference: the tests account for the noise, which can hide a difference but not make one.)
 
 Float32 allowances: a_i = (max_rel_tol + accum) * d_i and A = rel_mae_tol + accum, with the
-scene's tolerance (for an exact scene that is the float32 bound of ``validate.compare``) and
+scene's tolerance (for an exact scene that is the float32 bound of ``validate.judge.tolerances``) and
 accum = (spp - 1) * eps32, the worst-case relative error of the film's float32 sum of spp samples.
 
 Excess error: metric(e, r) minus the metric between the reference and an independent draw of its

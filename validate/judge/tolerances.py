@@ -142,7 +142,7 @@ def background_tolerance(scene: Scene) -> Tolerance | None:
 @dataclass
 class Verdict:
     """A scene's verdict: pass, fail (``reasons``), or neither because a stochastic reference is
-    too noisy to decide (``too_noisy``; ``validate.noise``). Only "pass" has ``passed``."""
+    too noisy to decide (``too_noisy``; ``validate.judge.noise``). Only "pass" has ``passed``."""
 
     passed: bool = True
     reasons: list[str] = field(default_factory=list)
@@ -242,7 +242,7 @@ def deviation(name: str, model_pass: str, model: np.ndarray, real: np.ndarray,
     """Measure a deviation pass against its model pass and check the scene's expectation.
 
     ``reference`` is the deviation pass's ``ReferenceImage``; when it is stochastic the
-    expectation is judged by the noise-aware tests of ``validate.noise`` (``absent``: the
+    expectation is judged by the noise-aware tests of ``validate.judge.noise`` (``absent``: the
     model must equal it within noise and tolerance; ``present``: they must differ beyond noise),
     not by one threshold.
     """
@@ -282,7 +282,7 @@ def _deviation_stats(real: np.ndarray, model: np.ndarray, mask: np.ndarray
 def noise_check(name: str, expected: np.ndarray, reference: Any, mask: np.ndarray,
                 tol: Tolerance | None, detect_bias: float,
                 mode: noise.Mode = "equal") -> noise.NoiseCheck:
-    """``validate.noise.check`` of a deterministic image against a stochastic ReferenceImage,
+    """``validate.judge.noise.check`` of a deterministic image against a stochastic ReferenceImage,
     with the scene's tolerance as the float32 allowance (0 when the scene has none)."""
     return noise.check(
         name, expected, reference.rgb, reference.variance, mask, spp=reference.spp,

@@ -25,7 +25,7 @@ Safety:
   dies with its process), and re-checks for the entry after acquiring it, so two processes
   asking for the same reference (pytest-xdist, two runs) render it once and both read it;
 - every entry carries a SHA-256 of its contents and its own key: a corrupt, truncated or
-  misplaced entry is detected, reported (``messages``, and the ``validate.cache`` logger) and
+  misplaced entry is detected, reported (``messages``, and the ``validate.reference.cache`` logger) and
   re-rendered.
 
 Entry layout: MAGIC | SHA-256 of the rest (32 bytes) | header length (uint32 LE) | header JSON |
@@ -303,7 +303,7 @@ class ReferenceCache:
     root: Path
     variant: str | None = None
     update: bool = False
-    render: Renderer | None = None  # default validate.mitsuba.adapter.render_pass
+    render: Renderer | None = None  # default validate.reference.mitsuba.adapter.render_pass
     stats: CacheStats = field(default_factory=CacheStats, init=False)
     messages: list[str] = field(default_factory=list, init=False)  # corrupt entries found
     _refreshed: set[str] = field(default_factory=set, init=False)

@@ -1,6 +1,6 @@
 """The HTML report of a run folder: ``index.html`` + ``assets/`` + per-scene ``view.js``.
 
-The report is a function of the run folder alone: ``results.json`` (validate.results), the
+The report is a function of the run folder alone: ``results.json`` (validate.report.results), the
 images it names, and any sweep outputs in ``sweeps/<name>/sweep.json`` (docs/architecture.md
 has that contract). ``validate report DIR`` re-renders it.
 
@@ -12,7 +12,7 @@ goes through ``tojson``, which escapes ``<``, ``>``, ``&`` and ``'``).
 HDR data for the interactive viewer: ``scenes/<name>/view.js`` holds the raster, the reference
 and every other image the scene has (deviation passes) as little-endian float32 linear RGB
 (zlib-deflated, then base64: renders with black backgrounds shrink 4-25x), plus the worst-channel relative error map (DESIGN.md's definition, computed here with
-``validate.falsecolor``), the FLIP map and the interior mask. It is a script (pages opened from
+``validate.judge.falsecolor``), the FLIP map and the interior mask. It is a script (pages opened from
 ``file://`` may not read files with fetch, nor read back pixels of <img> elements), loaded when
 its scene scrolls into view; the page's exposure control scales these floats before display.
 """

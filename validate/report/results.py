@@ -6,7 +6,7 @@ written as null with a ``<key>_nonfinite`` reason beside them.
 
 Contract (DESIGN.md; extend, never rename): ``{"scenes": [{"name", "passed", "metrics":
 {"rel_mae", "max_rel", "rmse", "psnr", ...}, "raster_ms", "reference_s", ...}], ...}``.
-``"sweeps"``: one entry per sweep (``validate.sweep_outputs.write_sweep``), files under
+``"sweeps"``: one entry per sweep (``validate.sweeps.outputs.write_sweep``), files under
 sweeps/<name>/ (docs/architecture.md).
 """
 
@@ -251,7 +251,7 @@ def _write_sweeps(folder: Path, sweeps: Sequence[Any]) -> list[dict[str, Any]]:
     """Each sweep's files into folder/sweeps/<name>/ and its results.json entry (a failed sweep:
     name, file and error only)."""
     from validate.sweeps.outputs import write_sweep
-    from validate.sweeps.run import SweepFailure
+    from validate.sweeps.results import SweepFailure
 
     out = []
     for s in sweeps:

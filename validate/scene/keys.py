@@ -5,7 +5,7 @@ A key names one value the way the loader's error messages do: ``render.ssaa``,
 creates missing tables (``reference.spp`` on a scene without ``[reference]``) but never array
 elements: ``objects[3]`` must exist. A bare key (``segments``: no dot, no index) names every table
 of the document that sets it (``find_bare``). Values are written into a COPY of the document,
-which is then validated by ``validate.scene_loader.parse_scene`` like any scene file, so a value
+which is then validated by ``validate.scene.loader.parse_scene`` like any scene file, so a value
 the format does not accept is an error naming the file and the key.
 
 ``parse_value`` reads one command-line value as a TOML value (``8``, ``0.5``, ``true``,

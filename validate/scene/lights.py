@@ -17,10 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
-
-if TYPE_CHECKING:
-    from validate.scene.tables import Table
+from typing import Any, Literal
 
 Vec3 = tuple[float, float, float]
 Color = tuple[float, float, float]
@@ -65,14 +62,16 @@ Light = PointLight | SpotLight | DirectionalLight | AmbientLight
 DeltaLight = PointLight | SpotLight | DirectionalLight
 
 
-# -- reading each type (the table's ``type`` key is already read) -----------------------------
-def _read_point(table: Table) -> PointLight:
+# -- reading each type from its ``validate.scene.tables.Table`` (``type`` is already read) ----
+def _fmt(value: float) -> str:
+    return str(int(value)) if value.is_integer() else str(value)
+
+
+def _read_point(table: Any) -> PointLight:
     return PointLight(table.key, table.vec3("position"), table.color("intensity"))
 
 
-def _read_spot(table: Table) -> SpotLight:
-    from validate.scene.tables import fmt
-
+def _read_spot(table: Any) -> SpotLight:
     position = table.vec3("position")
     target = table.vec3("target")
     if max(abs(t - p) for t, p in zip(target, position, strict=True)) < 1e-12:
@@ -81,17 +80,17 @@ def _read_spot(table: Table) -> SpotLight:
     cutoff = table.number("cutoff_angle", 20.0, check=lambda v: 0.0 < v <= 90.0,
                           rule="in (0, 90]")
     beam = table.number("beam_width", 0.75 * cutoff, check=lambda v: 0.0 < v <= cutoff,
-                        rule=f"in (0, cutoff_angle = {fmt(cutoff)}]")
+                        rule=f"in (0, cutoff_angle = {_fmt(cutoff)}]")
     return SpotLight(table.key, position, target, intensity, cutoff, beam)
 
 
-def _read_directional(table: Table) -> DirectionalLight:
+def _read_directional(table: Any) -> DirectionalLight:
     d = table.direction("direction")
     n = math.sqrt(sum(c * c for c in d))
     return DirectionalLight(table.key, (d[0] / n, d[1] / n, d[2] / n), table.color("irradiance"))
 
 
-def _read_ambient(table: Table) -> AmbientLight:
+def _read_ambient(table: Any) -> AmbientLight:
     return AmbientLight(table.key, table.color("radiance"))
 
 
@@ -113,7 +112,7 @@ class LightType:
 
     name: str  # the scene file's ``type``
     record: type
-    read: Callable[[Table], Any]  # the loader's reader of its keys
+    read: Callable[[Any], Any]  # the loader's reader of its keys
     delta: bool  # a model pass of its own (False: summed into the ambient pass)
     # max_rel float32 round-off can cause on its falloff (None: no amplification beyond the
     # exact scenes' default bound)

@@ -1,6 +1,6 @@
 """The scene model: frozen, validated records that both renderers consume.
 
-A ``Scene`` is built only by ``validate.scene_loader.load_scene`` (scene format v1, TOML), which
+A ``Scene`` is built only by ``validate.scene.loader.load_scene`` (scene format v1, TOML), which
 checks every value; nothing downstream re-validates. Every record carries ``key``, its dotted path
 in the scene file (``lights[1]``, ``materials.gold``), so later errors can still name
 ``file: key``. Colours are linear RGB triples, positions and directions world-space metres,
@@ -153,12 +153,12 @@ class Expectation:
     """Per-scene acceptance: bounds on the interior error and the expected deviations.
 
     ``rel_mae`` / ``max_rel`` of None mean the suite's default for the scene's kind
-    (``validate.compare.default_tolerance``). ``shadow`` and ``ambient_occlusion`` state whether
+    (``validate.judge.tolerances.default_tolerance``). ``shadow`` and ``ambient_occlusion`` state whether
     Mitsuba's shadowed / occluded passes are expected to differ from the unshadowed model;
     ``parallax`` whether Mitsuba's path-traced reflection (nearby geometry occluding or reflected)
     is expected to differ from the environment-at-infinity reflection.
     ``detect_bias``: a stochastic pass's reference must be converged enough that its noise-aware
-    test detects a global relative bias this large (``validate.noise``), else "too noisy".
+    test detects a global relative bias this large (``validate.judge.noise``), else "too noisy".
     """
 
     key: str

@@ -2,21 +2,15 @@
 
 - ``spec``: what a sweep is (``SweepSpec``), from a sweep file or the command line;
 - ``grid``: every point's scene and reference scene;
-- ``run``: rendering and measuring the points (``run_sweep``);
+- ``run``: rendering and measuring the points (``run_sweep``); ``results``: what they measured;
 - ``analysis``: fits, Pareto front, cost at a target error;
 - ``outputs``: sweep.json, sweep.csv and the plots; ``tradeoffs``: the fitting helpers.
 """
 
 from validate.sweeps.analysis import ERROR_METRIC, analyse, floor_values, series, x_values
 from validate.sweeps.grid import Point, points, reference_fingerprint, specular_only
-from validate.sweeps.run import (
-    PointResult,
-    SweepFailure,
-    SweepResult,
-    downsample_to,
-    region_metrics,
-    run_sweep,
-)
+from validate.sweeps.results import PointResult, SweepFailure, SweepResult
+from validate.sweeps.run import downsample_to, region_metrics, run_sweep
 from validate.sweeps.spec import (
     DEFAULT_ERROR_TARGET,
     Analysis,

@@ -10,7 +10,7 @@ from validate.sweeps import tradeoffs
 from validate.sweeps.spec import fmt_value
 
 if TYPE_CHECKING:
-    from validate.sweeps.run import SweepResult
+    from validate.sweeps.results import SweepResult
 
 ERROR_METRIC = "rel_mae"  # the error axis of every plot and of the Pareto front
 

@@ -20,7 +20,8 @@ from typing import Any
 from validate.devices import package_versions
 from validate.jsonio import dumps
 from validate.sweeps.analysis import ERROR_METRIC, floor_values, series, x_values
-from validate.sweeps.run import HIGHLIGHT_FRACTION, SweepResult
+from validate.sweeps.results import SweepResult
+from validate.sweeps.run import HIGHLIGHT_FRACTION
 from validate.sweeps.spec import SCHEMA_VERSION, fmt_value
 
 REGION_STYLES = {"interior": "-", "highlight": "--", "elsewhere": ":"}

@@ -1,8 +1,8 @@
 """Sweeps: speed against error over a grid of scene settings (``validate sweep``).
 
-A sweep takes one scene file and varies some of its keys (``validate.scene_keys``): every point of
+A sweep takes one scene file and varies some of its keys (``validate.scene.keys``): every point of
 the grid is the scene's TOML document with those values written in, validated again by
-``validate.scene_loader.parse_scene`` (the frozen ``Scene`` records are never mutated). For every
+``validate.scene.loader.parse_scene`` (the frozen ``Scene`` records are never mutated). For every
 point it measures
 
 - the error against a CONVERGED reference: the point's scene with the sweep's ``converged``
@@ -22,16 +22,14 @@ with the ``converged`` settings (more samples, another seed); the cost is then t
 
 Sweep definition files (``reference_scenes/sweeps/*.toml``, docs/sweeps.md) and the command line
 (``--vary KEY=V1,V2 --with KEY=W1,W2 --set KEY=V --converged KEY=V``) build the same ``SweepSpec``.
-Outputs (``validate.sweep_outputs``): DIR/sweeps/<name>/sweep.json, sweep.csv and PNG plots.
+Outputs (``validate.sweeps.outputs``): DIR/sweeps/<name>/sweep.json, sweep.csv and PNG plots.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,76 +44,10 @@ from validate.scene.model import Scene
 from validate.scene.passes import PassSpec, deviation_passes
 from validate.sweeps.analysis import analyse
 from validate.sweeps.grid import Point, per_pixel, points, reference_fingerprint, specular_only
+from validate.sweeps.results import PointResult, SweepResult
 from validate.sweeps.spec import SweepSpec
 
 HIGHLIGHT_FRACTION = 1e-2  # highlight: reference specular >= this fraction of its maximum
-@dataclass
-class PointResult:
-    point: Point
-    triangles: int
-    raster_ms: float | None  # median frame (draw + finish) after warm-up (raster target)
-    raster: dict[str, Any]  # frame times, GPU timer, compile, first frame, GPU bytes
-    measured_s: float | None  # the measured pass's render time (reference-convergence target)
-    measured_spp: int | None  # its samples per pixel
-    reference_s: float  # render time of the converged reference this point is compared with
-    reference_reused: bool  # that reference was rendered for an earlier point (or cached)
-    reference_spp: int  # its samples per pixel
-    metrics: dict[str, m.Metrics]  # region -> metrics (interior: DESIGN.md's; others: subsets)
-    peak_rss_bytes: int | None
-    memory_note: str = ""
-    floor: m.Metrics | None = None  # the floor reference against the converged one (interior)
-
-    @property
-    def cost(self) -> float:
-        """Raster ms per frame (raster target) or measured pass seconds (reference target)."""
-        value = self.raster_ms if self.measured_s is None else self.measured_s
-        return float("nan") if value is None else float(value)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "index": self.point.index,
-            "label": self.point.label,
-            "values": self.point.values,
-            "assignments": self.point.assignments,
-            "triangles": self.triangles,
-            "raster_ms": self.raster_ms,
-            "raster": self.raster,
-            "measured_s": self.measured_s,
-            "measured_spp": self.measured_spp,
-            "reference_s": self.reference_s,
-            "reference_reused": self.reference_reused,
-            "reference_spp": self.reference_spp,
-            "peak_rss_bytes": self.peak_rss_bytes,
-            "memory_note": self.memory_note or None,
-            "metrics": {r: mm.to_dict() for r, mm in self.metrics.items()},
-            "reference_floor": self.floor.to_dict() if self.floor is not None else None,
-        }
-
-
-@dataclass
-class SweepResult:
-    spec: SweepSpec
-    points: list[PointResult]
-    references: list[dict[str, Any]]  # every distinct reference rendered (fingerprints, times)
-    provenance: dict[str, Any]
-    wall_s: float
-    analysis: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def cost_name(self) -> str:
-        return "raster_ms" if self.spec.target == "raster" else "measured_s"
-
-    def costs(self) -> list[float]:
-        return [p.cost for p in self.points]
-
-    def errors(self, metric: str = "rel_mae", region: str = "interior") -> list[float]:
-        out = []
-        for p in self.points:
-            mm = p.metrics.get(region)
-            out.append(float(getattr(mm, metric)) if mm is not None and mm.pixels else math.nan)
-        return out
-
-
 def region_metrics(test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
                    region: np.ndarray) -> m.Metrics:
     """DESIGN.md's metrics restricted to ``region`` (a subset of ``interior``) with the relative
@@ -329,11 +261,3 @@ def _stochastic_pass(scene: Scene, name: str) -> PassSpec:
             return spec
     raise SweepError(scene.file, "", f"the scene has no {name} pass (it needs an ambient light)")
 
-
-@dataclass
-class SweepFailure:
-    """A sweep of ``validate run`` that raised: reported, and the run fails."""
-
-    name: str
-    file: str
-    error: str

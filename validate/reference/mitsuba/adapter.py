@@ -2,17 +2,17 @@
 
 This module holds the only table translating the scene model's names into Mitsuba's. It
 never imports rt_shading. Geometry is the same triangle mesh as the raster's (world-space
-positions, normals and uvs computed by ``validate.shapes``) unless an object asks for
+positions, normals and uvs computed by ``validate.scene.shapes``) unless an object asks for
 ``reference_geometry = "analytic"``.
 
 Pixel sampling matches the raster exactly: ``stratified`` with ``jitter = false`` and
 ``sample_count = k*k`` puts every sample at ((a + .5)/k, (b + .5)/k) in its pixel, and the
 ``box`` filter makes each pixel the plain mean of its samples. Stochastic passes (ambient
 occlusion) use the ``independent`` sampler with ``scene.reference.spp`` samples, rendered through
-``validate.mitsuba.moments`` so that they carry a per-pixel RGB variance.
+``validate.reference.mitsuba.moments`` so that they carry a per-pixel RGB variance.
 
 Environment passes use an ``envmap`` of the scene's lat-long map (for six faces, the faces
-resampled to lat-long by ``validate.environments``), ``scale`` as the environment's:
+resampled to lat-long by ``validate.scene.environments``), ``scale`` as the environment's:
 - ``reflection``: ``rt_unshadowed`` with every object a ``conductor`` (material none,
   specular_reflectance = kr): one deterministic mirror sample looked up in the envmap without
   visibility, i.e. exactly kr * env(R), the environment at infinity;
@@ -56,7 +56,7 @@ class ReferenceImage:
 
     rgb          : (H, W, 3) float32 linear radiance, row 0 = top
     variance     : (H, W, 3) float32 variance of each pixel's mean (linear RGB, per channel),
-                   None for deterministic passes (``validate.mitsuba.moments``)
+                   None for deterministic passes (``validate.reference.mitsuba.moments``)
     noise_sample : (H, W, 3) float32, an independent draw of the reference's own error
                    (distributed like rgb - truth, uncorrelated with rgb), None when deterministic
     """
@@ -180,7 +180,7 @@ def _wrap_two_sided(bsdf: dict[str, Any], material: Material) -> dict[str, Any]:
 
 def model_bsdf(material: Material, obj: SceneObject) -> dict[str, Any]:
     """The BSDF of the light passes: built-in ``diffuse`` for pure Lambert, else ``rt_phong``;
-    inside the material's normal or bump map (``validate.mitsuba.textures``)."""
+    inside the material's normal or bump map (``validate.reference.mitsuba.textures``)."""
     kd, kd_mean = textures.diffuse_reflectance(material, obj)
     if not material.has_specular:
         bsdf: dict[str, Any] = {"type": "diffuse", "reflectance": kd}
@@ -369,7 +369,7 @@ def render_pass(
     noise_sample: np.ndarray | None = None
     try:
         if stochastic and spp_used >= 2:
-            # per-pixel RGB variance from two independent halves (validate.mitsuba.moments)
+            # per-pixel RGB variance from two independent halves (validate.reference.mitsuba.moments)
             estimate = moments.render_with_variance(d, spp_used, seed_used)
             rgb, variance, noise_sample = (estimate.rgb, estimate.variance,
                                            estimate.noise_sample)

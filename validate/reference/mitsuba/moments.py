@@ -21,11 +21,11 @@ render of spp samples would be), and
 
 has exactly the variance of the reference's own error and is uncorrelated with the reference
 (Cov(mean, A - B) = 0 for any split). It is what the "excess error" is measured against
-(``validate.noise``).
+(``validate.judge.noise``).
 
 Float32: m2 - m1^2 cancels where the variance is small against m1^2 (a pixel whose samples are
 all equal); negative values are clamped to 0. The pixel mean itself carries the film's float32
-accumulation error, at most (spp - 1) * eps relative; ``validate.noise`` allows for it.
+accumulation error, at most (spp - 1) * eps relative; ``validate.judge.noise`` allows for it.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 ``bumpmap`` wrappers around a material's BSDF.
 
 Every map goes to Mitsuba as the very float32 data the raster's exact path fetches
-(``validate.assets``: colour maps sRGB-decoded per texel, data maps raw), with ``raw = true``
+(``validate.scene.assets``: colour maps sRGB-decoded per texel, data maps raw), with ``raw = true``
 so Mitsuba decodes nothing again, the material's ``texture_wrap`` and ``to_uv = scale(uv_scale)``
 (the raster multiplies uv by uv_scale before wrapping). ``bitmap`` knows only ``nearest`` and
 ``bilinear`` and has no mipmaps: the raster-only filters (``trilinear``, ``anisotropic``) are

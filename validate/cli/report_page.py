@@ -1,4 +1,5 @@
-"""``validate report``: re-render a run folder's index.html from its files."""
+"""``validate report``: re-render a run folder's index.html from its files (the module is not
+named report.py, beside validate/report/, to keep the two apart)."""
 
 from __future__ import annotations
 
