@@ -14,6 +14,23 @@ import numpy as np
 
 from validate.scene.model import AmbientLight, DirectionalLight, Material, Scene, SpotLight
 
+EPS32 = 2.0**-24  # float32 unit round-off
+# How far (relative, in units of EPS32) a renderer's float32 lobe argument x = r.v (or n.h) can
+# sit from the exact one when its inputs are exact (no hit-point error): the shading normal's
+# normalisation (2 ulps: a rounded sqrt, a division), the light and view directions'
+# normalisations (2 each), the reflection r = 2 (n.l) n - l or the half vector's sum and
+# normalisation (3), and the dot product of unit vectors near x = 1, where its terms add without
+# cancellation (2): 11 in all; 12 with the rounding of x itself.
+LOBE_ULPS = 12
+
+
+def lobe_rtol(shininess: float, floor: float) -> float:
+    """Relative error float32 can cause in ks S x^n: x^n's condition number in x is n, so the
+    argument's LOBE_ULPS become n LOBE_ULPS eps; pow's own evaluation (exp2(n log2 x)) adds
+    n * eps * ln 2 < n eps, counted as one more ulp. ``floor``: the caller's allowance for the
+    rest of the model's arithmetic."""
+    return max(floor, shininess * (LOBE_ULPS + 1) * EPS32)
+
 
 def _rotation(deg: tuple[float, float, float]) -> np.ndarray:
     def rx(a: float) -> np.ndarray:

@@ -167,8 +167,10 @@ def test_highlight_peak_at_the_mirror_direction(make_scene, gl_context, mitsuba_
     for name, image in zip(("raster", "mitsuba"), _render_both(scene), strict=True):
         y, x = np.unravel_index(np.argmax(image[..., 0]), image.shape[:2])
         assert (y, x) == brightest, f"{name}: brightest pixel {(y, x)}, expected {brightest}"
-        # float32 direction error costs about n * 1e-7 relative at the peak
-        np.testing.assert_allclose(image[32, 32], peak, rtol=max(FLOAT32, n * 2e-7), err_msg=name)
+        # at the peak the lobe's gradient is 0: hit-point error does not move it, only the
+        # argument's round-off does, amplified by n (oracle.lobe_rtol)
+        np.testing.assert_allclose(image[32, 32], peak, rtol=oracle.lobe_rtol(n, FLOAT32),
+                                   err_msg=name)
         m_ok = np.abs(image - expected) <= np.maximum(1e-4 * max(1, n / 100) * expected, 1e-7)
         assert m_ok.mean() > 0.999, f"{name}: {1 - m_ok.mean():.4%} of pixels off the closed form"
 

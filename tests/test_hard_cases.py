@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -238,15 +239,26 @@ def test_shininess_extremes_match_the_closed_form(gl_context, mitsuba_variant) -
     raster = _raster(scene)
     mitsuba = _mitsuba(scene)
     assert np.all(np.isfinite(raster.rgb)) and np.all(np.isfinite(mitsuba))
+    from rt_shading.context import gl_info
+
+    bits = int(gl_info()["subpixel_bits"])
     for i, obj in enumerate(scene.objects):
         n = scene.material_of(obj).shininess
         expected, hit = oracle.shade_plane(scene, i)
         mask = hit & raster.interior
-        rtol = max(FLOAT32, n * 2e-7)  # float32 r.v near 1: x^n loses about n * 1e-7
         peak = expected[mask].max()
+        # The float32 bound, as the runner's budget builds it: the lobe argument's round-off
+        # times x^n's condition number n (oracle.lobe_rtol), plus where the sample's surface
+        # point may sit (rasterizer snapping, float32 hit points) times the image's gradient
+        budget = compare.float32_budget(scene, expected, mask,
+                                        compare.sample_displacement_px(scene, bits))
+        allowed = oracle.lobe_rtol(n, FLOAT32) * np.abs(expected) + budget + 1e-6 * peak
         for name, image in (("raster", raster.rgb), ("mitsuba", mitsuba)):
-            np.testing.assert_allclose(image[mask], expected[mask], rtol=rtol, atol=1e-6 * peak,
-                                       err_msg=f"{obj.material} {name}")
+            err = np.abs(image - expected)
+            over = mask[..., None] & (err > allowed)
+            assert not over.any(), (
+                f"{obj.material} {name}: {int(over.sum())} values beyond the float32 bound, worst "
+                f"{float(np.max(np.where(over, err / allowed, 0))):.3g} x the bound")
         # the brightest pixel of each plane is where the closed form peaks (its mirror point)
         flat = np.where(mask, expected[..., 0], -1.0)
         want = np.unravel_index(np.argmax(flat), flat.shape)
@@ -508,14 +520,15 @@ def test_every_metric_is_finite_and_scale_free_up_to_float32_max(level: float) -
 
 def test_hdr_and_nonfinite_values_through_results_json(tmp_path: Path, gl_context,
                                                        mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    # A bright scene and one whose reference has NaN (below) go through results.json: strict
-    # JSON, every number finite or null with a reason
+    # A bright scene and the singular one below go through results.json: strict JSON, every
+    # number finite or null with a reason. Whatever the reference returns at r = 0 (a library's
+    # choice, not asserted), what is counted is what the image holds, and a count fails.
     import json
 
     from validate.report.results import write_run
 
     results = [run_scene(_load("hard_hdr_bright", width=24, height=24), EXACT),
-               run_scene(_r0_scene(), EXACT)]
+               run_scene(_vertex_r0_scene(tmp_path), EXACT)]
     path = write_run(tmp_path / "report", results, EXACT)
 
     def reject(constant: str) -> None:
@@ -524,42 +537,102 @@ def test_hdr_and_nonfinite_values_through_results_json(tmp_path: Path, gl_contex
     data = json.loads(path.read_text(), parse_constant=reject)
     bright, singular = data["scenes"]
     assert bright["passed"] and bright["metrics"]["peak"] > 1e4
-    assert not singular["passed"]
-    assert singular["metrics"]["nonfinite_reference"] == 3
+    reference = results[1].reference_rgb
+    assert reference is not None
+    count = int((~np.isfinite(reference)).sum())
+    assert singular["metrics"]["nonfinite_reference"] == count
+    if count:
+        assert not singular["passed"]
+        assert any("non-finite" in r for r in singular["reasons"])
 
 
 # -- a light exactly on a surface point: r = 0 -------------------------------------------
-def _r0_scene() -> Scene:
-    """A point light exactly on the plane at the point the centre pixel's sample hits."""
-    scene = _load("hard_light_in_plane", width=33, height=33, ssaa=1)
-    camera = dataclasses.replace(scene.camera, position=(0.0, 2.0, 0.0), up=(0.0, 0.0, -1.0),
-                                 fov=40.0)
-    on = dataclasses.replace(scene.lights[0], position=(0.0, 0.0, 0.0), intensity=(1.0,) * 3)
-    above = PointLight("lights[1]", (0.0, 1.0, 0.0), (1.0, 1.0, 1.0))
-    material = dataclasses.replace(scene.materials["m"], ks=(0.5, 0.5, 0.5))
-    return dataclasses.replace(scene, camera=camera, lights=(on, above),
-                               materials={"m": material})
+VERTEX_FAN_OBJ = """# four triangles around a vertex at the origin; every coordinate and every product of two
+# coordinates is exact in float32, so a ray along the axis meets the vertex exactly
+v 0 0 0
+v -1 0 -1
+v 1 0 -1
+v 1 0 1
+v -1 0 1
+vt 0.5 0.5
+vt 0 1
+vt 1 1
+vt 1 0
+vt 0 0
+vn 0 1 0
+f 1/1/1 3/3/1 2/2/1
+f 1/1/1 4/4/1 3/3/1
+f 1/1/1 5/5/1 4/4/1
+f 1/1/1 2/2/1 5/5/1
+"""
 
 
-def test_light_on_the_surface_raster_finite_reference_nan_reported(gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
-    # Both renderers' centre sample lands exactly on the light (r = 0). The raster gives that
-    # light no contribution there and flags the sample; Mitsuba returns NaN (0/0 direction,
-    # I/0). The comparison counts the reference's non-finite values and fails the scene: the
-    # NaN is reported, never averaged away.
-    scene = _r0_scene()
+def _vertex_r0_scene(folder: Path) -> Scene:
+    """A point light exactly on a mesh vertex, the centre pixel's sample exactly on it.
+
+    Every machine hits this case: the camera looks straight down the +Y axis from (0, 2, 0)
+    with an odd image width, so the centre sample's film coordinate is exactly 0.5 and its ray
+    is exactly (0, -1, 0) through the origin (products of zeros); the ray meets the vertex
+    exactly, with barycentric coordinates exactly (1, 0, 0), in float32 on any ISA, so both
+    renderers shade a point exactly at the light (r = 0). A second light above keeps the rest
+    of the image lit."""
+    (folder / "meshes").mkdir(exist_ok=True)
+    (folder / "meshes" / "fan.obj").write_text(VERTEX_FAN_OBJ)
+    (folder / "r0.toml").write_text(textwrap.dedent("""
+        name = "hard_light_on_vertex"
+        [render]
+        width = 33
+        height = 33
+        [camera]
+        position = [0.0, 2.0, 0.0]
+        target = [0.0, 0.0, 0.0]
+        up = [0.0, 0.0, -1.0]
+        fov = 40.0
+        [[lights]]
+        type = "point"
+        position = [0.0, 0.0, 0.0]
+        intensity = 1.0
+        [[lights]]
+        type = "point"
+        position = [0.0, 1.0, 0.0]
+        intensity = 1.0
+        [materials.m]
+        kd = 0.5
+        ks = 0.5
+        shininess = 10.0
+        [[objects]]
+        shape = "mesh"
+        path = "meshes/fan.obj"
+        material = "m"
+        """))
+    return load_scene(folder / "r0.toml")
+
+
+def test_light_on_a_vertex_is_flagged_and_never_averaged(tmp_path: Path, gl_context,
+                                                         mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+    # The invariants, whatever either library returns exactly at r = 0 (its NaN, or a 0, is not
+    # asserted): the raster stays finite and flags the sample; any non-finite reference value
+    # lies only on flagged (non-interior) pixels; the comparison counts every non-finite value
+    # the reference holds, and a count fails the scene with a named reason.
+    scene = _vertex_r0_scene(tmp_path)
     raster = _raster(scene)
     assert np.all(np.isfinite(raster.rgb))
     assert not raster.interior[16, 16] and raster.discontinuity[16, 16]
-    expected, _ = oracle.shade_plane(dataclasses.replace(scene, lights=(scene.lights[1],)))
-    np.testing.assert_allclose(raster.rgb[16, 16], expected[16, 16], rtol=FLOAT32)
+    # the singular light adds nothing at its own point in the raster (0, never NaN or inf)
+    only = _raster(scene, lights=(0,))
+    assert np.all(np.isfinite(only.rgb)) and np.all(only.rgb[16, 16] == 0.0)
     mitsuba = _mitsuba(scene, lights=(0,))
-    bad = ~np.isfinite(mitsuba)
-    assert bad.any(), "Mitsuba no longer returns NaN at r = 0: update docs/numerical-notes.md"
-    assert np.all(~raster.interior[np.any(bad, axis=-1)])
+    bad = np.any(~np.isfinite(mitsuba), axis=-1)
+    assert not np.any(raster.interior & bad), "a non-finite reference pixel was judged"
     result = run_scene(scene, EXACT)
-    assert not result.passed
-    assert result.metrics is not None and result.metrics.nonfinite_reference == int(bad.sum())
-    assert any("non-finite" in reason for reason in result.verdict.reasons)
+    assert result.metrics is not None and result.reference_rgb is not None
+    count = int((~np.isfinite(result.reference_rgb)).sum())
+    assert result.metrics.nonfinite_reference == count
+    if count:
+        assert not result.passed
+        assert any("non-finite" in reason for reason in result.verdict.reasons)
+    else:  # the flagged pixel is an edge pixel: the rest of the scene is exact
+        assert result.passed, result.verdict.reasons
 
 
 # -- resources: many renders in one process ---------------------------------------------------

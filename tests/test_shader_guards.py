@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from rt_shading.programs import ProgramKey
+from tests import oracle
 from tests.glsl_probe import evaluate_brdf_cos, evaluate_surface
 
 FLOAT32 = 2e-6  # relative round-off of a few float32 operations
@@ -200,9 +201,10 @@ def test_highlight_exactly_at_the_mirror_direction(gl_context, shininess: float)
     uniforms = _point((0.0, 1.0, -1.0), intensity=2.0, camera=(0.0, 1.0, 1.0))
     uniforms.update(kd=(0.0, 0.0, 0.0), shininess=shininess)
     rgb, _ = evaluate_surface(key, uniforms, p, n)
-    # float32 directions put r.v within a few ulps of 1: x^n then loses about n * 1e-7
+    # float32 directions put r.v within a few ulps of 1, amplified n times by x^n
+    # (tests/oracle.lobe_rtol derives the bound)
     np.testing.assert_allclose(rgb[0], KS / math.pi * 2.0 / 2.0,
-                               rtol=max(FLOAT32, shininess * 2e-7))
+                               rtol=oracle.lobe_rtol(shininess, FLOAT32))
     # 45 degrees off the mirror direction: v = +Y, r = (0, 1, 1) / sqrt(2)
     off = dict(uniforms, camera_position_world=(0.0, 1.0, 0.0))
     rgb, _ = evaluate_surface(key, off, p, n)
@@ -210,7 +212,7 @@ def test_highlight_exactly_at_the_mirror_direction(gl_context, shininess: float)
     lobe = 1.0 if shininess == 0 else x**shininess
     assert np.all(np.isfinite(rgb))
     np.testing.assert_allclose(rgb[0, 0], KS / math.pi * lobe * 2.0 / 2.0,
-                               rtol=max(FLOAT32, shininess * 2e-7), atol=1e-38)
+                               rtol=oracle.lobe_rtol(shininess, FLOAT32), atol=1e-38)
 
 
 # -- the Mitsuba side of the same cases -------------------------------------------------------

@@ -17,6 +17,7 @@ from validate.cli.common import (
     make_console,
     print_regression,
     references_for,
+    variant_options,
 )
 from validate.errors import ValidateError
 
@@ -84,7 +85,7 @@ def add_parser(sub: Any) -> None:
                    help="write the current metrics into the baseline (the only way it changes)")
     p.add_argument("--from", dest="from_results", default=None, metavar="RESULTS.json",
                    help="take the metrics from a run's results.json instead of rendering")
-    p.add_argument("--variant", default=None, help="Mitsuba variant")
+    variant_options(p)
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes")
     cache_options(p)

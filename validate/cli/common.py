@@ -147,3 +147,17 @@ def quiet_option(p: argparse.ArgumentParser, what: str = "no progress output") -
 def reference_spp_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes (ambient occlusion)")
+
+
+def variant_options(p: argparse.ArgumentParser, what: str = "Mitsuba variant") -> None:
+    """--variant and --reference-target: which Mitsuba variant renders the references, and for
+    which numeric target its LLVM kernels are compiled."""
+    p.add_argument("--variant", default=None,
+                   help=f"{what} (default: llvm_ad_rgb if usable, else scalar_rgb)")
+    p.add_argument("--reference-target", choices=("portable", "native", "other-width"),
+                   default=None,
+                   help="LLVM target of the reference's kernels: 'portable' (default: x86-64-v3 "
+                        "at 8 lanes, the same round-off on every x86-64 machine), 'native' "
+                        "(this CPU's own) or 'other-width' (this CPU at the other vector width: "
+                        "another machine's round-off). Each target's references are cached "
+                        "apart")

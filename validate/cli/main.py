@@ -58,6 +58,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         err.parser.print_usage(sys.stderr)
         out.print(f"[red]error:[/] {esc(err)}")
         return COMPARE_EXIT_UNREADABLE
+    if getattr(args, "reference_target", None):
+        from validate.reference.mitsuba import targets
+
+        targets.request(args.reference_target)
     handler = _ConsoleLogHandler(out)
     library_log = logging.getLogger("validate")
     library_log.addHandler(handler)

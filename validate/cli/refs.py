@@ -13,6 +13,7 @@ from validate.cli.common import (
     esc,
     load_all,
     make_console,
+    variant_options,
 )
 
 
@@ -60,7 +61,7 @@ def add_parser(sub: Any) -> None:
                    help="re-render every pass even if it is cached, replacing the entries")
     p.add_argument("--verify", action="store_true",
                    help="check every entry's checksum instead (exit 1 if one is corrupt)")
-    p.add_argument("--variant", default=None, help="Mitsuba variant")
+    variant_options(p)
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes")
     cache_options(p, no_cache=False)

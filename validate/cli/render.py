@@ -8,6 +8,7 @@ from typing import Any
 from validate.cli.common import (
     EXIT_OK,
     make_console,
+    variant_options,
 )
 
 
@@ -51,7 +52,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("scene", metavar="SCENE.toml")
     p.add_argument("--renderer", choices=("raster", "mitsuba"), required=True)
     p.add_argument("--out", required=True, metavar="FILE.exr")
-    p.add_argument("--variant", default=None, help="Mitsuba variant (mitsuba renderer only)")
+    variant_options(p, "Mitsuba variant (mitsuba renderer only)")
     p.add_argument("--frames", type=int, default=0, metavar="N",
                    help="timed raster frames (raster renderer only; default 0)")
     p.set_defaults(func=cmd_render)

@@ -22,6 +22,7 @@ from validate.cli.common import (
     make_console,
     print_regression,
     references_for,
+    variant_options,
 )
 from validate.errors import ValidateError
 
@@ -143,8 +144,7 @@ def add_parser(sub: Any) -> None:
                    help=f"scene files or folders (default: {DEFAULT_SCENES}/)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"output folder, replaced atomically (default: {DEFAULT_OUT})")
-    p.add_argument("--variant", default=None,
-                   help="Mitsuba variant (default: llvm_ad_rgb if usable, else scalar_rgb)")
+    variant_options(p)
     p.add_argument("--frames", type=int, default=10, metavar="N",
                    help="timed raster frames per scene; the median is reported (default 10)")
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",

@@ -14,6 +14,7 @@ from validate.cli.common import (
     make_console,
     progress_bar,
     references_for,
+    variant_options,
 )
 
 
@@ -116,7 +117,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--name", default=None, help="the sweep's name (default: scene stem + keys)")
     p.add_argument("--out", default=DEFAULT_SWEEP_OUT, metavar="DIR",
                    help=f"writes DIR/sweeps/NAME/ (default: {DEFAULT_SWEEP_OUT})")
-    p.add_argument("--variant", default=None, help="Mitsuba variant")
+    variant_options(p)
     cache_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or tables")
     p.set_defaults(func=cmd_sweep, axes=None)

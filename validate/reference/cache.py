@@ -8,7 +8,8 @@ canonical JSON document (``CacheKey.material``) holding everything that affects 
   and the records' ``key`` paths); fields added later are included automatically;
 - the bytes of every asset the scene names (textures, meshes, environments), by SHA-256;
 - the pass (name, kind, light, model pass) and the requested spp override;
-- the Mitsuba and drjit versions, the variant and its LLVM version;
+- the Mitsuba and drjit versions, the variant, its LLVM version and the LLVM target the
+  kernels are compiled for (``validate.reference.mitsuba.targets``);
 - the source of the modules that build the reference (``REFERENCE_CODE``: the Mitsuba adapter
   package and the scene package), so that a change to the adapter or the shapes cannot be served a
   stale image.
@@ -182,7 +183,7 @@ class CacheKey:
 
 
 def make_key(scene: Scene, spec: PassSpec, spp: int | None, variant: str,
-             llvm_version: str) -> CacheKey:
+             llvm_version: str, target: str = "") -> CacheKey:
     material = {
         "format": KEY_FORMAT,
         "scene": canonical(scene),
@@ -190,6 +191,7 @@ def make_key(scene: Scene, spec: PassSpec, spp: int | None, variant: str,
         "spp": spp,
         "variant": variant,
         "llvm": llvm_version,
+        "target": target,  # the LLVM target the kernels were compiled for (targets.py)
         "versions": _package_versions(),
         "code": reference_code_digest(),
     }
@@ -328,7 +330,8 @@ class ReferenceCache:
         from validate.reference.mitsuba import variants
 
         choice = variants.choose_variant(self.variant)
-        return make_key(scene, spec, spp, choice.variant, choice.llvm_version)
+        return make_key(scene, spec, spp, choice.variant, choice.llvm_version,
+                        choice.target_label)
 
     def path(self, digest: str) -> Path:
         return self.folder / digest[:2] / f"{digest}{ENTRY_SUFFIX}"

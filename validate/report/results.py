@@ -45,7 +45,7 @@ def provenance(results: list[SceneResult], settings: RunSettings) -> dict[str, A
             gl = {k: r.raster.meta[k] for k in ("gl_vendor", "gl_renderer", "gl_version")
                   if k in r.raster.meta}
         if r.reference_meta and not ref:
-            ref = {k: r.reference_meta[k] for k in ("variant", "llvm_version")
+            ref = {k: r.reference_meta[k] for k in ("variant", "llvm_version", "reference_target")
                    if k in r.reference_meta}
     return {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),

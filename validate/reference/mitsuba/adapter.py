@@ -373,6 +373,7 @@ def render_pass(
             estimate = moments.render_with_variance(d, spp_used, seed_used)
             rgb, variance, noise_sample = (estimate.rgb, estimate.variance,
                                            estimate.noise_sample)
+            spp_used = estimate.spp  # the count the sampler took, not the one asked for
         else:
             mi_scene = mi.load_dict(d)
             image = np.array(mi.render(mi_scene, spp=spp_used, seed=seed_used),
@@ -395,6 +396,7 @@ def render_pass(
         meta={
             "variant": choice.variant,
             "llvm_version": choice.llvm_version,
+            "reference_target": choice.target_label,
             "integrator": d["integrator"]["type"],
             "sampler": d["sensor"]["sampler"]["type"],
             "supersample": scene.reference.supersample,

@@ -88,20 +88,32 @@ class MomentImage:
     spp: int
 
 
+def accepted_sample_count(sampler: str, spp: int) -> int:
+    """The smallest sample count >= ``spp`` that Mitsuba's ``sampler`` takes as it is (the
+    stratified sampler rounds any other count up to a square, with a warning)."""
+    if sampler == "stratified":
+        side = math.isqrt(spp - 1) + 1 if spp > 1 else 1
+        return side * side
+    return spp
+
+
 def render_moments(scene_dict: dict[str, Any], spp: int, seed: int) -> MomentImage:
-    """Render ``scene_dict`` with its integrator wrapped in ``rt_moments``."""
+    """Render ``scene_dict`` with its integrator wrapped in ``rt_moments``, with at least ``spp``
+    samples per pixel; ``MomentImage.spp`` is the count the sampler actually took."""
     import mitsuba as mi
 
     register()
     d = dict(scene_dict)
     d["integrator"] = {"type": "rt_moments", "nested": scene_dict["integrator"]}
+    count = accepted_sample_count(str(scene_dict["sensor"]["sampler"]["type"]), spp)
     mi_scene = mi.load_dict(d)
-    mi.render(mi_scene, spp=spp, seed=seed)  # type: ignore[arg-type]
+    mi.render(mi_scene, spp=count, seed=seed)  # type: ignore[arg-type]
+    taken = int(mi_scene.sensors()[0].sampler().sample_count())
     bitmap = mi_scene.sensors()[0].film().bitmap()
     channels = dict(bitmap.split())
     mean = np.array(channels["<root>"], dtype=np.float64)[..., :3]
     second = np.array(channels["m2"], dtype=np.float64)[..., :3]
-    return MomentImage(mean, second, spp)
+    return MomentImage(mean, second, taken)
 
 
 @dataclass(frozen=True)
@@ -111,11 +123,13 @@ class VarianceEstimate:
     rgb          : (H, W, 3) float32 linear RGB, the mean of all spp samples
     variance     : (H, W, 3) float32, variance of each pixel's MEAN, (m2 - m1^2) / spp
     noise_sample : (H, W, 3) float32, an independent draw of the reference's own error
+    spp          : the samples per pixel both halves took together
     """
 
     rgb: np.ndarray
     variance: np.ndarray
     noise_sample: np.ndarray
+    spp: int
 
 
 def combine(a: MomentImage, b: MomentImage) -> VarianceEstimate:
@@ -130,11 +144,14 @@ def combine(a: MomentImage, b: MomentImage) -> VarianceEstimate:
         rgb=np.ascontiguousarray(mean, np.float32),
         variance=np.ascontiguousarray(per_sample / n, np.float32),
         noise_sample=np.ascontiguousarray(noise, np.float32),
+        spp=n,
     )
 
 
 def render_with_variance(scene_dict: dict[str, Any], spp: int, seed: int) -> VarianceEstimate:
-    """Render a stochastic pass as two independent halves (needs spp >= 2)."""
+    """Render a stochastic pass as two independent halves (needs spp >= 2). Each half takes at
+    least half of ``spp`` (a stratified sampler's halves are rounded up to squares, so the
+    estimate may hold more samples than asked for: ``VarianceEstimate.spp`` says how many)."""
     if spp < 2:
         raise ValueError("a variance estimate needs at least 2 samples per pixel")
     spp_a = (spp + 1) // 2

@@ -12,13 +12,18 @@ process imports Mitsuba we
 
 The probe's verdict is cached on disk (keyed by mitsuba/drjit versions and the LLVM library),
 so later processes skip the ~2 s probe.
+
+LLVM variants compile for one portable numeric target (``validate.reference.mitsuba.targets``),
+put in force here before any kernel compiles.
 """
 
 from __future__ import annotations
 
 import glob
 import json
+import logging
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -29,6 +34,8 @@ from typing import Any
 
 from validate.devices import package_versions
 from validate.errors import MitsubaError
+from validate.reference.mitsuba import targets
+from validate.reference.mitsuba.targets import Target
 
 DEFAULT_VARIANT = "llvm_ad_rgb"
 FALLBACK_VARIANT = "scalar_rgb"
@@ -37,6 +44,9 @@ _PROBE = r"""
 import sys
 import drjit as dr
 import mitsuba as mi
+if sys.argv[1].startswith("llvm"):
+    from validate.reference.mitsuba import targets
+    targets.apply()  # the probe compiles for the target the renders will use
 mi.set_variant(sys.argv[1])
 
 class Probe(mi.BSDF):
@@ -86,6 +96,12 @@ class VariantChoice:
     llvm_version: str  # "" when not an LLVM variant
     llvm_library: str  # the libLLVM drjit was pointed at ("" = drjit's own choice)
     fallback_reason: str  # why the default was not used ("" when it was)
+    target: Target | None = None  # the LLVM target in force (None: not an LLVM variant)
+
+    @property
+    def target_label(self) -> str:
+        """The reference target's short name ("" for non-LLVM variants)."""
+        return self.target.label if self.target is not None else ""
 
 
 _lock = threading.Lock()
@@ -162,7 +178,10 @@ def choose_variant(requested: str | None = None) -> VariantChoice:
         if variant.startswith("scalar"):
             _chosen = VariantChoice(variant, "", library, "")
             return _chosen
-        key = {"variant": variant, "library": library, **_versions()}
+        # before any kernel compiles in this process (cuda variants: no LLVM target)
+        target = targets.apply() if variant.startswith("llvm") else None
+        key = {"variant": variant, "library": library, **_versions(),
+               "target": target.label if target is not None else ""}
         cache = _probe_cache_file()
         cached: dict[str, Any] = {}
         try:
@@ -181,7 +200,7 @@ def choose_variant(requested: str | None = None) -> VariantChoice:
             except OSError:
                 pass
         if ok:
-            _chosen = VariantChoice(variant, llvm, library, "")
+            _chosen = VariantChoice(variant, llvm, library, "", target)
         else:
             if requested:
                 raise MitsubaError(f"Mitsuba variant {variant!r} is not usable here: {detail}")
@@ -189,18 +208,52 @@ def choose_variant(requested: str | None = None) -> VariantChoice:
                       f"libllvm19 or set DRJIT_LIBLLVM_PATH. Falling back to {FALLBACK_VARIANT} "
                       "(about 8x slower).")
             warnings.warn(reason, RuntimeWarning, stacklevel=2)
-            _chosen = VariantChoice(FALLBACK_VARIANT, "", library, reason)
+            _chosen = VariantChoice(FALLBACK_VARIANT, "", library, reason, None)
         return _chosen
 
 
 def activate(requested: str | None = None) -> VariantChoice:
-    """Choose the variant and make it Mitsuba's current one; register our plugins."""
+    """Choose the variant and make it Mitsuba's current one; register our plugins; route
+    Mitsuba's log through Python's logging."""
     choice = choose_variant(requested)
     import mitsuba as mi
 
     if mi.variant() != choice.variant:
         mi.set_variant(choice.variant)
+    route_log()
     from validate.reference.mitsuba import plugins
 
     plugins.register()
     return choice
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_routed: set[str] = set()
+log = logging.getLogger(__name__)
+
+
+def route_log() -> None:
+    """Send Mitsuba's log (its warnings: a sampler rounding its sample count, a plugin's
+    complaint) to the ``validate.reference.mitsuba.variants`` logger instead of Mitsuba's own
+    colour-coded stdout appender: the CLI prints it on stderr, plain where stderr is not a
+    terminal; pytest's caplog sees it. Once per variant (each has its own bindings)."""
+    import mitsuba as mi
+
+    variant = str(mi.variant())
+    if variant in _routed:
+        return
+    levels = {mi.LogLevel.Trace: logging.DEBUG, mi.LogLevel.Debug: logging.DEBUG,
+              mi.LogLevel.Info: logging.INFO, mi.LogLevel.Warn: logging.WARNING,
+              mi.LogLevel.Error: logging.ERROR}
+
+    class _ToLogging(mi.Appender):  # type: ignore[misc,name-defined]
+        def append(self, level, text):  # type: ignore[no-untyped-def]
+            log.log(levels.get(level, logging.WARNING), "Mitsuba: %s", _ANSI.sub("", str(text)))
+
+        def log_progress(self, progress, name, formatted, eta, ptr=None):  # type: ignore[no-untyped-def]
+            pass
+
+    logger = mi.logger()
+    logger.clear_appenders()
+    logger.add_appender(_ToLogging())
+    _routed.add(variant)
