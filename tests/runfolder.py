@@ -81,8 +81,10 @@ def regression(folder: Path) -> dict[str, Any]:
     from validate.judge import baselines
 
     def rec(name: str, status: str, value: float) -> dict[str, Any]:
+        fp = baselines.fp_margin(value, True, 1)
         return {"file": str(folder / f"{name}.toml"), "status": status, "exact": True,
-                "metrics": {k: {"value": value, "sd": 0.0, "fp": baselines.fp_margin(value, True, 1)}
+                "metrics": {k: {"value": value, "sd": 0.0, "fp": fp, "spread": None,
+                                "margin": fp, "use": None}
                             for k in baselines.METRICS}}
 
     path = folder / "baseline.json"

@@ -174,15 +174,19 @@ def test_too_noisy_reference_exits_3(make_scene, tmp_path, capsys, gl_context,
 
 
 # -- baselines.compare without rendering ---------------------------------------------------
+FP = {"gl_renderer": "llvmpipe", "mitsuba": "3.9.1", "drjit": "1.5.0",
+      "reference_target": "x86-64-v3/8", "code": "c0de"}
+
+
 def _rec(file: str, rel_mae: float, status: str = "pass", sd: float = 0.0,
-         fp: float = 1e-7) -> dict:  # type: ignore[type-arg]
-    m = {"value": rel_mae, "sd": sd, "fp": fp}
-    return {"file": file, "status": status, "exact": False,
-            "metrics": {"rel_mae": m, "max_rel": dict(m)}}
+         margin: float = 1e-7, **fingerprint: str) -> dict:  # type: ignore[type-arg]
+    m = {"value": rel_mae, "sd": sd, "fp": margin, "spread": None, "margin": margin, "use": None}
+    return {"file": file, "status": status, "exact": False, "fingerprint": {**FP, **fingerprint},
+            "metrics": {"rel_mae": m, "max_rel_excess": dict(m)}}
 
 
 def test_compare_classifies_every_case(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    for name in ("a", "b", "c", "d", "e", "f"):
+    for name in ("a", "b", "c", "d", "e", "f", "g", "h"):
         (tmp_path / f"{name}.toml").write_text("")
     path = tmp_path / "baseline.json"
     base = baselines.build({
@@ -192,26 +196,53 @@ def test_compare_classifies_every_case(tmp_path) -> None:  # type: ignore[no-unt
         "noisy": _rec(str(tmp_path / "d.toml"), 1e-3, sd=1e-4),
         "gone": _rec(str(tmp_path / "missing.toml"), 1e-3),
         "skipped": _rec(str(tmp_path / "e.toml"), 1e-3),
+        "elsewhere": _rec(str(tmp_path / "g.toml"), 1e-3),
+        "old_code": _rec(str(tmp_path / "h.toml"), 1e-3),
     }, path, {})
     baselines.write(path, base)
     loaded = baselines.load(path)
     current = {
-        "same": _rec(str(tmp_path / "a.toml"), 1e-3 + 5e-8),  # within the float32 margin
+        "same": _rec(str(tmp_path / "a.toml"), 1e-3 + 5e-8),  # within the margin
         "worse": _rec(str(tmp_path / "b.toml"), 2e-3),
         "better": _rec(str(tmp_path / "c.toml"), 1e-3),  # verdict fail -> pass
         "noisy": _rec(str(tmp_path / "d.toml"), 1e-3 + 3e-4, sd=1e-4),  # < 4 sqrt(2) sd
         "fresh": _rec(str(tmp_path / "f.toml"), 1e-3),
+        # another GL driver: not comparable (a regression only under --strict)
+        "elsewhere": _rec(str(tmp_path / "g.toml"), 5e-3, gl_renderer="NVIDIA"),
+        # the code changed since acceptance and the metric moved (better): stale
+        "old_code": _rec(str(tmp_path / "h.toml"), 1e-4, code="beef"),
     }
     out = baselines.compare(loaded, path, current)
     status = {s["name"]: s["status"] for s in out["scenes"]}
     assert status == {"same": "unchanged", "worse": "regressed", "better": "improved",
                       "noisy": "unchanged", "fresh": "new", "gone": "removed",
-                      "skipped": "not_run"}
-    assert out["summary"] == {"regressed": 1, "improved": 1, "unchanged": 2, "new": 1,
-                              "removed": 1, "not_run": 1}
+                      "skipped": "not_run", "elsewhere": "not_comparable",
+                      "old_code": "stale"}
+    assert out["summary"] == {"regressed": 1, "improved": 1, "unchanged": 2, "stale": 1,
+                              "not_comparable": 1, "new": 1, "removed": 1, "not_run": 1}
     noisy = next(s for s in out["scenes"] if s["name"] == "noisy")
     assert noisy["metrics"]["rel_mae"]["margin"] == pytest.approx(
         4.0 * (2 * 1e-4**2) ** 0.5 + 1e-7)
+    elsewhere = next(s for s in out["scenes"] if s["name"] == "elsewhere")
+    assert elsewhere["differing"] == {"gl_renderer": {"baseline": "llvmpipe",
+                                                      "current": "NVIDIA"}}
+    strict = baselines.compare(loaded, path, current, strict=True)
+    assert {s["name"]: s["status"] for s in strict["scenes"]}["elsewhere"] == "regressed"
+
+
+def test_margin_comes_from_the_measured_spread() -> None:
+    # the spread between two numeric targets sets the margin (SPREAD_FACTOR times it) where it
+    # exceeds the float32 derivation; a scene that does not move keeps the derived margin
+    rec = _rec("x.toml", 1e-3, margin=2e-7)
+    rec["metrics"]["rel_mae"]["fp"] = 2e-7
+    moved = _rec("x.toml", 1e-3 + 4e-6)
+    out = baselines.with_spread(rec, [moved])
+    assert out["metrics"]["rel_mae"]["spread"] == pytest.approx(4e-6)
+    assert out["metrics"]["rel_mae"]["margin"] == pytest.approx(baselines.SPREAD_FACTOR * 4e-6)
+    still = baselines.with_spread(rec, [_rec("x.toml", 1e-3)])
+    assert still["metrics"]["rel_mae"]["spread"] == 0.0
+    assert still["metrics"]["rel_mae"]["margin"] == pytest.approx(2e-7)
+    assert rec["metrics"]["rel_mae"]["spread"] is None  # the input is not modified
 
 
 def test_exact_scene_may_double_its_round_off(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -223,10 +254,13 @@ def test_exact_scene_may_double_its_round_off(tmp_path) -> None:  # type: ignore
 
 def test_malformed_baseline_names_file_and_key(tmp_path) -> None:  # type: ignore[no-untyped-def]
     path = tmp_path / "baseline.json"
-    path.write_text('{"format": 1, "scenes": {"x": {"metrics": {"rel_mae": {"value": 1}}}}}')
+    path.write_text('{"format": 2, "scenes": {"x": {"metrics": {"rel_mae": {"value": 1}}}}}')
     with pytest.raises(baselines.BaselineError, match=r"baseline.json: scenes.x.metrics.rel_mae"):
         baselines.load(path)
     path.write_text("{not json")
     with pytest.raises(baselines.BaselineError, match="not valid JSON"):
+        baselines.load(path)
+    path.write_text('{"format": 1, "scenes": {}}')
+    with pytest.raises(baselines.BaselineError, match=r"format: must be 2, got 1 .*--update"):
         baselines.load(path)
     assert baselines.load(tmp_path / "absent.json") is None

@@ -54,6 +54,23 @@ def _mitsuba(scene: Scene, lights: tuple[int, ...] | None = None) -> np.ndarray:
     return np.asarray(sum(render_pass(scene, p).rgb.astype(np.float64) for p in passes))
 
 
+def _assert_float32_close(scene: Scene, image: np.ndarray, expected: np.ndarray,
+                          mask: np.ndarray, name: str, rtol: float = FLOAT32) -> None:
+    """``image`` matches the float64 closed form on ``mask`` to float32's bound, built as the
+    runner's budget is: ``rtol`` relative (the model's arithmetic) plus where each sample's
+    surface point may sit (rasterizer snapping, float32 hit points) times the image's gradient."""
+    from rt_shading.context import gl_info
+
+    bits = int(gl_info()["subpixel_bits"])
+    budget = compare.float32_budget(scene, expected, mask,
+                                    compare.sample_displacement_px(scene, bits))
+    allowed = rtol * np.abs(expected) + budget + 1e-12
+    err = np.abs(np.asarray(image, np.float64) - expected)
+    over = mask[..., None] & (err > allowed)
+    assert not over.any(), (f"{name}: {int(over.sum())} values beyond the float32 bound, worst "
+                            f"{float(np.max(np.where(over, err / allowed, 0))):.3g} x the bound")
+
+
 def _rel(image: np.ndarray, expected: np.ndarray, mask: np.ndarray) -> float:
     """max over ``mask`` of |image - expected| / max(|expected|, tau P) (DESIGN.md's metric)."""
     return m.compute(image, expected, mask).max_rel
@@ -174,7 +191,7 @@ def test_seen_from_behind_with_the_light_behind(gl_context, mitsuba_variant) -> 
     for name, image in (("raster", raster.rgb), ("mitsuba", mitsuba)):
         assert np.all(image[hit_one & raster.interior] == 0.0), name
         mask = hit_two & raster.interior
-        np.testing.assert_allclose(image[mask], two[mask], rtol=FLOAT32, err_msg=name)
+        _assert_float32_close(scene, image, two, mask, name)
 
 
 # -- a point light very close: r -> 0 --------------------------------------------------------

@@ -268,3 +268,27 @@ def run_scenes(scenes: Sequence[Scene], settings: RunSettings | None = None,
         r.reference_meta.setdefault("wall_s", time.perf_counter() - start)
         out.append(r)
     return out
+
+
+# -- the run's verdict ------------------------------------------------------------------------
+# Exit status of ``validate run`` per verdict (the CLI exits with it; results.json records both)
+RUN_EXIT_CODES = {"pass": 0, "fail": 1, "regressed": 1, "error": 2, "too_noisy": 3}
+
+
+def run_verdict(results: Sequence[SceneResult], regressed: int = 0,
+                sweeps_failed: int = 0) -> tuple[str, int]:
+    """(verdict, exit status) of a run: "error" when a scene could not be rendered or judged (an
+    exception inside, reported in its result), else "fail" when a scene failed or a sweep could
+    not run, else "regressed" when a scene regressed against the baseline, else "too_noisy"
+    when a stochastic reference could not decide, else "pass"."""
+    if any(r.error for r in results):
+        verdict = "error"
+    elif any(r.status == "fail" for r in results) or sweeps_failed:
+        verdict = "fail"
+    elif regressed:
+        verdict = "regressed"
+    elif any(r.status == "too_noisy" for r in results):
+        verdict = "too_noisy"
+    else:
+        verdict = "pass"
+    return verdict, RUN_EXIT_CODES[verdict]

@@ -93,9 +93,10 @@ def print_regression(console, regression: dict) -> None:  # type: ignore[no-unty
         console.print(f"[yellow]{esc(regression.get('note', 'no baseline'))}[/]")
         return
     c = regression["summary"]
-    console.print(f"against {esc(regression['baseline'])}: {c['regressed']} regressed, "
-                  f"{c['improved']} improved, {c['unchanged']} unchanged, {c['new']} new, "
-                  f"{c['removed']} removed, {c['not_run']} not run")
+    console.print(f"against {esc(regression['baseline'])}: "
+                  + ", ".join(f"{c.get(k, 0)} {k.replace('_', ' ')}" for k in (
+                      "regressed", "improved", "unchanged", "stale", "not_comparable", "new",
+                      "removed", "not_run")))
     for s in regression["scenes"]:
         if s["status"] in ("unchanged", "not_run"):
             continue
@@ -110,6 +111,12 @@ def print_regression(console, regression: dict) -> None:  # type: ignore[no-unty
             if s.get("baseline_status") != s.get("current_status"):
                 detail = (f"verdict {s['baseline_status']} -> {s['current_status']}  "
                           + detail)
+            if s.get("differing"):
+                detail = "differs in " + ", ".join(
+                    f"{f} ({v['baseline']} -> {v['current']})" for f, v in s["differing"].items()
+                ) + ("  " + detail if detail else "")
+            if s.get("stale") and s["status"] != "stale":
+                detail += "  (stale: the code changed since it was accepted)"
         console.print(f"  [{colour}]{s['status']:<9}[/] {esc(s['name']):<36} {esc(detail)}")
 
 

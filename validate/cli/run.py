@@ -10,9 +10,6 @@ from typing import Any
 from validate.cli.common import (
     DEFAULT_OUT,
     DEFAULT_SCENES,
-    EXIT_FAILED,
-    EXIT_OK,
-    EXIT_TOO_NOISY,
     baseline_options,
     baseline_path,
     cache_options,
@@ -33,7 +30,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate import sweeps
     from validate.judge import baselines
     from validate.report import results
-    from validate.runner import RunSettings, run_scene
+    from validate.runner import RunSettings, run_scene, run_verdict
 
     scenes = load_all(args.scenes or [DEFAULT_SCENES])
     sweep_specs = ([] if args.no_sweeps else
@@ -78,7 +75,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.no_baseline:
         path_b = baseline_path(args, scenes)
         regression = baselines.compare(baselines.load(path_b), path_b,
-                                       {r.scene.name: baselines.record(r) for r in out})
+                                       {r.scene.name: baselines.record(r) for r in out},
+                                       strict=args.strict)
         extra["regression"] = regression
         regressed = regression["summary"]["regressed"]
         if not args.quiet:
@@ -93,15 +91,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     failed = sum(r.status == "fail" for r in out)
     noisy = sum(r.status == "too_noisy" for r in out)
     sweeps_failed = sum(isinstance(s, sweeps.SweepFailure) for s in sweep_out)
-    console.print(f"{len(out) - failed - noisy}/{len(out)} scenes passed"
+    verdict, code = run_verdict(out, regressed, sweeps_failed)
+    console.print(f"{verdict.upper().replace('_', ' ')}: "
+                  f"{len(out) - failed - noisy}/{len(out)} scenes passed"
                   + (f", {noisy} too noisy to decide" if noisy else "")
                   + (f", {regressed} regressed" if regressed else "")
                   + (f"; {len(sweep_out) - sweeps_failed}/{len(sweep_out)} sweeps ran"
                      if sweep_out else "")
-                  + f"; wrote {path} and {Path(args.out) / 'index.html'}")
-    if failed or regressed or sweeps_failed:
-        return EXIT_FAILED
-    return EXIT_TOO_NOISY if noisy else EXIT_OK
+                  + f"; wrote {path} and {Path(args.out) / 'index.html'} (exit {code})")
+    return code
 
 
 def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ignore[no-untyped-def, type-arg]
@@ -136,10 +134,22 @@ def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ig
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("run", help="render, compare and report every scene (the main job)",
-                       description="Render each scene with both renderers, compare them, write "
-                                   "DIR/results.json, the EXR images and DIR/index.html. Exit "
-                                   "status 0 only when every scene passes.")
+    p = sub.add_parser(
+        "run", help="render, compare and report every scene (the main job)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Render each scene with both renderers, compare them, write DIR/results.json "
+                    "(its summary records the verdict and the exit status), the EXR images and "
+                    "DIR/index.html.",
+        epilog="""exit status (results.json summary.verdict in brackets):
+  0  [pass]       every scene passed, no scene regressed against the baseline, every sweep ran
+  1  [fail]       a scene failed its bounds (or its expected deviations), or a sweep could not run
+  1  [regressed]  no scene failed, but one regressed against the baseline (entries whose
+                  provenance differs are 'not comparable', not regressions, unless --strict)
+  2  [error]      a scene could not be rendered or judged (an error inside it, in results.json)
+  2               bad input before anything ran: an invalid scene or sweep file, a bad option, an
+                  unusable Mitsuba variant (nothing is written then)
+  3  [too_noisy]  nothing failed or regressed, but a stochastic reference was too noisy to
+                  decide (raise its [reference] spp)""")
     p.add_argument("scenes", nargs="*", metavar="SCENE.toml|DIR",
                    help=f"scene files or folders (default: {DEFAULT_SCENES}/)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
@@ -153,6 +163,10 @@ def add_parser(sub: Any) -> None:
     baseline_options(p)
     p.add_argument("--no-baseline", action="store_true",
                    help="do not compare with the baseline")
+    p.add_argument("--strict", action="store_true",
+                   help="judge baseline entries whose provenance fingerprint differs (another "
+                        "GL driver, Mitsuba or reference target) instead of reporting them as "
+                        "not comparable")
     p.add_argument("--no-sweeps", action="store_true",
                    help="skip the default sweeps (DIR/sweeps/*.toml of each scene folder)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")

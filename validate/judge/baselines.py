@@ -2,30 +2,50 @@
 of a run against them.
 
 The baseline (default ``reference_scenes/baseline.json``) is a small JSON file written only by
-``validate baseline --update``; no run and no test rewrites it. Per scene it holds the interior
-``rel_mae`` and ``max_rel`` with the two numbers the regression margin is derived from:
+``validate baseline --update``; no run and no test rewrites it. Per scene it holds the quantities
+the verdict judges, each with the margin its regression check allows:
 
-- ``sd``: the metric's standard deviation due to reference noise (0 when every pass is
-  deterministic: the same inputs then give the same bits); from ``validate.judge.noise``;
-- ``fp``: how far float32 round-off alone can move the metric (a reordering of float32
-  arithmetic, another LLVM or GL driver). In an approximate scene the error is the
-  approximation's, which round-off moves by at most FP_ULPS ulps per pixel channel, times the
-  shininess amplification DESIGN.md names (a highlight of shininess n loses about n * 1e-7
-  relative precision): FP_ULPS * eps32 * max(1, n). In an exact scene every bit of the error
-  IS round-off, whose size can change with any reordering: the metric may double (fp = its own
-  value, at least the ulp bound) without anything being wrong.
+- ``rel_mae``: the interior's mean relative error;
+- ``max_rel_excess``: the largest relative error BEYOND each pixel's float32 precision budget
+  (``validate.judge.tolerances.excess_error``; raw max_rel where a scene has no budget), which is
+  what an exact scene's max_rel bound judges; raw max_rel near terminators is round-off whose
+  size changes with any reordering and is not compared;
+- ``use``: each value over its bound (how much of the tolerance it uses), for the report.
 
-A metric regressed when current - baseline > Z_REGRESSION * sqrt(sd_b^2 + sd_c^2) + fp_b,
-improved when baseline - current exceeds the same margin (so an exact scene's round-off never
-counts as an improvement either). A scene also regressed
-when its verdict got worse (pass -> fail or too noisy) and improved when it got better. Scenes of
-the run that the baseline lacks are "new"; baseline scenes whose file is gone (or was run under
-another name) are "removed"; those merely not selected for this run are "not_run".
+Each metric stores ``value``, ``sd`` (its standard deviation due to reference noise, 0 when every
+pass is deterministic; ``validate.judge.noise``), ``spread`` (how far it moved between the numeric
+targets ``validate baseline --update`` rendered under, e.g. the portable target and this CPU at
+the other vector width: a measured sample of machine-to-machine round-off) and ``margin``:
+
+    margin = max(SPREAD_FACTOR * spread, fp)
+
+``fp`` is how far float32 round-off alone can move the metric: FP_ULPS ulps per pixel channel
+times the shininess amplification (a highlight of shininess n loses about n eps), and in an exact
+scene the value itself (every bit of its error IS round-off, so it may double without anything
+being wrong). SPREAD_FACTOR = 3: the two targets exercise one source of machine-to-machine
+difference (Dr.Jit's code generation); Embree's ISA and the GL driver are two more of the same
+kind (last-bit hit points and shading arithmetic) that one host cannot vary, and three sources
+each as large as the measured one move the metric at most three times as far.
+
+A metric regressed when current - baseline > Z_REGRESSION * sqrt(sd_b^2 + sd_c^2) + margin,
+improved when baseline - current exceeds the same. A scene also regressed when its verdict got
+worse (pass -> fail or too noisy) and improved when it got better.
+
+Every entry carries a provenance fingerprint (``FINGERPRINT_FIELDS``: GL renderer, Mitsuba and
+Dr.Jit versions, reference target) and the hash of the code that makes and judges its images
+(``code``). A run whose fingerprint differs is "not_comparable" (the differing fields are named);
+it counts as a regression only under ``--strict``. An entry whose code hash differs and whose
+metrics moved is named "stale" (``stale: true``): it was accepted for other code and needs
+re-accepting (a worse one still counts as regressed). Scenes of the run that the baseline lacks
+are "new"; baseline scenes whose file is gone (or was run under another name) are "removed";
+those merely not selected for this run are "not_run".
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import functools
+import hashlib
 import json
 import math
 import os
@@ -35,12 +55,16 @@ from typing import Any
 from validate.errors import ValidateError
 from validate.scene.lights import EPS32
 
-BASELINE_FORMAT = 1
+BASELINE_FORMAT = 2
 BASELINE_NAME = "baseline.json"
-METRICS = ("rel_mae", "max_rel")
+METRICS = ("rel_mae", "max_rel_excess")
 Z_REGRESSION = 4.0  # two-sided false alarm ~6e-5 per metric under Gaussian noise
 FP_ULPS = 4  # round-off a reordering may add per pixel channel: 2 ulps on each side
-_STATUS_RANK = {"pass": 0, "too_noisy": 1, "fail": 2}
+SPREAD_FACTOR = 3.0  # see the module docstring
+FINGERPRINT_FIELDS = ("gl_renderer", "mitsuba", "drjit", "reference_target")
+# The packages whose source makes or judges a scene's images (the entry's ``code`` hash)
+CODE_PACKAGES = ("rt_shading", "validate.scene", "validate.reference", "validate.judge")
+_STATUS_RANK = {"pass": 0, "warn": 0, "too_noisy": 1, "fail": 2}
 
 
 class BaselineError(ValidateError):
@@ -66,6 +90,35 @@ def fp_margin(value: float | None, exact: bool, shininess: float) -> float:
     return ulps
 
 
+@functools.cache
+def code_digest() -> str:
+    """SHA-256 of the source of CODE_PACKAGES (their .py files and shaders)."""
+    import importlib.util
+
+    h = hashlib.sha256()
+    for name in CODE_PACKAGES:
+        spec = importlib.util.find_spec(name)
+        folders = list(spec.submodule_search_locations or []) if spec else []
+        for folder in folders:
+            for path in sorted(Path(folder).rglob("*")):
+                if path.suffix in (".py", ".glsl", ".vert", ".frag") and path.is_file():
+                    h.update(path.relative_to(folder).as_posix().encode() + b"\0")
+                    h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def fingerprint(result: Any) -> dict[str, str]:
+    """The provenance fields a baseline entry is comparable under, for one scene's result."""
+    from validate.devices import package_versions
+
+    versions = package_versions(("mitsuba", "drjit"), with_python=False)
+    raster = result.raster.meta if getattr(result, "raster", None) is not None else {}
+    return {"gl_renderer": str(raster.get("gl_renderer", "")),
+            "mitsuba": versions["mitsuba"], "drjit": versions["drjit"],
+            "reference_target": str(result.reference_meta.get("reference_target", "")),
+            "code": code_digest()}
+
+
 def record(result: Any) -> dict[str, Any]:
     """What a scene's result contributes to a baseline (``validate.runner.SceneResult``)."""
     from validate.judge import tolerances as compare
@@ -73,14 +126,43 @@ def record(result: Any) -> dict[str, Any]:
     scene = result.scene
     exact = not compare.approximations(scene)
     shininess = scene.max_shininess
+    mm = result.metrics
+    excess = result.max_rel_excess if result.max_rel_excess is not None else (
+        mm.max_rel if mm is not None else None)
+    values = {"rel_mae": mm.rel_mae if mm is not None else None, "max_rel_excess": excess}
+    noise_sd = {"rel_mae": "rel_mae", "max_rel_excess": "max_rel"}
+    tol = result.tolerance
+    bounds = {"rel_mae": tol.rel_mae if tol else None, "max_rel_excess": tol.max_rel if tol else None}
     metrics: dict[str, Any] = {}
     for name in METRICS:
-        value = getattr(result.metrics, name) if result.metrics is not None else None
+        value = values[name]
         sd = 0.0
         if result.noise is not None:
-            sd = float(result.noise.metric_sd.get(name, 0.0))
-        metrics[name] = {"value": value, "sd": sd, "fp": fp_margin(value, exact, shininess)}
-    return {"file": scene.file, "status": result.status, "exact": exact, "metrics": metrics}
+            sd = float(result.noise.metric_sd.get(noise_sd[name], 0.0))
+        fp = fp_margin(value, exact, shininess)
+        bound = bounds[name]
+        use = (value / bound if value is not None and bound and math.isfinite(value)
+               else None)
+        metrics[name] = {"value": value, "sd": sd, "fp": fp, "spread": None, "margin": fp,
+                         "use": use}
+    return {"file": scene.file, "status": result.status, "exact": exact,
+            "fingerprint": fingerprint(result), "metrics": metrics}
+
+
+def with_spread(record: dict[str, Any], others: list[dict[str, Any]]) -> dict[str, Any]:
+    """``record`` with each metric's spread (the largest difference to the same scene's record
+    under another numeric target) and the margin it sets."""
+    out = json.loads(json.dumps(record))
+    for name, m in out["metrics"].items():
+        value = m["value"]
+        diffs = [abs(o["metrics"][name]["value"] - value) for o in others
+                 if value is not None and o["metrics"].get(name, {}).get("value") is not None]
+        if diffs:
+            m["spread"] = max(diffs)
+            m["margin"] = max(SPREAD_FACTOR * m["spread"], m["fp"])
+    out["targets"] = [record.get("fingerprint", {}).get("reference_target", "")] + [
+        o.get("fingerprint", {}).get("reference_target", "") for o in others]
+    return out
 
 
 # -- the file ------------------------------------------------------------------------------
@@ -98,8 +180,10 @@ def load(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     except ValueError as err:
         raise BaselineError(str(path), "", f"not valid JSON ({err})") from None
     if not isinstance(data, dict) or data.get("format") != BASELINE_FORMAT:
-        raise BaselineError(str(path), "format", f"must be {BASELINE_FORMAT}, got "
-                            f"{data.get('format') if isinstance(data, dict) else data!r}")
+        got = data.get("format") if isinstance(data, dict) else data
+        raise BaselineError(str(path), "format", f"must be {BASELINE_FORMAT}, got {got!r} (an "
+                            "older baseline: accept the current results again with `validate "
+                            "baseline --update --from RESULTS.json`)")
     scenes = data.get("scenes")
     if not isinstance(scenes, dict):
         raise BaselineError(str(path), "scenes", "must be a table of scene name -> record")
@@ -108,9 +192,9 @@ def load(path: str | os.PathLike[str]) -> dict[str, Any] | None:
             raise BaselineError(str(path), f"scenes.{name}.metrics", "missing")
         for metric in METRICS:
             m = rec["metrics"].get(metric)
-            if not isinstance(m, dict) or not all(k in m for k in ("value", "sd", "fp")):
+            if not isinstance(m, dict) or not all(k in m for k in ("value", "sd", "margin")):
                 raise BaselineError(str(path), f"scenes.{name}.metrics.{metric}",
-                                    "must have value, sd and fp")
+                                    "must have value, sd and margin")
     return data
 
 
@@ -131,7 +215,7 @@ def build(records: dict[str, dict[str, Any]], path: Path, provenance: dict[str, 
     return {
         "format": BASELINE_FORMAT,
         "about": "Accepted metrics per scene; written only by `validate baseline --update`. "
-                 "See validate/judge/baselines.py for the regression margins.",
+                 "See validate/judge/baselines.py for the regression margins and fingerprints.",
         "updated": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "provenance": provenance,
         "scenes": dict(sorted(scenes.items())),
@@ -148,12 +232,13 @@ def write(path: Path, data: dict[str, Any]) -> None:
 # -- the comparison ------------------------------------------------------------------------
 def _metric_change(base: dict[str, Any], cur: dict[str, Any]) -> dict[str, Any]:
     b, c = base.get("value"), cur.get("value")
-    # the float32 part is the baseline's: an exact scene may double its accepted round-off
-    fp = base.get("fp")
-    fp = float(cur.get("fp") or 0.0) if fp is None else float(fp)
+    # the float32 and spread part is the baseline's (measured when it was accepted)
+    accepted = base.get("margin")
+    accepted = float(cur.get("margin") or 0.0) if accepted is None else float(accepted)
     margin = (Z_REGRESSION * math.hypot(float(base.get("sd") or 0.0), float(cur.get("sd") or 0.0))
-              + fp)
-    out: dict[str, Any] = {"baseline": b, "current": c, "margin": margin}
+              + accepted)
+    out: dict[str, Any] = {"baseline": b, "current": c, "margin": margin,
+                           "use": cur.get("use"), "baseline_use": base.get("use")}
     if b is None and c is None:
         out["status"] = "unchanged"
     elif c is None or not math.isfinite(c):
@@ -169,11 +254,22 @@ def _metric_change(base: dict[str, Any], cur: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _differing(base: dict[str, Any], cur: dict[str, Any]) -> list[str]:
+    """The fingerprint fields (``FINGERPRINT_FIELDS``) in which two records differ."""
+    a, b = base.get("fingerprint") or {}, cur.get("fingerprint") or {}
+    return [f for f in FINGERPRINT_FIELDS if str(a.get(f, "")) != str(b.get(f, ""))]
+
+
+STATUSES = ("regressed", "improved", "unchanged", "stale", "not_comparable", "new", "removed",
+            "not_run")
+
+
 def compare(baseline: dict[str, Any] | None, baseline_path: Path,
-            records: dict[str, dict[str, Any]]) -> dict[str, Any]:
+            records: dict[str, dict[str, Any]], *, strict: bool = False) -> dict[str, Any]:
     """Compare this run's records (scene name -> ``record``) with the baseline; the result goes
-    into results.json under ``regression``."""
-    counts = {k: 0 for k in ("regressed", "improved", "unchanged", "new", "removed", "not_run")}
+    into results.json under ``regression``. ``strict``: a run whose fingerprint differs from an
+    entry's is judged anyway (and may regress) instead of being "not_comparable"."""
+    counts = {k: 0 for k in STATUSES}
     out: dict[str, Any] = {"baseline": str(baseline_path), "found": baseline is not None,
                            "summary": counts, "scenes": []}
     if baseline is None:
@@ -195,16 +291,29 @@ def compare(baseline: dict[str, Any] | None, baseline_path: Path,
         worse = _STATUS_RANK.get(rec["status"], 2) > _STATUS_RANK.get(base.get("status"), 2)
         better = _STATUS_RANK.get(rec["status"], 2) < _STATUS_RANK.get(base.get("status"), 2)
         states = {v["status"] for v in metrics.values()}
-        if worse or "regressed" in states:
+        differing = _differing(base, rec)
+        code_changed = ((base.get("fingerprint") or {}).get("code")
+                        != (rec.get("fingerprint") or {}).get("code"))
+        moved = worse or better or bool(states - {"unchanged"})
+        if differing and not strict:
+            status = "not_comparable"
+        elif worse or "regressed" in states:
             status = "regressed"
+        elif moved and code_changed:
+            status = "stale"
         elif better or "improved" in states:
             status = "improved"
         else:
             status = "unchanged"
         counts[status] += 1
-        out["scenes"].append({"name": name, "status": status,
-                              "baseline_status": base.get("status"),
-                              "current_status": rec["status"], "metrics": metrics})
+        entry = {"name": name, "status": status, "baseline_status": base.get("status"),
+                 "current_status": rec["status"], "metrics": metrics,
+                 "stale": bool(moved and code_changed)}
+        if differing:
+            entry["differing"] = {f: {"baseline": (base.get("fingerprint") or {}).get(f),
+                                      "current": (rec.get("fingerprint") or {}).get(f)}
+                                  for f in differing}
+        out["scenes"].append(entry)
     for name, base in base_scenes.items():
         if name in records:
             continue

@@ -28,7 +28,7 @@ from validate.devices import package_versions
 from validate.jsonio import dumps, json_safe
 from validate.judge import baselines
 from validate.judge import tolerances as compare
-from validate.runner import RunSettings, SceneResult
+from validate.runner import RunSettings, SceneResult, run_verdict
 from validate.scene import imageio
 
 SCHEMA_VERSION = 1
@@ -223,15 +223,24 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
             images, flip = write_scene_files(folder, r)
             entries.append(scene_entry(r, images, flip))
         sweep_entries = _write_sweeps(staging, sweeps)
+        regression = (extra or {}).get("regression") or {}
+        regressed = int((regression.get("summary") or {}).get("regressed", 0))
+        sweeps_failed = sum(e["error"] is not None for e in sweep_entries)
+        verdict, exit_code = run_verdict(results, regressed, sweeps_failed)
         data = {
             "schema": SCHEMA_VERSION,
             "summary": {
+                "verdict": verdict,
+                "exit_code": exit_code,
+                "regressed": regressed,
+                "regressions": [s["name"] for s in regression.get("scenes", [])
+                                if s.get("status") == "regressed"],
                 "scenes": len(results),
                 "passed": sum(r.passed for r in results),
                 "failed": sum(r.status == "fail" for r in results),
                 "too_noisy": sum(r.status == "too_noisy" for r in results),
                 "sweeps": len(sweep_entries),
-                "sweeps_failed": sum(e["error"] is not None for e in sweep_entries),
+                "sweeps_failed": sweeps_failed,
             },
             "provenance": provenance(results, settings),
             "scenes": entries,
