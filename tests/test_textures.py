@@ -167,7 +167,10 @@ def test_supersampled_reference_of_a_constant_image_is_exact(tmp_path: Path,
     scene = plane_scene(tmp_path, obj="scale = 4.0", extra="[reference]\nsupersample = 6\n")
     spec = model_passes(scene)[0]
     ref = render_pass(scene, spec)
-    assert ref.spp == 36 and ref.stochastic and ref.meta["supersample"] == 6
+    # (ssaa N)^2 = 36 asked for, rendered as two independent halves of at least 18 samples
+    # each; the stratified sampler takes squares, so each half is a 5 x 5 grid and the
+    # reference reports the 50 samples it holds (not the 36 asked for)
+    assert ref.spp == 50 and ref.stochastic and ref.meta["supersample"] == 6
     np.testing.assert_allclose(ref.rgb, 1.0, rtol=FLOAT32)
 
 
