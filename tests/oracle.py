@@ -15,6 +15,13 @@ import numpy as np
 from validate.scene.model import AmbientLight, DirectionalLight, Material, Scene, SpotLight
 
 EPS32 = 2.0**-24  # float32 unit round-off
+# A renderer's float32 result against the float64 closed form, where the shading point is exact
+# or its error does not move the value (a plane's constant normal, a light's smooth falloff):
+# about 20 correctly rounded operations from the inputs to the value (a normalisation, a few dot
+# products, the falloff, the BRDF's products and the sum over lights), each at most 1/2 ulp,
+# plus the hit point's relative error C_HIT = 8 eps (validate.judge.tolerances) seen through
+# distances and directions: 10 + 8 < 34 eps = 2e-6.
+FLOAT32 = 34 * EPS32
 # How far (relative, in units of EPS32) a renderer's float32 lobe argument x = r.v (or n.h) can
 # sit from the exact one when its inputs are exact (no hit-point error): the shading normal's
 # normalisation (2 ulps: a rounded sqrt, a division), the light and view directions'

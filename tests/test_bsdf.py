@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from rt_shading.programs import shader_source
+from tests import oracle
 
-FLOAT32 = 2e-6  # relative round-off of single precision
+FLOAT32 = oracle.FLOAT32  # derived in tests/oracle.py
 
 
 def _directions(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

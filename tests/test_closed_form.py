@@ -13,7 +13,7 @@ import pytest
 
 from tests import oracle
 
-FLOAT32 = 2e-6  # relative, a few ulps of float32 through ~10 operations
+FLOAT32 = oracle.FLOAT32  # derived in tests/oracle.py
 
 
 def _render_both(scene):  # type: ignore[no-untyped-def]

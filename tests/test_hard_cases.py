@@ -27,7 +27,7 @@ from validate.scene.loader import load_scene
 from validate.scene.model import DirectionalLight, Expectation, PointLight, Scene
 
 U32 = 2.0**-24  # float32 unit round-off
-FLOAT32 = 2e-6  # relative round-off of a few float32 operations
+FLOAT32 = oracle.FLOAT32  # derived in tests/oracle.py
 EXACT = RunSettings(timing_frames=0, deviations=False)
 
 

@@ -23,7 +23,11 @@ from validate.scene.loader import load_scene
 from validate.scene.model import Scene
 
 ROOT = Path(__file__).resolve().parent.parent
-FLOAT32 = 1e-5  # relative: float32 frames, normalizations and a texel decode
+# relative: the shading frame (dp_du's projection and normalisation, n x s: ~10 roundings),
+# the decoded texel (2c - 1: 2), the perturbed normal's normalisation (2) and the model's ~20
+# operations (tests/oracle.FLOAT32), each frame vector's error reaching the result through a
+# cosine: 34 + 3 * 14 < 168 eps = 1e-5
+FLOAT32 = 1e-5
 DETECTION = 10.0
 
 

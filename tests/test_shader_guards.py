@@ -19,7 +19,7 @@ from rt_shading.programs import ProgramKey
 from tests import oracle
 from tests.glsl_probe import evaluate_brdf_cos, evaluate_surface
 
-FLOAT32 = 2e-6  # relative round-off of a few float32 operations
+FLOAT32 = oracle.FLOAT32  # derived in tests/oracle.py
 FLT_MAX = float(np.finfo(np.float32).max)
 FLAG_NEAR, FLAG_BACK, FLAG_CLAMPED, FLAG_NAN = 1, 2, 4, 8
 
