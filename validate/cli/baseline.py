@@ -98,7 +98,13 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     if wanted is not None:
         records = {k: v for k, v in records.items() if k in wanted}
     path = Path(args.baseline) if args.baseline else baselines.default_path(scene_files)
-    previous = baselines.load(path)
+    try:
+        previous = baselines.load(path)
+    except baselines.BaselineError as err:
+        if not (args.update and baselines.older_format(path)):
+            raise
+        console.print(f"[yellow]replacing an older baseline:[/] {esc(err)}")
+        previous = None
     if not args.update:
         regression = baselines.compare(previous, path, records, strict=args.strict)
         print_regression(console, regression)
@@ -141,8 +147,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--spread-target", choices=("other-width", "native", "portable", "none"),
                    default="other-width",
                    help="with --update and one results source: the numeric target of the "
-                        "second run that measures the spread (default other-width: this CPU at "
-                        "the other vector width; none: margins from the derivation only)")
+                        "second run that measures the spread (default other-width: another "
+                        "machine's round-off; none: margins from the derivation only)")
     p.add_argument("--strict", action="store_true",
                    help="judge entries whose provenance fingerprint differs instead of "
                         "reporting them as not comparable")

@@ -165,6 +165,6 @@ def variant_options(p: argparse.ArgumentParser, what: str = "Mitsuba variant") -
                    default=None,
                    help="LLVM target of the reference's kernels: 'portable' (default: x86-64-v3 "
                         "at 8 lanes, the same round-off on every x86-64 machine), 'native' "
-                        "(this CPU's own) or 'other-width' (this CPU at the other vector width: "
-                        "another machine's round-off). Each target's references are cached "
+                        "(this CPU's own) or 'other-width' (another machine's round-off: 16 lanes "
+                        "of AVX-512 where this CPU has it, else the portable target at 4 lanes). Each target's references are cached "
                         "apart")

@@ -198,6 +198,17 @@ def load(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     return data
 
 
+def older_format(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a readable baseline of an older format (which ``--update`` replaces
+    whole: its entries hold other quantities)."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (isinstance(data, dict) and isinstance(data.get("format"), int)
+            and data["format"] < BASELINE_FORMAT)
+
+
 def build(records: dict[str, dict[str, Any]], path: Path, provenance: dict[str, Any],
           previous: dict[str, Any] | None = None) -> dict[str, Any]:
     """A baseline document: ``previous``'s scenes updated with ``records`` (name -> record);

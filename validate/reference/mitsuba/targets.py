@@ -13,9 +13,9 @@ target by default:
 - other architectures (ARM: 4 lanes): no portable target is defined; the native one is used,
   with a warning, and the provenance says so. The tolerances carry the difference.
 
-``native`` (``--reference-target native``) opts out; ``other-width`` renders for the native
-CPU at the other vector width (another machine's round-off: the portability check and the
-baseline's measured spread use it). The target in force is part of every
+``native`` (``--reference-target native``) opts out; ``other-width`` renders another machine's
+round-off on this one (an AVX-512 host's 16 lanes where this host has AVX-512, else the portable
+target at 4 lanes): the portability check and the baseline's measured spread use it. The target in force is part of every
 reference's provenance and of its cache key. What pinning cannot reach: Embree picks its own
 ISA at run time (Mitsuba creates the Embree device with only a thread count), so ray-triangle hit
 points may still differ in their last bits between an AVX-512 and an AVX2 host.
@@ -28,6 +28,7 @@ warning and a note in the provenance.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import glob
 import os
 import platform
@@ -50,6 +51,7 @@ X86_64_V3_FEATURES = frozenset({
     "avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", "movbe", "xsave",  # v3
 })
 _REQUIRED = frozenset({"avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", "movbe"})
+_NATIVE_CPU, _NATIVE_FEATURES = "", ""  # the host's own target, read before pinning
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,8 @@ def apply(name: TargetName | None = None) -> Target:
     """Put target ``name`` (None: ``requested_target()``) in force for Dr.Jit's LLVM backend and
     say which target is in force. Call before any kernel compiles."""
     name = name or requested_target()
+    if name == "other-width":
+        return _other_width(apply("portable"))
     try:
         core = _Core()
         cpu, features, width = core.current()
@@ -140,18 +144,14 @@ def apply(name: TargetName | None = None) -> Target:
         return Target(name, "unknown", "", 0, False, note if name == "portable" else "")
     if name == "native":
         return Target(name, cpu, features, width, False)
-    if name == "other-width":
-        other = 8 if width >= 16 else 16
-        core.set(cpu.encode(), features.encode(), other)
-        cpu_now, _, width_now = core.current()
-        return Target(name, cpu_now, features, width_now, False,
-                      "" if width_now == other else f"Dr.Jit kept {width_now} lanes")
     machine = platform.machine().lower()
     if machine not in ("x86_64", "amd64"):
         note = (f"no portable reference target is defined for {machine}; the native target "
                 f"{cpu}/{width} is used, and its round-off differs from x86-64-v3's")
         warnings.warn(f"reference target: {note}", RuntimeWarning, stacklevel=2)
         return Target(name, cpu, features, width, False, note)
+    global _NATIVE_CPU, _NATIVE_FEATURES
+    _NATIVE_CPU, _NATIVE_FEATURES = cpu, features  # for other-width
     enabled = {t[1:] for t in features.split(",") if t.startswith("+")}
     missing = sorted(_REQUIRED - enabled)
     if missing:
@@ -167,3 +167,21 @@ def apply(name: TargetName | None = None) -> Target:
         warnings.warn(f"reference target: {note}", RuntimeWarning, stacklevel=2)
         return Target(name, cpu_now, features, width_now, False, note)
     return Target(name, PORTABLE_X86_CPU, pinned_features, PORTABLE_X86_WIDTH, True)
+
+
+def _other_width(base: Target) -> Target:
+    """Another machine's round-off, on this one: where the host has AVX-512, its native CPU at 16
+    lanes (what an AVX-512 host computes; the portable target is what an AVX2 host computes);
+    elsewhere the portable target at 4 lanes (NEON's width). (x86-64-v3 at 16 lanes is not an
+    option: LLVM 19 aborts splitting some of Dr.Jit's 512-bit operations into AVX2 halves.)"""
+    if not base.vector_width:
+        return dataclasses.replace(base, requested="other-width")
+    core = _Core()
+    if base.pinned and any(t == "+avx512f" for t in _NATIVE_FEATURES.split(",")):
+        cpu, features, width = _NATIVE_CPU, _NATIVE_FEATURES, 16
+    else:
+        cpu, features, width = base.cpu, base.features, 4
+    core.set(cpu.encode(), features.encode(), width)
+    cpu_now, _, width_now = core.current()
+    note = "" if width_now == width else f"Dr.Jit kept {width_now} lanes"
+    return Target("other-width", cpu_now, features, width_now, False, note)
