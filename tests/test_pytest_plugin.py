@@ -78,9 +78,9 @@ def test_fixture_passes_good_scene_and_fails_bad_one_with_metrics_and_images(
     assert re.search(r"interior: rel_mae [0-9.e-]+, max_rel [0-9.e-]+ at pixel", text)
     assert "tolerance rel_mae <= 2e-05" in text
     assert "shadow[0] was expected present" in text
-    paths = re.findall(r"(?:raster|reference|error)_(?:png|exr): (\S+)", text)
-    assert len(paths) >= 4 and all(Path(p).is_file() for p in paths)
-    assert all(str(out) in p for p in paths)
+    folder = Path(re.search(r"images: (\S+)", text).group(1))
+    assert str(out) in str(folder)
+    assert all((folder / n).is_file() for n in ("raster.png", "reference.png", "error.png"))
     # two scenes, each a coverage pass (the interior mask), a light pass and a shadow pass
     assert "6 rendered, 0 cached" in text
 
@@ -120,3 +120,82 @@ def test_xdist_workers_share_the_cache_and_the_variant_option(
     store = c.ReferenceCache(root=cache)
     assert len(store.entries()) == 6  # 2 scenes x (coverage, light, shadow), each stored once
     assert store.verify() == []
+
+
+BROKEN = """
+name = "broken"
+[render]
+widht = 32
+"""
+
+
+def failure_section(text: str, test_name: str) -> list[str]:
+    """The lines pytest prints for one failed test, between its header and the next."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines)
+                 if re.match(rf"^_+ {re.escape(test_name)} _+$", line))
+    end = next(i for i in range(start + 1, len(lines))
+               if re.match(r"^(_+ \S+ _+|=+ .* =+)$", lines[i]))
+    return [line for line in lines[start + 1:end] if line.strip()]
+
+
+def test_project_of_ones_own_run_from_its_parent_folder(
+        pytester: pytest.Pytester, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A project folder with its tests and scenes side by side, pytest started in the folder
+    above it: relative scene paths resolve next to the test file, a broken scene fails in at
+    most five lines with no frames of the suite, an energy-violating material is accepted
+    with a warning, and --rt-report / --rt-accept write the report and the baseline."""
+    project = pytester.path / "myproject"
+    scenes = project / "tests" / "scenes"
+    scenes.mkdir(parents=True)
+    small_copy(REFERENCE_SCENES / "point_plane_red.toml", scenes)
+    bright = (scenes / "point_plane_red.toml").read_text()
+    bright = bright.replace('name = "point_plane_red"', 'name = "too_bright"').replace(
+        "kd = [1.0, 0.0, 0.0]", "kd = [1.8, 1.6, 1.2]")
+    (scenes / "too_bright.toml").write_text(bright)
+    (scenes / "broken.toml").write_text(BROKEN)
+    (scenes / "bad.toml").write_text(BAD)
+    (project / "tests" / "test_mine.py").write_text(textwrap.dedent("""
+        def test_good(rt_validate):
+            assert rt_validate("scenes/point_plane_red.toml").passed
+
+        def test_bright(rt_validate):
+            assert rt_validate("scenes/too_bright.toml").passed
+
+        def test_broken(rt_validate):
+            rt_validate("scenes/broken.toml")
+
+        def test_bad(rt_validate):
+            rt_validate("scenes/bad.toml")
+        """))
+    report = tmp_path / "report"
+    res = pytester.runpytest_inprocess("myproject/tests", "--rt-cache-dir", str(tmp_path / "c"),
+                                       "--rt-report", str(report), "--rt-accept",
+                                       "-p", "no:cacheprovider")
+    res.assert_outcomes(passed=2, failed=2)
+    text = res.stdout.str()
+    assert "scene file not found" not in text
+    broken = failure_section(text, "test_broken")
+    assert broken == [f"rt_validate: {scenes / 'broken.toml'}: render.widht: unknown key"]
+    bad = failure_section(text, "test_bad")
+    assert 1 < len(bad) <= 5 and "wrong_expectation) FAILED" in bad[0], bad
+    assert f"report: {report / 'index.html'}" in "\n".join(bad)
+    for section in (broken, bad):  # no frames of the suite (or of anything else)
+        assert not any(re.search(r"\.py:\d+|validate/|Traceback|^>", line) for line in section)
+    assert ("rt_validate: warning: " in text and "too_bright.toml: materials.red.kd = "
+            "[1.8, 1.6, 1.2]: reflectance above 1" in text)
+    # the report: the three scenes that loaded, with the warning in results.json
+    import json
+
+    data = json.loads((report / "results.json").read_text())
+    assert sorted(s["name"] for s in data["scenes"]) == ["point_plane_red", "too_bright",
+                                                         "wrong_expectation"]
+    bright_entry = next(s for s in data["scenes"] if s["name"] == "too_bright")
+    assert bright_entry["warnings"] and "reflectance above 1" in bright_entry["warnings"][0]
+    assert (report / "index.html").is_file() and "wrong_expectation" in (
+        report / "index.html").read_text()
+    assert f"report of 3 scene(s): {report / 'index.html'}" in text
+    # --rt-accept: the baseline beside the scenes holds exactly the checked scenes
+    baseline = json.loads((scenes / "baseline.json").read_text())
+    assert sorted(baseline["scenes"]) == ["point_plane_red", "too_bright", "wrong_expectation"]
+    assert f"accepted 3 scene(s) into {scenes / 'baseline.json'}" in text

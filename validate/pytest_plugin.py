@@ -3,18 +3,33 @@
 The ``rt_validate`` fixture renders a scene file with rt_shading, compares it against its Mitsuba
 reference from the reference cache (``validate.reference.cache``; rendered and stored on a miss), judges it
 exactly as ``validate run`` does, writes the images, and fails the test with the metrics, the
-reasons and the image paths::
+reasons and the image folder::
 
     def test_my_scene(rt_validate):
         result = rt_validate("scenes/my_scene.toml")   # fails the test unless the scene passes
         assert result.metrics.rel_mae < 1e-5            # and returns the SceneResult
 
+A relative scene path is resolved against the folder of the test file that asks for it (as
+pytest-mpl resolves its baseline folder), never against the working directory, so the test
+passes from any folder pytest is started in.
+
+A failure's message is at most five lines (verdict; metrics against the tolerance; the first
+reason, with how many more; the image folder; the report) and shows no frames of the suite: a
+scene file that does not load fails with its ``file: key: message`` alone.
+
 Options: ``--rt-update-refs`` (re-render the references this session uses, replacing the cache
 entries; nothing else ever rewrites one), ``--rt-variant`` (the Mitsuba variant),
 ``--rt-cache-dir`` (default: $VALIDATE_CACHE_DIR, else the user's cache directory),
-``--rt-out`` (where images go; default: each test's ``tmp_path``), ``--rt-reference-spp``.
-Under pytest-xdist every worker opens the same cache; its per-entry locks make concurrent
-workers render each reference once.
+``--rt-out`` (where images go; default: each test's ``tmp_path``), ``--rt-reference-spp``,
+``--rt-report DIR`` (at the end of the session, the run folder of every scene checked:
+results.json, images and the HTML report ``validate run`` writes, with the comparison against
+the baseline), ``--rt-accept`` (accept the metrics of every scene checked into the baseline,
+``baseline.json`` in the scenes' folder unless ``--rt-baseline FILE``; pytest-mpl's
+``--mpl-generate-path``). Under pytest-xdist every worker opens the same cache (its per-entry
+locks make concurrent workers render each reference once) and writes its own report,
+``DIR/<worker id>``; ``--rt-accept`` is refused there (one writer per baseline).
+
+Energy-violating materials (``validate.scene.energy``) are listed in the terminal summary.
 
 Loading the plugin imports neither Mitsuba nor moderngl; the fixture does, when used.
 """
@@ -29,6 +44,10 @@ from typing import Any
 import pytest
 
 _CACHE = pytest.StashKey[Any]()
+_RESULTS = pytest.StashKey[list[Any]]()
+_NOTES = pytest.StashKey[list[str]]()
+REPORT_PAGE = "index.html"
+MAX_MESSAGE_LINES = 5
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -47,6 +66,17 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                          "tmp_path)")
     group.addoption("--rt-reference-spp", type=int, default=None, metavar="N",
                     help="samples per pixel of stochastic reference passes")
+    group.addoption("--rt-report", default=None, metavar="DIR",
+                    help="write the HTML report (and results.json) of every scene checked "
+                         "into DIR at the end of the session")
+    group.addoption("--rt-accept", action="store_true", default=False,
+                    help="accept the metrics of every scene checked into the baseline")
+    group.addoption("--rt-baseline", default=None, metavar="FILE",
+                    help="baseline file (default: baseline.json in the scenes' folder)")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.stash[_RESULTS] = []
 
 
 def _cache(config: pytest.Config) -> Any:
@@ -65,8 +95,25 @@ def _folder_name(nodeid: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", nodeid).strip("._") or "test"
 
 
-def failure_message(result: Any, images: dict[str, Path]) -> str:
-    """What a failed check shows: verdict, metrics against the tolerance, reasons, images."""
+def report_dir(config: pytest.Config) -> Path | None:
+    """Where this process writes its report (``--rt-report``, per xdist worker a sub-folder)."""
+    root = config.getoption("rt_report")
+    if not root:
+        return None
+    worker = getattr(config, "workerinput", {}).get("workerid")
+    return Path(root).resolve() / worker if worker else Path(root).resolve()
+
+
+def resolve_scene_path(scene_file: str | Path, test_file: Path) -> Path:
+    """``scene_file`` as given when absolute, else relative to the test file's folder."""
+    path = Path(scene_file)
+    return path if path.is_absolute() else Path(test_file).parent / path
+
+
+def failure_message(result: Any, images_folder: Path | None,
+                    report: Path | None = None) -> str:
+    """What a failed check shows, in at most ``MAX_MESSAGE_LINES`` lines: verdict, metrics
+    against the tolerance, the first reason (and how many more), the images, the report."""
     scene = result.scene
     status = {"fail": "FAILED", "too_noisy": "TOO NOISY TO DECIDE"}.get(result.status,
                                                                          result.status)
@@ -77,46 +124,113 @@ def failure_message(result: Any, images: dict[str, Path]) -> str:
                   if tol is not None else " (no tolerance: approximate scene without bounds)")
         lines.append(f"  interior: rel_mae {m.rel_mae:.3g}, max_rel {m.max_rel:.3g} at pixel "
                      f"{m.max_rel_pixel}, psnr {m.psnr:.4g} dB over {m.pixels} pixels{bounds}")
-    for reason in result.verdict.reasons:
-        lines.append(f"  - {reason}")
-    for reason in result.verdict.too_noisy:
-        lines.append(f"  - {reason}")
-    if result.error:
-        lines.append(f"  error: {result.error.splitlines()[0]}")
-    if images:
-        lines.append("  images:")
-        lines.extend(f"    {name}: {path}" for name, path in sorted(images.items()))
-    return "\n".join(lines)
+    reasons = [*result.verdict.reasons, *result.verdict.too_noisy]
+    if result.error and not reasons:
+        reasons = [f"error: {result.error}"]
+    if reasons:
+        first = reasons[0].splitlines()[0] if reasons[0] else ""
+        more = f" (and {len(reasons) - 1} more)" if len(reasons) > 1 else ""
+        lines.append(f"  - {first}{more}")
+    if images_folder is not None:
+        lines.append(f"  images: {images_folder}")
+    if report is not None:
+        lines.append(f"  report: {report / REPORT_PAGE} (written at the end of the session)")
+    return "\n".join(lines[:MAX_MESSAGE_LINES])
 
 
 @pytest.fixture
 def rt_validate(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[..., Any]:
-    """``rt_validate(scene_file) -> SceneResult``: fails the test unless the scene passes."""
+    """``rt_validate(scene_file) -> SceneResult``: fails the test unless the scene passes.
+    A relative ``scene_file`` is taken from the test file's folder."""
     config = request.config
 
     def check(scene_file: str | Path) -> Any:
+        from validate.errors import ValidateError
         from validate.report import results as results_io
         from validate.runner import RunSettings, run_scene
         from validate.scene.loader import load_scene
 
-        scene = load_scene(scene_file)
+        path = resolve_scene_path(scene_file, Path(request.path))
+        # fail outside the except blocks, so pytest shows no chained exception
+        problem = ""
+        try:
+            scene = load_scene(path)
+        except ValidateError as err:  # the file's own message, no frames of the suite
+            problem = f"rt_validate: {err}"
+        if problem:
+            pytest.fail(problem, pytrace=False)
         settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
                                reference_spp=config.getoption("rt_reference_spp"))
-        result = run_scene(scene, settings, _cache(config))
+        try:
+            result = run_scene(scene, settings, _cache(config))
+        except ValidateError as err:  # e.g. a Mitsuba variant that is not available
+            problem = f"rt_validate: {scene.file}: {err}"
+        if problem:
+            pytest.fail(problem, pytrace=False)
+        config.stash[_RESULTS].append(result)
         root = config.getoption("rt_out")
         base = (Path(root) / _folder_name(request.node.nodeid)) if root else tmp_path
         folder = base / "scenes" / _folder_name(scene.name)
-        written = results_io.write_scene_images(folder, result)
-        images = {name: base / rel for name, rel in written.items()}
+        results_io.write_scene_images(folder, result)
         if result.status != "pass":
-            pytest.fail(failure_message(result, images), pytrace=False)
+            pytest.fail(failure_message(result, folder, report_dir(config)), pytrace=False)
         return result
 
     return check
 
 
+def _scene_results(config: pytest.Config) -> list[Any]:
+    """The session's results, one per scene name (the last check of a scene wins)."""
+    by_name = {r.scene.name: r for r in config.stash.get(_RESULTS, [])}
+    return list(by_name.values())
+
+
+def _baseline_path(config: pytest.Config, results: list[Any]) -> Path:
+    from validate.judge import baselines
+
+    given = config.getoption("rt_baseline")
+    return Path(given) if given else baselines.default_path([Path(r.scene.file)
+                                                              for r in results])
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    config = session.config
+    results = _scene_results(config)
+    folder = report_dir(config)
+    notes: list[str] = []
+    if results and (folder is not None or config.getoption("rt_accept")):
+        from validate.judge import baselines
+
+        path = _baseline_path(config, results)
+        records = {r.scene.name: baselines.record(r) for r in results}
+        if folder is not None:
+            from validate.report import results as results_io
+            from validate.runner import RunSettings
+
+            settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
+                                   reference_spp=config.getoption("rt_reference_spp"))
+            extra = {"regression": baselines.compare(baselines.load(path), path, records)}
+            results_io.write_run(folder, results, settings, extra)
+            notes.append(f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
+        if config.getoption("rt_accept"):
+            if hasattr(config, "workerinput"):
+                notes.append("--rt-accept is ignored in an xdist worker (run without -n)")
+            else:
+                previous = baselines.load(path)
+                baselines.write(path, baselines.build(records, path, {}, previous))
+                notes.append(f"accepted {len(records)} scene(s) into {path}")
+    config.stash[_NOTES] = notes
+
+
 def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config
                             ) -> None:
+    from validate.scene.energy import energy_warnings
+
+    for r in _scene_results(config):
+        for warning in energy_warnings(r.scene):
+            terminalreporter.write_line(f"rt_validate: warning: {warning}")
+    for note in config.stash.get(_NOTES, []):
+        terminalreporter.write_line(f"rt_validate: {note}")
     cache = config.stash.get(_CACHE, None)
     if cache is None:
         return

@@ -30,6 +30,7 @@ from validate.judge import baselines
 from validate.judge import tolerances as compare
 from validate.runner import RunSettings, SceneResult
 from validate.scene import imageio
+from validate.scene.energy import energy_warnings
 
 SCHEMA_VERSION = 1
 
@@ -98,6 +99,7 @@ def scene_entry(r: SceneResult, images: dict[str, str],
         "flip": flip,
         "noise": r.noise.to_dict() if r.noise is not None else None,
         "baseline_record": baselines.record(r),
+        "warnings": energy_warnings(s),
     }
     if r.raster is not None:
         t = r.raster.timing
