@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from validate.cli.main import main
@@ -86,18 +88,31 @@ def test_run_exits_1_when_a_scene_fails(tmp_path: Path, gl_context, mitsuba_vari
     assert data["scenes"][0]["name"] == "ok"
 
 
-def test_bad_scene_exits_2_and_leaves_the_previous_report(tmp_path: Path, gl_context,
-                                                         mitsuba_variant, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_bad_scenes_are_all_named_and_the_others_still_run(tmp_path: Path, gl_context,
+                                                           mitsuba_variant, capsys) -> None:  # type: ignore[no-untyped-def]
+    """Six broken files beside a good one: each is named with its key, the good scene is
+    rendered and reported, results.json lists the broken files, and the run exits 2."""
     folder = scene_dir(tmp_path, good="")
+    broken = {f"broken{i}.toml": f"[camera]\nposition = [0, {i}]\n" for i in range(6)}
+    for name, text in broken.items():
+        (folder / name).write_text(text)
     out = tmp_path / "report"
-    assert main(["run", str(folder), "--out", str(out), "--frames", "0", "-q"]) == 0
-    before = (out / "results.json").read_bytes()
-    (folder / "broken.toml").write_text("[camera]\nposition = [0, 0]\n")
-    assert main(["run", str(folder), "--out", str(out), "--frames", "0", "-q"]) == 2
+    assert main(["run", str(folder), "--out", str(out), "--frames", "0", "-q",
+                 "--no-baseline"]) == 2
     err = capsys.readouterr().err
-    assert "broken.toml: camera.position: must be a list of 3 numbers, got [0, 0]" in err
-    assert (out / "results.json").read_bytes() == before
+    for i, name in enumerate(broken):
+        assert f"{name}: camera.position: must be a list of 3 numbers, got [0, {i}]" in err
+    assert "1/1 scenes passed, 6 scene file(s) did not load" in err
+    data = json.loads((out / "results.json").read_text())
+    assert [s["name"] for s in data["scenes"]] == ["good"]
+    assert sorted(Path(e["file"]).name for e in data["scene_errors"]) == sorted(broken)
+    assert {e["key"] for e in data["scene_errors"]} == {"camera.position"}
     assert not any(p.name.startswith(".report.") for p in tmp_path.iterdir())
+    # `validate scenes` lists the good one and names every broken one, exit 2
+    assert main(["scenes", str(folder)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.splitlines() == ["good\ttest\ta small plane under a point light"]
+    assert all(f"{name}: camera.position" in captured.err for name in broken)
 
 
 def test_bad_scene_creates_no_output(tmp_path: Path) -> None:
@@ -106,6 +121,46 @@ def test_bad_scene_creates_no_output(tmp_path: Path) -> None:
     out = tmp_path / "never"
     assert main(["run", str(bad), "--out", str(out), "-q"]) == 2
     assert not out.exists()
+
+
+def test_render_writes_the_format_its_extension_names(tmp_path: Path, gl_context) -> None:  # type: ignore[no-untyped-def]
+    from PIL import Image
+
+    scene = scene_dir(tmp_path, one="") / "one.toml"
+    png = tmp_path / "one.png"
+    assert main(["render", str(scene), "--renderer", "raster", "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(png) as im:
+        assert (im.size, im.mode) == ((32, 24), "RGB")
+    # the PNG is the EXR's display encoding (sRGB at exposure 0)
+    exr = tmp_path / "one.exr"
+    assert main(["render", str(scene), "--renderer", "raster", "--out", str(exr)]) == 0
+    np.testing.assert_array_equal(np.asarray(Image.open(png)),
+                                  imageio.to_srgb8(imageio.read_exr_rgb(exr)))
+    tif = tmp_path / "one.tif"
+    assert main(["render", str(scene), "--renderer", "raster", "--out", str(tif)]) == 2
+    assert not tif.exists()
+
+
+def test_version(capsys) -> None:  # type: ignore[no-untyped-def]
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"validate {version('rt-shading-validate')}"
+
+
+def test_scenes_piped_writes_one_line_per_scene(tmp_path: Path) -> None:
+    """Piped (not a terminal): name, tags, description tab-separated, never wrapped."""
+    folder = scene_dir(tmp_path, listed="", other="")
+    result = subprocess.run([sys.executable, "-m", "validate.cli", "scenes", str(folder)],
+                            capture_output=True, text=True, check=False,
+                            env={**os.environ, "COLUMNS": "40"})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines() == [
+        "listed\ttest\ta small plane under a point light",
+        "other\ttest\ta small plane under a point light"]
 
 
 def test_render_both_renderers(tmp_path: Path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]

@@ -100,7 +100,7 @@ def test_baseline_update_compare_and_regression_exit(scenes, tmp_path, capsys, g
     assert run("run", str(scenes), "--out", str(out), *common) == 0
     assert results(out)["regression"]["found"] is False
     # accept the current metrics (the default file is baseline.json beside the scenes)
-    assert run("baseline", str(scenes), "--update", "--cache-dir", cache) == 0
+    assert run("baseline", "--from", str(out / "results.json"), "--update") == 0
     path = scenes / "baseline.json"
     stored = json.loads(path.read_text())
     assert set(stored["scenes"]) == {"point_plane_red", "spot_plane_cone"}
@@ -110,7 +110,7 @@ def test_baseline_update_compare_and_regression_exit(scenes, tmp_path, capsys, g
     reg = results(out)["regression"]
     assert reg["found"] and reg["summary"]["unchanged"] == 2 and reg["summary"]["regressed"] == 0
     assert path.read_bytes() == before  # a run never rewrites the baseline
-    assert run("baseline", str(scenes), "--cache-dir", cache) == 0
+    assert run("baseline", "--from", str(out / "results.json")) == 0
     assert run("baseline", "--from", str(out / "results.json"), "--baseline", str(path)) == 0
 
     # pretend the accepted error was zero: the current one is a regression, and run exits 1
@@ -127,10 +127,35 @@ def test_baseline_update_compare_and_regression_exit(scenes, tmp_path, capsys, g
     html = (out / "index.html").read_text()
     assert 'id="regression"' in html and "1 regressed" in html
     assert "point_plane_red</td><td class=\"fail\">regressed" in html
-    assert run("baseline", str(scenes), "--cache-dir", cache) == 1
+    assert run("baseline", "--from", str(out / "results.json")) == 1
+    # accepting one scene by name (the report's triage command) takes exactly its reviewed
+    # record from results.json: nothing is rendered, the other scene's entry is untouched
+    reviewed = next(e["baseline_record"] for e in results(out)["scenes"]
+                    if e["name"] == "point_plane_red")
+    other = json.loads(path.read_text())["scenes"]["spot_plane_cone"]
+    capsys.readouterr()
+    assert run("baseline", "--update", "--from", str(out / "results.json"),
+               "point_plane_red") == 0
+    err = capsys.readouterr().err
+    assert "metrics of 1 scene(s) from" in err and "rendering" not in err
+    now = json.loads(path.read_text())["scenes"]
+    assert now["spot_plane_cone"] == other
+    assert now["point_plane_red"]["metrics"] == reviewed["metrics"]
+    assert run("baseline", "--from", str(out / "results.json")) == 0
+    assert run("baseline", "--update", "--from", str(out / "results.json"), "no_such") == 2
+    assert "no results for no_such" in capsys.readouterr().err
     # --no-baseline skips the comparison
     assert run("run", str(scenes), "--out", str(out), "--no-baseline", *common) == 0
     assert "regression" not in results(out)
+
+
+def test_baseline_without_from_reads_the_default_run_folder(tmp_path, monkeypatch, capsys
+                                                           ) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.chdir(tmp_path)
+    assert run("baseline", "--update") == 2
+    assert ("reports/latest/results.json: results file not found (run `validate run` first"
+            in capsys.readouterr().err)
+    assert not (tmp_path / "reference_scenes").exists()
 
 
 def test_too_noisy_reference_exits_3(make_scene, tmp_path, capsys, gl_context,

@@ -8,6 +8,8 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
+from validate.errors import SceneError, ValidateError
+
 DEFAULT_SCENES = "reference_scenes"
 DEFAULT_OUT = "reports/latest"
 DEFAULT_SWEEP_OUT = "reports"
@@ -43,21 +45,54 @@ def make_console():  # type: ignore[no-untyped-def]
     return Console(stderr=True, highlight=False, soft_wrap=True)
 
 
-def load_all(paths: Sequence[str]) -> list:  # type: ignore[type-arg]
-    """Load every scene first: a bad file stops the run before anything is rendered."""
-    from validate.errors import SceneError
+class SceneFilesError(ValidateError):
+    """Several scene files do not load; ``errors`` holds each file's ``SceneError``."""
+
+    def __init__(self, errors: Sequence[SceneError]) -> None:
+        self.errors = list(errors)
+        lines = "".join(f"\n  {e}" for e in self.errors)
+        super().__init__(f"{len(self.errors)} scene file(s) do not load:{lines}")
+
+
+def load_each(paths: Sequence[str]) -> tuple[list, list[SceneError]]:  # type: ignore[type-arg]
+    """Load every scene file: ``(scenes that loaded, the errors of those that did not)``. A
+    second scene of an already taken name is an error of its own file."""
     from validate.scene.loader import load_scene, scene_files
 
     files = scene_files(paths)
     if not files:
         raise SceneError(", ".join(paths), "", "no scene files (*.toml) found")
-    scenes = [load_scene(f) for f in files]
+    scenes, errors = [], []
     names: dict[str, str] = {}
-    for s in scenes:
+    for f in files:
+        try:
+            s = load_scene(f)
+        except SceneError as err:
+            errors.append(err)
+            continue
         if s.name in names:
-            raise SceneError(s.file, "name", f"{s.name!r} is also the name of {names[s.name]}")
+            errors.append(SceneError(s.file, "name",
+                                     f"{s.name!r} is also the name of {names[s.name]}"))
+            continue
         names[s.name] = s.file
+        scenes.append(s)
+    return scenes, errors
+
+
+def load_all(paths: Sequence[str]) -> list:  # type: ignore[type-arg]
+    """Load every scene first: bad files stop the command before anything is rendered, and
+    every one of them is named (``SceneFilesError``)."""
+    scenes, errors = load_each(paths)
+    if len(errors) == 1:
+        raise errors[0]
+    if errors:
+        raise SceneFilesError(errors)
     return scenes
+
+
+def print_scene_errors(console, errors: Sequence[SceneError]) -> None:  # type: ignore[no-untyped-def]
+    for err in errors:
+        console.print(f"[red]error:[/] {esc(err)}")
 
 
 def references_for(args: argparse.Namespace, update: bool = False):  # type: ignore[no-untyped-def]

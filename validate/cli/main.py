@@ -32,12 +32,24 @@ from validate.errors import ValidateError
 COMMANDS = (run, refs, baseline, sweep, render, compare, report_page, scenes)
 
 
+def version() -> str:
+    """The installed package's version (pyproject.toml's ``version``)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("rt-shading-validate")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _ArgumentParser(
         prog="validate",
         description="Render scenes with the real-time renderer rt_shading and with Mitsuba 3 "
                     "as ground truth, and report how far apart they are and at what cost.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)

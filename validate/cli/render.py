@@ -1,8 +1,15 @@
-"""``validate render``: one scene, one renderer, one linear EXR."""
+"""``validate render``: one scene, one renderer, one image file.
+
+The file's extension picks the format: ``.exr`` (linear float32 RGB; the raster's also carries
+the ``interior`` mask channel, docs/compare.md says how other tools treat it) or ``.png``
+(8-bit sRGB at exposure 0, clamped: for looking at, not for measuring). Any other extension is
+refused before anything is rendered.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from validate.cli.common import (
@@ -10,20 +17,34 @@ from validate.cli.common import (
     make_console,
 )
 
+OUTPUT_FORMATS = (".exr", ".png")
+
 
 def cmd_render(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from validate.errors import ValidateError
     from validate.scene import imageio
     from validate.scene.loader import load_scene
 
+    fmt = Path(args.out).suffix.lower()
+    if fmt not in OUTPUT_FORMATS:
+        raise ValidateError(f"{args.out}: --out: unknown image format {fmt or '(none)'!r} "
+                            f"(use {' or '.join(OUTPUT_FORMATS)})")
     scene = load_scene(args.scene)
     console = make_console()
+
+    def write(rgb: np.ndarray, extra: dict[str, np.ndarray] | None = None) -> None:
+        if fmt == ".png":
+            imageio.write_png(args.out, imageio.to_srgb8(rgb))
+        else:
+            imageio.write_exr(args.out, rgb, extra)
+
     if args.renderer == "raster":
         import rt_shading
 
         img = rt_shading.render(scene, rt_shading.RenderOptions(timing_frames=args.frames))
-        imageio.write_exr(args.out, img.rgb, {"interior": img.interior.astype(np.float32)})
+        write(img.rgb, {"interior": img.interior.astype(np.float32)})
         console.print(f"wrote {args.out} ({scene.render.width}x{scene.render.height}, "
                       f"raster {img.timing.median_ms:.2f} ms on {img.meta['gl_renderer']})")
     else:
@@ -38,19 +59,21 @@ def cmd_render(args: argparse.Namespace) -> int:
             total += ref.rgb
             seconds += ref.time_s
             variant = ref.meta["variant"]
-        imageio.write_exr(args.out, total.astype(np.float32))
+        write(total.astype(np.float32))
         console.print(f"wrote {args.out} ({scene.render.width}x{scene.render.height}, "
                       f"Mitsuba {variant} {seconds:.2f} s)")
     return EXIT_OK
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("render", help="render one scene to a linear float EXR",
+    p = sub.add_parser("render", help="render one scene to a linear float EXR (or a PNG)",
                        description="Render one scene with one renderer to a linear float32 EXR "
-                                   "(the raster's also carries an 'interior' mask channel).")
+                                   "(the raster's also carries an 'interior' mask channel), or "
+                                   "to an 8-bit sRGB PNG when --out ends in .png.")
     p.add_argument("scene", metavar="SCENE.toml")
     p.add_argument("--renderer", choices=("raster", "mitsuba"), required=True)
-    p.add_argument("--out", required=True, metavar="FILE.exr")
+    p.add_argument("--out", required=True, metavar="FILE.exr|FILE.png",
+                   help="output image; its extension picks the format")
     p.add_argument("--variant", default=None, help="Mitsuba variant (mitsuba renderer only)")
     p.add_argument("--frames", type=int, default=0, metavar="N",
                    help="timed raster frames (raster renderer only; default 0)")

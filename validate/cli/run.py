@@ -10,17 +10,20 @@ from typing import Any
 from validate.cli.common import (
     DEFAULT_OUT,
     DEFAULT_SCENES,
+    EXIT_ERROR,
     EXIT_FAILED,
     EXIT_OK,
     EXIT_TOO_NOISY,
+    SceneFilesError,
     baseline_options,
     baseline_path,
     cache_options,
     cache_summary,
     esc,
-    load_all,
+    load_each,
     make_console,
     print_regression,
+    print_scene_errors,
     references_for,
 )
 from validate.errors import ValidateError
@@ -34,7 +37,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate.report import results
     from validate.runner import RunSettings, run_scene
 
-    scenes = load_all(args.scenes or [DEFAULT_SCENES])
+    console = make_console()
+    # a scene file that does not load is named (all of them are) and the others still run;
+    # the run then exits 2 (bad input) and results.json lists them under "scene_errors"
+    scenes, scene_errors = load_each(args.scenes or [DEFAULT_SCENES])
+    print_scene_errors(console, scene_errors)
+    if not scenes:
+        raise SceneFilesError(scene_errors)
     sweep_specs = ([] if args.no_sweeps else
                    [sweeps.load_sweep(f) for f in sweeps.discover(args.scenes or [DEFAULT_SCENES])])
     sweep_names: dict[str, str] = {}
@@ -48,7 +57,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp)
     references = references_for(args)
-    console = make_console()
     out = []
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TimeElapsedColumn(), console=console, transient=False,
@@ -73,6 +81,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                     progress.console.print(f"      [yellow]{esc(reason)}[/]")
         sweep_out = _run_sweeps(sweep_specs, args, progress, references)
     extra: dict = {}  # type: ignore[type-arg]
+    if scene_errors:
+        extra["scene_errors"] = [{"file": e.file, "key": e.key, "message": e.message}
+                                 for e in scene_errors]
     regressed = 0
     if not args.no_baseline:
         path_b = baseline_path(args, scenes)
@@ -95,9 +106,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     console.print(f"{len(out) - failed - noisy}/{len(out)} scenes passed"
                   + (f", {noisy} too noisy to decide" if noisy else "")
                   + (f", {regressed} regressed" if regressed else "")
+                  + (f", {len(scene_errors)} scene file(s) did not load" if scene_errors
+                     else "")
                   + (f"; {len(sweep_out) - sweeps_failed}/{len(sweep_out)} sweeps ran"
                      if sweep_out else "")
                   + f"; wrote {path} and {Path(args.out) / 'index.html'}")
+    if scene_errors:
+        return EXIT_ERROR
     if failed or regressed or sweeps_failed:
         return EXIT_FAILED
     return EXIT_TOO_NOISY if noisy else EXIT_OK
