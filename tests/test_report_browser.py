@@ -194,9 +194,12 @@ def test_difference_modes(report_page: Page) -> None:
     viewer = p.viewer("v1")
     from validate.judge import falsecolor
 
-    # relative error: 2 in every interior pixel (B 0.75 against 0.25) -> top of the scale
-    top = tuple(int(c) for c in falsecolor.lut("viridis")[-1])
-    assert p.pixel("v1", "difference", 60, 80) == top
+    # relative error: 2 in every interior pixel (B 0.75 against 0.25); the scene's scale
+    # reaches the decade above it, 1e-7 .. 1e1, so 2 sits at t = (log10(2) + 7) / 8
+    lut = falsecolor.lut("viridis")
+    t = (math.log10(2.0) + 7.0) / 8.0
+    assert viewer.get_attribute("data-error-range") == "-7.0,1.0"
+    assert p.pixel("v1", "difference", 60, 80) == tuple(int(c) for c in lut[round(t * 255)])
     assert p.pixel("v1", "difference", 2, 80) == falsecolor.OUTSIDE_MASK_RGB  # column 0
     viewer.locator(".diff-mode").select_option("absolute")
     assert close_to(p.pixel("v1", "difference", 60, 80), (0, 0, srgb8(0.5)))

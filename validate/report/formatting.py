@@ -47,13 +47,33 @@ def _sortval(d: dict[str, Any] | None, key: str) -> str:
     return ""
 
 
+def _flatten(d: dict[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    """(dotted key, text) of every leaf of a nested record, for the "other" cells (a record
+    reads as ``status=pass, z.max=3.1`` instead of raw JSON)."""
+    out: list[tuple[str, str]] = []
+    for key, value in d.items():
+        if key.endswith("_nonfinite"):
+            continue
+        if isinstance(value, dict):
+            out.extend(_flatten(value, f"{prefix}{key}."))
+        elif isinstance(value, list):
+            out.append((f"{prefix}{key}", "[" + ", ".join(_fmt(v, 4) for v in value) + "]"))
+        else:
+            out.append((f"{prefix}{key}", _metric(d, key, 4)))
+    return out
+
+
 def _scalar_items(d: dict[str, Any], skip: frozenset[str]) -> list[tuple[str, str]]:
     """(key, text) of entries the page does not lay out itself."""
     out = []
     for key, value in d.items():
         if key in skip or key.endswith("_nonfinite"):
             continue
-        if isinstance(value, dict | list):
+        if isinstance(value, dict):
+            text = ", ".join(f"{k}={v}" for k, v in _flatten(value))
+        elif isinstance(value, list) and all(not isinstance(v, dict | list) for v in value):
+            text = ", ".join(_fmt(v, 4) for v in value)
+        elif isinstance(value, list):
             text = json.dumps(value, allow_nan=False, default=str)
         else:
             text = _metric(d, key, 4)

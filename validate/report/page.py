@@ -34,6 +34,7 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 
 from validate.errors import ImageError, ReportError
 from validate.judge import falsecolor
+from validate.report import triage
 from validate.report.formatting import _fmt, _metric, _scalar_items, _sortval
 from validate.report.sweeps import sweep_views
 from validate.scene import imageio
@@ -49,17 +50,19 @@ KNOWN_SCENE_KEYS = frozenset({
     "name", "file", "description", "tags", "passed", "reasons", "error", "tolerance",
     "metrics", "silhouette", "passes", "deviations", "raster_ms", "reference_s", "cached",
     "images", "expect_note", "raster", "reference", "source_text", "flip", "max_rel_excess",
-    "pixel_counts", "status", "too_noisy", "noise",
+    "pixel_counts", "status", "too_noisy", "noise", "warnings",
 })
 KNOWN_RUN_KEYS = frozenset({"schema", "summary", "provenance", "scenes", "regression", "cache",
-                            "sweeps"})
+                            "sweeps", "scene_errors"})
 PASS_METRIC_COLUMNS = ("rel_mae", "max_rel", "rmse", "psnr")
 KNOWN_PASS_KEYS = frozenset({"kind", "metrics", "reference_s", "cached", "spp", "seed",
                              "stochastic", "noise"})
 KNOWN_DEVIATION_KEYS = frozenset({"model_pass", "expectation", "fraction_over_1pct",
-                                  "mean_signed_rel", "ok", "reason", "metrics"})
+                                  "mean_signed_rel", "ok", "reason", "metrics", "status",
+                                  "noise"})
 LAYER_LABELS = {"reference": "Mitsuba (sum of passes)", "raster": "rt_shading"}
-BAR_LOG10_RANGE = (-8.0, 0.0)
+BAR_LOG10_RANGE = (-8.0, 0.0)  # the error-by-pass axis at least spans these decades
+ERROR_LOG10_MAX = 2.0  # the relative-error colour scale never reaches beyond 10^2
 
 
 # -- plots (SVG drawn by the template from these numbers) ---------------------------------
@@ -129,10 +132,17 @@ def scatter(scenes: list[dict[str, Any]], x_key: str, y_key: str, title: str, x_
     return plot
 
 
-def error_bars(scene: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per pass and deviation: rel_mae and max_rel as bar lengths in [0, 1] on a log scale."""
+def error_bars(scene: dict[str, Any]) -> dict[str, Any]:
+    """Per pass and deviation: rel_mae and max_rel as bar lengths in [0, 1] on a log axis.
+
+    The axis runs from 10^BAR_LOG10_RANGE[0] to the larger of 10^BAR_LOG10_RANGE[1] and the
+    decade above the largest value, so no bar is clipped (a mirror's reflection of a nearby
+    object errs by several times its value). A value below the axis (0 included) is a bar of
+    length 0 labelled with its value. Returns ``{"rows", "ticks": [(t, label)], "lo", "hi"}``.
+    """
     lo, hi = BAR_LOG10_RANGE
-    out = []
+    rows = []
+    values: list[float] = []
     groups = (("pass", scene.get("passes") or {}), ("deviation", scene.get("deviations") or {}))
     for group, items in groups:
         for name, item in items.items():
@@ -143,22 +153,52 @@ def error_bars(scene: dict[str, Any]) -> list[dict[str, Any]]:
             for key in ("rel_mae", "max_rel"):
                 v = metrics.get(key)
                 if isinstance(v, int | float) and math.isfinite(v):
-                    t = 0.0 if v <= 0 else (math.log10(v) - lo) / (hi - lo)
-                    row[key] = {"value": float(v), "t": min(max(t, 0.0), 1.0)}
-            out.append(row)
-    return out
+                    row[key] = {"value": float(v)}
+                    values.append(float(v))
+            rows.append(row)
+    positive = [v for v in values if v > 0]
+    if positive:
+        hi = max(hi, float(math.ceil(math.log10(max(positive)))))
+    for row in rows:
+        for key in ("rel_mae", "max_rel"):
+            if key in row:
+                v = row[key]["value"]
+                t = 0.0 if v <= 0 else (math.log10(v) - lo) / (hi - lo)
+                row[key]["t"] = min(max(t, 0.0), 1.0)
+    ticks = [((e - lo) / (hi - lo), f"1e{int(e)}") for e in np.arange(lo, hi + 1)]
+    return {"rows": rows, "ticks": ticks, "lo": lo, "hi": hi}
 
 
-def legend(scale: falsecolor.Scale, stops: int = 17) -> dict[str, Any]:
-    """What the template needs to draw ``scale`` as an SVG gradient with ticks."""
+def error_log10_range(relerr: np.ndarray, interior: np.ndarray) -> tuple[float, float]:
+    """The colour scale of one scene's relative-error map: ERROR_LOG10_RANGE (float32
+    round-off .. a visible 10 %), its top raised to the decade above the largest finite
+    interior error, at most 10^ERROR_LOG10_MAX, so an approximation's errors are not all
+    one saturated colour. Errors above the top still take the top colour; the legend says so."""
+    lo, hi = ERROR_LOG10_RANGE
+    v = relerr[interior & np.isfinite(relerr)]
+    if v.size and float(v.max()) > 10.0**hi:
+        hi = min(float(math.ceil(math.log10(float(v.max())))), ERROR_LOG10_MAX)
+    return float(lo), float(hi)
+
+
+def legend(scale: falsecolor.Scale, stops: int = 17, open_ends: bool = False
+           ) -> dict[str, Any]:
+    """What the template needs to draw ``scale`` as an SVG gradient with ticks. With
+    ``open_ends`` the end ticks read "<= lo" and ">= hi": values beyond the scale take its
+    end colours."""
     table = falsecolor.lut(scale.cmap)
     colours = []
     for i in range(stops):
         t = i / (stops - 1)
         r, g, b = (int(c) for c in table[round(t * (len(table) - 1))])
         colours.append((round(100 * t, 2), f"#{r:02x}{g:02x}{b:02x}"))
-    return {"scale": scale.to_dict(), "stops": colours,
-            "ticks": [(round(100 * p, 2), text) for p, text in scale.ticks()]}
+    ticks = [(round(100 * p, 2), text) for p, text in scale.ticks()]
+    if open_ends and ticks:
+        if ticks[0][0] == 0.0:
+            ticks[0] = (ticks[0][0], "\u2264" + ticks[0][1])
+        if ticks[-1][0] == 100.0:
+            ticks[-1] = (ticks[-1][0], "\u2265" + ticks[-1][1])
+    return {"scale": scale.to_dict(), "stops": colours, "ticks": ticks}
 
 
 # -- view data (HDR floats for the page) ----------------------------------------------------
@@ -208,8 +248,11 @@ def write_view_data(folder: Path, scene: dict[str, Any], view_id: str) -> dict[s
     data: dict[str, Any] = {"width": w, "height": h, "encoding": "deflate+base64",
                             "layers": layers,
                             "interior": _b64(interior, "u1"), "relerr": None, "flip": None}
+    error_range = ERROR_LOG10_RANGE
     if reference is not None:
-        data["relerr"] = _b64(falsecolor.worst_relative_error(raster, reference, interior), "<f4")
+        relerr = falsecolor.worst_relative_error(raster, reference, interior)
+        error_range = error_log10_range(relerr, interior)
+        data["relerr"] = _b64(relerr, "<f4")
     if images.get("flip_exr"):
         flip = imageio.read_exr(folder / images["flip_exr"])
         if "Y" in flip and flip["Y"].shape == (h, w):
@@ -220,7 +263,9 @@ def write_view_data(folder: Path, scene: dict[str, Any], view_id: str) -> dict[s
     imageio.write_bytes_atomic(target, text.encode("ascii"))
     return {"id": view_id, "src": target.relative_to(folder).as_posix(), "width": w,
             "height": h, "layers": [{"name": x["name"], "label": x["label"]} for x in layers],
-            "has_reference": reference is not None, "has_flip": data["flip"] is not None}
+            "has_reference": reference is not None, "has_flip": data["flip"] is not None,
+            "error_range": list(error_range),
+            "legend": legend(falsecolor.relative_scale(error_range), open_ends=True)}
 
 
 # -- sweeps ---------------------------------------------------------------------------------
@@ -233,6 +278,18 @@ def _environment() -> Environment:
     env.globals["metric"] = _metric
     env.globals["sortval"] = _sortval
     return env
+
+
+def _tolerance_note(scene: dict[str, Any]) -> dict[str, str]:
+    """The tolerance's "why" and the [expect] note, each shown once: a scene that states its
+    bounds gives its note as the tolerance's reason (validate.judge.tolerances.scene_tolerance),
+    and the page then shows the note only beside the tolerance."""
+    tol = scene.get("tolerance") if isinstance(scene.get("tolerance"), dict) else {}
+    why = str(tol.get("why") or "")
+    note = str(scene.get("expect_note") or "")
+    if note and why.strip() == note.strip():
+        return {"why": "stated by the scene's [expect]: " + note, "note": ""}
+    return {"why": why, "note": note}
 
 
 def load_run(folder: Path) -> dict[str, Any]:
@@ -248,13 +305,19 @@ def load_run(folder: Path) -> dict[str, Any]:
     return data
 
 
-def write_report(folder: str | Path) -> Path:
-    """Render ``folder/index.html`` (and its assets and view data) from the folder's files."""
+def write_report(folder: str | Path, results_path: str | Path | None = None) -> Path:
+    """Render ``folder/index.html`` (and its assets and view data) from the folder's files.
+
+    ``results_path``: where results.json will be read from by the commands the page offers
+    (``validate baseline --update --from RESULTS SCENE``); default ``folder/results.json``
+    (``validate run`` passes the final folder, since it renders the page in a staging one).
+    """
     folder = Path(folder)
+    results_path = Path(results_path or folder / RESULTS_FILE).resolve()
     data = load_run(folder)
     scenes = [s for s in data["scenes"] if isinstance(s, dict)]
-    order = sorted(range(len(scenes)), key=lambda i: (bool(scenes[i].get("passed")),
-                                                      str(scenes[i].get("name", ""))))
+    regressed = triage.regressed_names(data)
+    order = triage.overview_order(scenes, regressed)
     views: dict[int, dict[str, Any] | None] = {}
     problems: dict[int, str] = {}
     for i in order:
@@ -269,6 +332,12 @@ def write_report(folder: str | Path) -> Path:
         "scenes": [{"index": i + 1, "s": scenes[i], "view": views[i],
                     "view_problem": problems.get(i, ""),
                     "bars": error_bars(scenes[i]),
+                    "state": triage.scene_state(scenes[i], regressed),
+                    "class": triage.scene_class(scenes[i]),
+                    "accept": (triage.accept_command(results_path, str(scenes[i].get("name")))
+                               if triage.scene_state(scenes[i], regressed) in
+                               ("fail", "regressed") else ""),
+                    "tolerance_note": _tolerance_note(scenes[i]),
                     "extras": _scalar_items(scenes[i], KNOWN_SCENE_KEYS),
                     "pass_extras": {n: _scalar_items(p, KNOWN_PASS_KEYS)
                                     for n, p in (scenes[i].get("passes") or {}).items()
@@ -278,12 +347,16 @@ def write_report(folder: str | Path) -> Path:
                                          if isinstance(d, dict)}}
                    for i in order],
         "run_extras": _scalar_items(data, KNOWN_RUN_KEYS),
+        "verdict": triage.run_verdict(data),
+        "verdict_text": triage.VERDICT_TEXT,
+        "results_path": str(results_path),
+        "scene_errors": [e for e in data.get("scene_errors") or [] if isinstance(e, dict)],
         "plots": [scatter(scenes, "raster_ms", "rel_mae", "raster time against error",
                           "raster ms per frame (median)", "rel_mae (interior)"),
                   scatter(scenes, "reference_s", "rel_mae", "reference time against error",
                           "reference s (all passes)", "rel_mae (interior)")],
         "sweeps": sweep_views(folder, data),
-        "legends": {"relative": legend(falsecolor.relative_scale()),
+        "legends": {"relative": legend(falsecolor.relative_scale(), open_ends=True),
                     "flip": legend(falsecolor.flip_scale())},
         "config": {
             "luts": {name: falsecolor.lut(name).tolist() for name in ("viridis", "magma")},

@@ -241,7 +241,7 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
             **(extra or {}),
         }
         (staging / "results.json").write_text(dumps(data))
-        report.write_report(staging)
+        report.write_report(staging, out_dir.resolve() / "results.json")
         _swap_in(staging, out_dir)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)

@@ -126,7 +126,7 @@
   }
 
   // ---- the viewer -------------------------------------------------------------------------
-  const PANEL_BOX = 256; // the largest side of a panel, in CSS pixels (small images zoom up)
+  const PANEL_BOX = 256; // default largest side of a panel, in CSS pixels (small images zoom up)
 
   class Viewer {
     constructor(root) {
@@ -140,6 +140,11 @@
       this.hover = null;
       this.view = null; // {z: canvas px per image px, cx, cy: image point at the panel centre}
       this.promise = null;
+      this.panelBox = PANEL_BOX; // the "Size" control changes it
+      this.pointerInside = false; // key F flips A/B while the pointer is over the viewer
+      const range = (root.dataset.errorRange || "").split(",").map(Number);
+      this.errorRange = range.length === 2 && range.every(Number.isFinite)
+        ? range : config.error_log10_range; // per scene (report.py error_log10_range)
       this.q = (sel) => root.querySelector(sel);
     }
 
@@ -176,20 +181,28 @@
       this.flip = data.flip ? await float32Of(data.flip) : null;
       if (this.interior.length !== n) throw new Error("view data size mismatch");
       this.buffers = {};
-      const z0 = Math.min(PANEL_BOX / this.width, PANEL_BOX / this.height);
-      this.fitZoom = z0 >= 1 ? Math.floor(z0) : z0; // whole-pixel zoom for small images
       this.panels = Array.from(this.root.querySelectorAll("canvas[data-panel]")).map((canvas) => {
-        canvas.width = Math.max(1, Math.round(this.width * this.fitZoom));
-        canvas.height = Math.max(1, Math.round(this.height * this.fitZoom));
         canvas.tabIndex = 0;
         const ctx = canvas.getContext("2d");
         return { canvas, ctx, kind: canvas.dataset.panel };
       });
+      this.resize();
       this.fit();
       this.bind();
       this.renderAll();
       this.state = "ready";
       this.root.dataset.state = "ready";
+    }
+
+    // panels of at most panelBox CSS pixels a side (whole-pixel zoom for small images)
+    resize() {
+      const z0 = Math.min(this.panelBox / this.width, this.panelBox / this.height);
+      this.fitZoom = z0 >= 1 ? Math.floor(z0) : z0;
+      for (const p of this.panels) {
+        p.canvas.width = Math.max(1, Math.round(this.width * this.fitZoom));
+        p.canvas.height = Math.max(1, Math.round(this.height * this.fitZoom));
+      }
+      this.root.dataset.panelBox = String(this.panelBox);
     }
 
     // -- display buffers (image resolution) -----------------------------------------------
@@ -262,7 +275,7 @@
         for (let i = 0; i < d.length; i++) d[i] = Math.abs(raster.rgb[i] - reference.rgb[i]);
         this.paintRgb("difference", d);
       } else if (this.relerr) {
-        const [lo, hi] = config.error_log10_range;
+        const [lo, hi] = this.errorRange;
         this.paintFalseColour("difference", this.relerr, config.luts.viridis, lo, hi, true, true);
       }
       const legend = this.root.querySelector(".panel canvas[data-panel=difference] ~ figcaption .legend");
@@ -401,6 +414,17 @@
       const diff = this.q(".diff-mode");
       if (diff) diff.addEventListener("change", () => { this.renderDifference(); this.present(); });
       this.q(".view-fit").addEventListener("click", () => { this.fit(); this.present(); });
+      const size = this.q(".panel-size");
+      if (size) {
+        size.addEventListener("change", () => {
+          this.panelBox = Number(size.value);
+          this.resize();
+          this.fit();
+          this.present();
+        });
+      }
+      this.root.addEventListener("pointerenter", () => { this.pointerInside = true; });
+      this.root.addEventListener("pointerleave", () => { this.pointerInside = false; });
       for (const p of this.panels) {
         const canvas = p.canvas;
         let drag = null;
@@ -436,11 +460,45 @@
         canvas.addEventListener("pointercancel", end);
         canvas.addEventListener("pointerleave", () => { if (!drag) { this.hover = null; this.readout(); this.present(); } });
         canvas.addEventListener("dblclick", () => { this.fit(); this.present(); });
-        canvas.addEventListener("keydown", (e) => {
-          if (e.key === "f" || e.key === "F") { e.preventDefault(); this.flipAB(); }
-        });
       }
     }
+  }
+
+  // Key F flips A/B of the viewer under the pointer, or of the one holding the focus: no
+  // click first. Not while typing in a text field, nor with a modifier (Ctrl+F finds).
+  function initFlipKey() {
+    document.addEventListener("keydown", (e) => {
+      if ((e.key !== "f" && e.key !== "F") || e.ctrlKey || e.metaKey || e.altKey) return;
+      const t = e.target;
+      if (t && (t.isContentEditable || (t.tagName === "INPUT" && t.type !== "range" &&
+          t.type !== "checkbox") || t.tagName === "TEXTAREA")) return;
+      const viewers = Object.values(api.viewers).filter((v) => v.state === "ready");
+      const target = viewers.find((v) => v.pointerInside) ||
+        viewers.find((v) => v.root.contains(document.activeElement));
+      if (!target) return;
+      e.preventDefault();
+      target.flipAB();
+    });
+  }
+
+  // "copy" buttons beside the commands the report offers (the baseline's triage command)
+  function initCopyButtons() {
+    document.querySelectorAll("button.copy[data-copy]").forEach((button) => {
+      button.addEventListener("click", () => {
+        const text = button.dataset.copy;
+        const done = () => { button.textContent = "copied"; };
+        const select = () => { // no clipboard (a file:// page may lack it): select the text
+          const code = button.parentElement.querySelector("code");
+          if (code) window.getSelection().selectAllChildren(code);
+          button.textContent = "selected: press Ctrl+C";
+        };
+        if (navigator.clipboard && window.isSecureContext) {
+          navigator.clipboard.writeText(text).then(done, select);
+        } else {
+          select();
+        }
+      });
+    });
   }
 
   function initViewers() {
@@ -466,6 +524,8 @@
     document.querySelectorAll("table.sortable").forEach(initSorting);
     initFilter();
     initViewers();
+    initFlipKey();
+    initCopyButtons();
     document.documentElement.dataset.reportReady = "1";
   }
 
