@@ -126,7 +126,6 @@ def make_run(folder: Path, scenes: list[Synthetic] | None = None,
             "raster": {"frame_ms": [1.0, 1.1], "resolution": [W, H], "ssaa": 1,
                        "triangles": 2, "gl_renderer": "llvmpipe (synthetic)"}
             if s.with_raster else None,
-            **s.extra,
         }
         if s.with_reference:
             mt = metrics.compute(raster, ref, interior)
@@ -152,6 +151,7 @@ def make_run(folder: Path, scenes: list[Synthetic] | None = None,
             }
             entry["reference"] = {"variant": "llvm_ad_rgb", "passes_s": {"light[0]": 0.2},
                                   "spp": {"light[0]": 4}, "seed": 0}
+        entry.update(s.extra)  # last: a scene's extra keys replace the defaults above
         entries.append(entry)
     data: dict[str, Any] = {
         "schema": results.SCHEMA_VERSION,

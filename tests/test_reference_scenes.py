@@ -26,3 +26,14 @@ def test_reference_scene(path: Path, gl_context, mitsuba_variant) -> None:  # ty
     summary = (f"rel_mae {m.rel_mae:.3g}, max_rel {m.max_rel:.3g} at {m.max_rel_pixel}"
                if m else result.error)
     assert result.passed, f"{scene.name}: {summary}; " + "; ".join(result.verdict.reasons)
+
+
+def test_reference_scene_tags_have_one_spelling() -> None:
+    """Tags are lower-case words joined by hyphens (ambient-occlusion, never
+    ambient_occlusion), so that a filter by tag finds every scene it should."""
+    import re
+
+    bad = {path.name: [t for t in load_scene(path).tags
+                       if not re.fullmatch(r"[a-z0-9]+(-[a-z0-9]+)*", t)]
+           for path in reference_scene_files()}
+    assert {name: tags for name, tags in bad.items() if tags} == {}

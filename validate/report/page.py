@@ -347,7 +347,7 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
                                          if isinstance(d, dict)}}
                    for i in order],
         "run_extras": _scalar_items(data, KNOWN_RUN_KEYS),
-        "verdict": triage.run_verdict(data),
+        "run_verdict": triage.run_verdict(data),
         "verdict_text": triage.VERDICT_TEXT,
         "results_path": str(results_path),
         "scene_errors": [e for e in data.get("scene_errors") or [] if isinstance(e, dict)],
