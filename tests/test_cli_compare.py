@@ -168,3 +168,60 @@ def test_console_script_exit_status(files: dict[str, Path]) -> None:
         proc = subprocess.run([str(exe), "compare", str(a), str(b), "--no-flip"],
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode == code, proc.stderr
+
+
+def _json(capsys: pytest.CaptureFixture[str], *args: object) -> dict:  # type: ignore[type-arg]
+    run(*args, "--json", "--no-flip")
+    return json.loads(capsys.readouterr().out)
+
+
+def test_psnr_peak_and_png_values_are_stated_and_idiff_mode_takes_idiffs_side(
+        tmp_path: Path, files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    """Two PNGs whose code values differ by 10 in one channel of one pixel of 16 x 16.
+    Default: linear light, peak = the reference's maximum. --idiff: code values / 255, peak 1,
+    so RMS = 10 / 255 / sqrt(768) and PSNR = 20 log10(1 / RMS), as idiff computes them."""
+    codes = np.full((16, 16, 3), 128, np.uint8)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    imageio.write_png(a, codes)
+    codes[2, 3, 0] = 138
+    imageio.write_png(b, codes)
+    n = 16 * 16 * 3
+    capsys.readouterr()
+    run(a, b, "--no-flip")
+    out = capsys.readouterr().out
+    assert "values compared: linear light (PNG sRGB-decoded)" in out
+    lin128 = float(imageio.srgb_to_linear(np.array(128 / 255)))
+    assert f"PSNR (dB, peak {lin128:.6g}: reference max)" in out
+    doc = _json(capsys, a, b)
+    lin138 = float(imageio.srgb_to_linear(np.array(138 / 255)))
+    assert doc["metrics"]["max_abs"]["value"] == pytest.approx(lin138 - lin128, rel=1e-6)
+    assert doc["metrics"]["psnr_peak_source"] == "reference maximum"
+
+    idiff = _json(capsys, a, b, "--idiff")
+    # the code values are held as float32: 128/255 and 138/255 are each off by at most half an
+    # ulp (2^-25 in [0.5, 1)), so their difference 10/255 is off by a relative 2^-24 * 25.5
+    # (1.5e-6), and PSNR by 20 log10(e) times that (1.3e-5 dB)
+    rel = 2.0**-24 * 25.5
+    rms = (10 / 255) / np.sqrt(n)
+    assert idiff["metrics"]["rmse"] == pytest.approx(rms, rel=rel)
+    assert idiff["metrics"]["psnr"] == pytest.approx(20 * np.log10(1 / rms),
+                                                     abs=20 * np.log10(np.e) * rel)
+    assert idiff["metrics"]["psnr_peak"] == 1.0
+    assert idiff["metrics"]["max_abs"]["value"] == pytest.approx(10 / 255, rel=rel)
+    assert idiff["metrics"]["mean_abs"] == pytest.approx(10 / 255 / n, rel=rel)
+    assert idiff["reference"]["values"] == "png code values"
+    run(a, b, "--idiff", "--no-flip")
+    assert "values compared: PNG code values / max code (idiff's)" in capsys.readouterr().out
+
+
+def test_peak_option_and_idiff_mode_ignore_the_stored_mask(
+        files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    doc = _json(capsys, files["ref"], files["big"], "--peak", "2")
+    rmse = doc["metrics"]["rmse"]
+    assert rmse == pytest.approx(0.25 / np.sqrt(2), rel=1e-6)  # half the pixels off by 0.25
+    assert doc["metrics"]["psnr"] == pytest.approx(20 * np.log10(2 / rmse), rel=1e-9)
+    assert doc["metrics"]["psnr_peak"] == 2.0 and doc["metrics"]["psnr_peak_source"] == "given"
+    # the stored interior mask hides the bad half; idiff knows no mask: every pixel counts
+    assert _json(capsys, files["ref"], files["big_masked"])["mask"]["pixels"] == 128
+    assert _json(capsys, files["ref"], files["big_masked"], "--idiff")["mask"]["pixels"] == 256
+    assert run(files["ref"], files["big"], "--peak", "0") == 4

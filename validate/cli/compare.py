@@ -35,9 +35,16 @@ def _print_comparison(result: ImageComparison, code: int) -> None:
     w, h = result.reference.size
     out.print(f"Comparing {esc(result.reference.path)} (reference) and {esc(result.test.path)}")
     out.print(f"  size {w}x{h}, mask: {esc(result.mask_source)} ({result.mask_pixels} pixels)")
+    spaces = {result.reference.values, result.test.values}
+    pngs = [i for i in (result.reference, result.test) if i.format == "png"]
+    values = ("PNG code values / max code (idiff's)" if "png code values" in spaces else
+              "linear light (PNG sRGB-decoded)" if pngs else "linear light")
+    out.print(f"  values compared: {values}")
     rows: list[tuple[str, str]] = [
         ("RMSE", _fmt_value(mt.rmse)),
-        ("PSNR (dB, peak = reference max)", _fmt_value(mt.psnr)),
+        (f"PSNR (dB, peak {result.psnr_peak:.6g}: "
+         f"{'--peak' if result.psnr_peak_source == 'given' else 'reference max'})",
+         _fmt_value(result.psnr)),
         ("rel_mae", _fmt_value(mt.rel_mae)),
         ("max_rel", _fmt_value(mt.max_rel) + (f" @ {mt.max_rel_pixel} (ref {mt.max_rel_values[0]:.6g}, "
                                                f"test {mt.max_rel_values[1]:.6g})"
@@ -88,20 +95,23 @@ def cmd_compare(args: argparse.Namespace) -> int:
         console.print(f"[red]error:[/] {esc(message)}")
         return code
 
+    png_values = "code" if args.idiff else "linear"
+    peak = args.peak if args.peak is not None else (1.0 if args.idiff else None)
+    use_stored_mask = not (args.no_mask or args.idiff)
     try:
         thresholds = ic.Thresholds(
             fail=args.fail, fail_relative=args.fail_relative, fail_percent=args.fail_percent,
             hard_fail=args.hard_fail, allow_failures=args.allow_failures, warn=args.warn,
             warn_relative=args.warn_relative, warn_percent=args.warn_percent,
             hard_warn=args.hard_warn)
-        reference = ic.load_image(args.reference)
-        test = ic.load_image(args.test)
+        reference = ic.load_image(args.reference, png_values)
+        test = ic.load_image(args.test, png_values)
         mask = ic.load_mask(args.mask, reference.size) if args.mask else None
         result = ic.compare_images(
             reference, test, mask=mask,
             mask_source=f"mask image {args.mask}" if args.mask else None,
-            use_stored_mask=not args.no_mask, thresholds=thresholds, flip_ppd=args.ppd,
-            with_flip=not args.no_flip, with_hdr_flip=not args.no_hdr_flip)
+            use_stored_mask=use_stored_mask, thresholds=thresholds, flip_ppd=args.ppd,
+            with_flip=not args.no_flip, with_hdr_flip=not args.no_hdr_flip, peak=peak)
     except ImageMismatchError as err:
         return refuse(COMPARE_EXIT_MISMATCH, str(err))
     except ImageError as err:
@@ -201,6 +211,14 @@ def add_parser(sub: Any) -> None:
                         "in EXRs from validate render/run, else every pixel")
     m.add_argument("--no-mask", action="store_true",
                    help="ignore stored interior masks and compare every pixel")
+    g = p.add_argument_group("conventions (docs/compare.md: where they differ from idiff's)")
+    g.add_argument("--peak", type=_positive_float, default=None, metavar="P",
+                   help="PSNR's peak value (default: the reference's maximum, DESIGN.md; "
+                        "idiff uses 1)")
+    g.add_argument("--idiff", action="store_true",
+                   help="idiff-compatible: PNGs compared in code values / max code instead of "
+                        "linear light, PSNR peak 1 (unless --peak), every pixel (no stored "
+                        "mask unless --mask)")
     g = p.add_argument_group("output")
     g.add_argument("--json", action="store_true",
                    help="print one JSON document (no NaN or Infinity: null + a reason)")

@@ -27,6 +27,17 @@ the warn thresholds gives WARN; otherwise PASS.
 The mask: an explicit mask image, else the ``interior`` channel stored in an EXR written by
 ``validate render`` / ``validate run`` (both images' masks intersected when both have one),
 else every pixel.
+
+Two choices differ from idiff's (openimageio-tools), and the output states both:
+- PSNR's peak is the reference's maximum (DESIGN.md; an HDR image has no "white"), where idiff
+  uses 1.0. ``peak=`` sets it (``--peak``).
+- A PNG is compared in linear light (sRGB-decoded: errors in radiance, as the renderers'),
+  where idiff compares its code values. ``png_values="code"`` compares code values / max code.
+``validate compare --idiff`` takes idiff's side of both and compares every pixel (idiff knows no
+mask); its mean, RMS and max error, and its PSNR, then equal idiff's. idiff compares every
+channel, so the ``interior`` channel of an EXR from ``validate render`` / ``validate run``
+makes idiff report a channel mismatch against a 3-channel image: docs/compare.md shows how to
+strip it (``oiiotool raster.exr --ch R,G,B -o raster_rgb.exr``).
 """
 
 from __future__ import annotations
@@ -50,6 +61,7 @@ INTERIOR_CHANNEL = "interior"
 
 Verdict = Literal["pass", "warn", "fail"]
 ImageFormat = Literal["exr", "png"]
+PngValues = Literal["linear", "code"]  # a PNG's numeric values: sRGB-decoded, or code / max
 
 
 # -- inputs --------------------------------------------------------------------------------
@@ -57,7 +69,9 @@ ImageFormat = Literal["exr", "png"]
 class InputImage:
     """One image file, decoded.
 
-    linear       : (H, W, 3) float32 linear RGB (PNG: sRGB-decoded; grey broadcast to RGB)
+    linear       : (H, W, 3) float32 the values the numeric metrics compare: linear RGB (PNG:
+                   sRGB-decoded; grey broadcast to RGB), or for a PNG read with
+                   ``png_values="code"`` its code values / max code (``values`` says which)
     display_srgb : (H, W, 3) float32 sRGB encoding in [0, 1] (PNG: code / max code exactly;
                    EXR: encode(clip(linear, 0, 1))); NaN stays NaN
     interior     : (H, W) bool from an EXR ``interior`` channel, else None
@@ -70,6 +84,7 @@ class InputImage:
     colour_channels: tuple[str, ...]
     ignored_channels: tuple[str, ...] = ()
     interior: np.ndarray | None = field(default=None, repr=False)
+    values: str = "linear"  # "linear", or "png code values" (png_values="code")
 
     @property
     def hdr(self) -> bool:
@@ -84,7 +99,7 @@ class InputImage:
         return {"path": self.path, "format": self.format, "size": list(self.size),
                 "channels": list(self.colour_channels),
                 "ignored_channels": list(self.ignored_channels),
-                "has_interior_mask": self.interior is not None}
+                "has_interior_mask": self.interior is not None, "values": self.values}
 
 
 def _srgb_encode(linear: np.ndarray) -> np.ndarray:
@@ -93,8 +108,10 @@ def _srgb_encode(linear: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(lin), np.nan, out).astype(np.float32)
 
 
-def load_image(path: str | Path) -> InputImage:
-    """Read an EXR or PNG for comparison; ``ImageError`` if it cannot be read."""
+def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage:
+    """Read an EXR or PNG for comparison; ``ImageError`` if it cannot be read. A PNG's numeric
+    values are linear light (``png_values="linear"``) or its code values / max code
+    (``"code"``, idiff's)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".exr":
@@ -125,6 +142,10 @@ def load_image(path: str | Path) -> InputImage:
             colour, ignored = ("L",), (("A",) if n == 2 else ())
             codes = np.repeat(data[..., :1], 3, axis=-1)
         encoded = codes.astype(np.float64) / scale  # decoded from the exact code values
+        if png_values == "code":
+            return InputImage(str(path), "png", encoded.astype(np.float32),
+                              encoded.astype(np.float32), colour, ignored,
+                              values="png code values")
         return InputImage(str(path), "png", imageio.srgb_to_linear(encoded),
                           encoded.astype(np.float32), colour, ignored)
     raise ImageError(str(path), f"unsupported image type {suffix!r} (use .exr or .png)")
@@ -235,6 +256,9 @@ class ImageComparison:
     notes: dict[str, str]  # metric -> why it was not computed
     timings_s: dict[str, float]  # metric -> seconds it took
     mask: np.ndarray | None = field(default=None, repr=False)
+    psnr: float = math.nan  # 20 log10(psnr_peak / rmse) over the whole image
+    psnr_peak: float = math.nan
+    psnr_peak_source: str = "reference maximum"  # or "given" (peak=, --peak)
 
     def to_dict(self) -> dict[str, Any]:
         mt = self.metrics
@@ -245,7 +269,9 @@ class ImageComparison:
             "mask": {"source": self.mask_source, "pixels": self.mask_pixels, "of": w * h},
             "metrics": {
                 "rmse": mt.rmse,
-                "psnr": mt.psnr,
+                "psnr": self.psnr,
+                "psnr_peak": self.psnr_peak,
+                "psnr_peak_source": self.psnr_peak_source,
                 "rel_mae": mt.rel_mae,
                 "max_rel": mt.max_rel,
                 "max_rel_pixel": list(mt.max_rel_pixel) if mt.max_rel_pixel else None,
@@ -305,9 +331,13 @@ def compare_images(reference: InputImage, test: InputImage, *,
                    mask: np.ndarray | None = None, mask_source: str | None = None,
                    use_stored_mask: bool = True, thresholds: Thresholds | None = None,
                    flip_ppd: float | None = None, with_ssim: bool = True,
-                   with_flip: bool = True, with_hdr_flip: bool = True) -> ImageComparison:
-    """Compare ``test`` against ``reference``; ``ImageMismatchError`` on size/channel mismatch."""
+                   with_flip: bool = True, with_hdr_flip: bool = True,
+                   peak: float | None = None) -> ImageComparison:
+    """Compare ``test`` against ``reference``; ``ImageMismatchError`` on size/channel mismatch.
+    ``peak``: PSNR's peak (default: the reference's largest finite value, DESIGN.md)."""
     thresholds = thresholds or Thresholds()
+    if peak is not None and not (math.isfinite(peak) and peak > 0):
+        raise ComparisonError(f"PSNR peak must be a finite number > 0, got {peak}")
     if reference.size != test.size:
         raise ImageMismatchError(
             f"image sizes differ: reference {reference.path} is {reference.size[0]}x"
@@ -422,6 +452,17 @@ def compare_images(reference: InputImage, test: InputImage, *,
         else:
             notes["flip_hdr"] = "both inputs are 8-bit PNG (LDR): HDR-FLIP needs an EXR input"
 
+    # -- PSNR with the stated peak (DESIGN.md's default: the reference's maximum)
+    finite_r = r[np.isfinite(r)]
+    psnr_peak = float(peak) if peak is not None else (float(finite_r.max()) if finite_r.size
+                                                     else 0.0)
+    if design.rmse == 0.0:
+        psnr = math.inf
+    elif psnr_peak <= 0.0:
+        psnr = -math.inf
+    else:
+        psnr = 20.0 * math.log10(psnr_peak / design.rmse)
+
     pixels = int(np.count_nonzero(sel2))
     verdict, reasons = _judge(thresholds, n_fail, n_warn, pixels,
                               max_abs.value if max_abs else 0.0, design.nonfinite)
@@ -430,7 +471,8 @@ def compare_images(reference: InputImage, test: InputImage, *,
         rel_mse=rel_mse, max_abs=max_abs, mean_abs=mean_abs, mean_luminance_diff_pct=lum,
         ssim=ssim, flip_ldr=flip_ldr, flip_hdr=flip_hdr, thresholds=thresholds,
         pixels_failing=n_fail, pixels_warning=n_warn, verdict=verdict, reasons=tuple(reasons),
-        notes=notes, timings_s=timings, mask=mask)
+        notes=notes, timings_s=timings, mask=mask, psnr=psnr, psnr_peak=psnr_peak,
+        psnr_peak_source="given" if peak is not None else "reference maximum")
 
 
 # -- heat maps -----------------------------------------------------------------------------
