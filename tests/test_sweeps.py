@@ -449,3 +449,25 @@ def test_converged_reference_at_a_multiple_of_the_resolution_and_its_floor(
     target = result.analysis["targets"]["all"]["interior"]
     assert not target["reached"] and target["below_reference_floor"]
     assert [r["kind"] for r in result.references].count("floor") == 1
+
+
+def test_timed_pass_leaves_the_kernel_compilation_out(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first render of a sample count compiles its kernel (ao_convergence measured
+    0.33-0.48 s for spp 1-4 against 0.038 s for a cached spp 8): its time is not the cost."""
+    from types import SimpleNamespace
+
+    from validate.reference.mitsuba import adapter
+    from validate.sweeps import run as sweep_run
+
+    times = iter([0.4, 0.01, 0.012, 0.011, 0.013, 0.014])  # compile, then steady renders
+    calls = []
+
+    def fake(scene, spec, variant=None):  # type: ignore[no-untyped-def]
+        calls.append(spec)
+        return SimpleNamespace(time_s=next(times), rgb=None)
+
+    monkeypatch.setattr(adapter, "render_pass", fake)
+    image, seconds = sweep_run._timed_pass(None, "pass", None)  # type: ignore[arg-type]
+    assert image.time_s == 0.4  # the first render's image is the one measured
+    assert seconds == 0.012  # the median of the PASS_REPEATS timed renders after it
+    assert len(calls) == 1 + sweep_run.PASS_REPEATS

@@ -224,7 +224,7 @@ def plot_error_vs_cost(result: SweepResult) -> bytes:
                 if math.isfinite(errors[i]):
                     ax.annotate(fmt_value(result.points[i].point.values[x_key]),
                                 (costs[i], errors[i]), textcoords="offset points",
-                                xytext=(3, 3), fontsize=6, color=line.get_color())
+                                xytext=(3, 3), fontsize=8, color=line.get_color())
     front = [i for i in result.analysis.get("pareto", []) if math.isfinite(errors[i])]
     if front:
         fx = [costs[i] for i in front]
@@ -238,7 +238,7 @@ def plot_error_vs_cost(result: SweepResult) -> bytes:
     ax.set_xlabel(cost_label)
     ax.set_ylabel(f"{ERROR_METRIC} over the interior")
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=9, loc="best")
     return _png(fig)
 
 
@@ -293,7 +293,7 @@ def plot_convergence(result: SweepResult) -> bytes:
     ax.set_xlabel(x_key)
     ax.set_ylabel("error")
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
-    ax.legend(fontsize=6, loc="best")
+    ax.legend(fontsize=9, loc="best")
     return _png(fig)
 
 

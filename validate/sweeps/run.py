@@ -176,7 +176,7 @@ def run_sweep(spec: SweepSpec, *, variant: str | None = None, references: Any = 
             else:
                 image = rt_shading.render(point.scene)  # the interior mask
                 pass_spec = _stochastic_pass(point.scene, spec.target)
-                if not warmed:  # JIT-compile the pass's kernels outside the measurement
+                if not warmed:  # load the variant and the plugins outside the measurement
                     render_pass(point.scene, pass_spec, variant=variant, spp=1)
                     warmed = True
                 measured, measured_s = _timed_pass(point.scene, pass_spec, variant)
@@ -226,13 +226,17 @@ PASS_REPEATS = 5
 
 
 def _timed_pass(scene: Scene, spec: PassSpec, variant: str | None) -> tuple[Any, float]:
-    """(the pass's image, the median of its render times). Cheap renders are repeated (up to
+    """(the pass's image, the median of its render times). The first render is not timed: Dr.Jit
+    compiles a kernel per sample count (the count is part of the traced program), and that
+    compilation, 0.3 s or more on llvmpipe's host, would otherwise be the cost of every new
+    spp but not of one whose kernel an earlier run left in Dr.Jit's kernel cache, making the
+    convergence curve's cost axis run backwards. Then cheap renders are repeated (up to
     ``PASS_REPEATS`` while their total is under ``PASS_REPEAT_S``) so a scheduling hiccup of the
     machine does not become the point's cost; the seed is the same, so is the image."""
     from validate.reference.mitsuba.adapter import render_pass
 
-    first = render_pass(scene, spec, variant=variant)
-    times = [first.time_s]
+    first = render_pass(scene, spec, variant=variant)  # compiles this sample count's kernel
+    times = [render_pass(scene, spec, variant=variant).time_s]
     while len(times) < PASS_REPEATS and sum(times) < PASS_REPEAT_S:
         times.append(render_pass(scene, spec, variant=variant).time_s)
     return first, float(np.median(times))
