@@ -62,6 +62,7 @@ KNOWN_DEVIATION_KEYS = frozenset({"model_pass", "expectation", "fraction_over_1p
                                   "noise"})
 LAYER_LABELS = {"reference": "Mitsuba (sum of passes)", "raster": "rt_shading"}
 BAR_LOG10_RANGE = (-8.0, 0.0)  # the error-by-pass axis at least spans these decades
+LEGEND_MAX_TICKS = 7  # a 240 px colour bar holds about this many labels
 ERROR_LOG10_MAX = 2.0  # the relative-error colour scale never reaches beyond 10^2
 
 
@@ -193,6 +194,8 @@ def legend(scale: falsecolor.Scale, stops: int = 17, open_ends: bool = False
         r, g, b = (int(c) for c in table[round(t * (len(table) - 1))])
         colours.append((round(100 * t, 2), f"#{r:02x}{g:02x}{b:02x}"))
     ticks = [(round(100 * p, 2), text) for p, text in scale.ticks()]
+    if len(ticks) > LEGEND_MAX_TICKS:  # every other decade (and the top): labels stay apart
+        ticks = [t for i, t in enumerate(ticks) if i % 2 == 0 or i == len(ticks) - 1]
     if open_ends and ticks:
         if ticks[0][0] == 0.0:
             ticks[0] = (ticks[0][0], "\u2264" + ticks[0][1])
