@@ -95,7 +95,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         console.print(f"[red]error:[/] {esc(message)}")
         return code
 
-    png_values = "code" if args.idiff else "linear"
+    png_values: ic.PngValues = "code" if args.idiff else "linear"
     peak = args.peak if args.peak is not None else (1.0 if args.idiff else None)
     use_stored_mask = not (args.no_mask or args.idiff)
     try:

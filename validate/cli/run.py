@@ -44,6 +44,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     print_scene_errors(console, scene_errors)
     if not scenes:
         raise SceneFilesError(scene_errors)
+    from validate.scene.energy import energy_warnings
+
+    for scene in scenes:  # accepted (a scene may mean it), but said
+        for warning in energy_warnings(scene):
+            console.print(f"[yellow]warning:[/] {esc(warning)}")
     sweep_specs = ([] if args.no_sweeps else
                    [sweeps.load_sweep(f) for f in sweeps.discover(args.scenes or [DEFAULT_SCENES])])
     sweep_names: dict[str, str] = {}

@@ -287,8 +287,8 @@ def _tolerance_note(scene: dict[str, Any]) -> dict[str, str]:
     """The tolerance's "why" and the [expect] note, each shown once: a scene that states its
     bounds gives its note as the tolerance's reason (validate.judge.tolerances.scene_tolerance),
     and the page then shows the note only beside the tolerance."""
-    tol = scene.get("tolerance") if isinstance(scene.get("tolerance"), dict) else {}
-    why = str(tol.get("why") or "")
+    tol = scene.get("tolerance")
+    why = str(tol.get("why") or "") if isinstance(tol, dict) else ""
     note = str(scene.get("expect_note") or "")
     if note and why.strip() == note.strip():
         return {"why": "stated by the scene's [expect]: " + note, "note": ""}
@@ -359,8 +359,7 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
                   scatter(scenes, "reference_s", "rel_mae", "reference time against error",
                           "reference s (all passes)", "rel_mae (interior)")],
         "sweeps": sweep_views(folder, data),
-        "legends": {"relative": legend(falsecolor.relative_scale(), open_ends=True),
-                    "flip": legend(falsecolor.flip_scale())},
+        "legends": {"flip": legend(falsecolor.flip_scale())},  # relative: per scene (view)
         "config": {
             "luts": {name: falsecolor.lut(name).tolist() for name in ("viridis", "magma")},
             "error_log10_range": list(ERROR_LOG10_RANGE),

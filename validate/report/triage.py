@@ -49,7 +49,8 @@ def run_verdict(data: dict[str, Any]) -> str:
     """``summary.verdict`` when results.json has it (one of ``VERDICTS``), else derived the
     same way: error (a scene file did not load, or a sweep failed), fail, regressed, too
     noisy, pass."""
-    summary = data.get("summary") if isinstance(data.get("summary"), dict) else {}
+    found = data.get("summary")
+    summary: dict[str, Any] = found if isinstance(found, dict) else {}
     stated = summary.get("verdict")
     if stated in VERDICTS:
         return str(stated)
