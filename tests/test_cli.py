@@ -90,15 +90,22 @@ def test_run_exits_1_when_a_scene_fails(tmp_path: Path, gl_context, mitsuba_vari
 
 def test_bad_scenes_are_all_named_and_the_others_still_run(tmp_path: Path, gl_context,
                                                            mitsuba_variant, capsys) -> None:  # type: ignore[no-untyped-def]
-    """Six broken files beside a good one: each is named with its key, the good scene is
-    rendered and reported, results.json lists the broken files, and the run exits 2."""
+    """Six broken files beside a good one: each is named with its key and nothing is written;
+    with --keep-going the good scene is rendered and reported, results.json lists the broken
+    files, and the run exits 2."""
     folder = scene_dir(tmp_path, good="")
     broken = {f"broken{i}.toml": f"[camera]\nposition = [0, {i}]\n" for i in range(6)}
     for name, text in broken.items():
         (folder / name).write_text(text)
     out = tmp_path / "report"
+    assert main(["run", str(folder), "--out", str(out), "--frames", "0", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "6 scene file(s) do not load:" in err
+    for i, name in enumerate(broken):
+        assert f"{name}: camera.position: must be a list of 3 numbers, got [0, {i}]" in err
+    assert not out.exists()
     assert main(["run", str(folder), "--out", str(out), "--frames", "0", "-q",
-                 "--no-baseline"]) == 2
+                 "--no-baseline", "--keep-going"]) == 2
     err = capsys.readouterr().err
     for i, name in enumerate(broken):
         assert f"{name}: camera.position: must be a list of 3 numbers, got [0, {i}]" in err

@@ -38,12 +38,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate.runner import RunSettings, run_scene
 
     console = make_console()
-    # a scene file that does not load is named (all of them are) and the others still run;
-    # the run then exits 2 (bad input) and results.json lists them under "scene_errors"
+    # Every scene file that does not load is named. Bad input leaves no partial output: by
+    # default nothing is rendered and the previous report stays as it was; with --keep-going
+    # the others run, results.json lists the broken files ("scene_errors") and the run exits 2.
     scenes, scene_errors = load_each(args.scenes or [DEFAULT_SCENES])
-    print_scene_errors(console, scene_errors)
-    if not scenes:
+    if scene_errors and not (args.keep_going and scenes):
+        if len(scene_errors) == 1:
+            raise scene_errors[0]
         raise SceneFilesError(scene_errors)
+    print_scene_errors(console, scene_errors)
     from validate.scene.energy import energy_warnings
 
     for scene in scenes:  # accepted (a scene may mean it), but said
@@ -173,6 +176,10 @@ def add_parser(sub: Any) -> None:
     baseline_options(p)
     p.add_argument("--no-baseline", action="store_true",
                    help="do not compare with the baseline")
+    p.add_argument("--keep-going", action="store_true",
+                   help="when scene files do not load, run the others and list the broken "
+                        "files in the report (exit 2); default: name them all and stop "
+                        "before rendering anything")
     p.add_argument("--no-sweeps", action="store_true",
                    help="skip the default sweeps (DIR/sweeps/*.toml of each scene folder)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
