@@ -28,16 +28,10 @@ The mask: an explicit mask image, else the ``interior`` channel stored in an EXR
 ``validate render`` / ``validate run`` (both images' masks intersected when both have one),
 else every pixel.
 
-Two choices differ from idiff's (openimageio-tools), and the output states both:
-- PSNR's peak is the reference's maximum (DESIGN.md; an HDR image has no "white"), where idiff
-  uses 1.0. ``peak=`` sets it (``--peak``).
-- A PNG is compared in linear light (sRGB-decoded: errors in radiance, as the renderers'),
-  where idiff compares its code values. ``png_values="code"`` compares code values / max code.
-``validate compare --idiff`` takes idiff's side of both and compares every pixel (idiff knows no
-mask); its mean, RMS and max error, and its PSNR, then equal idiff's. idiff compares every
-channel, so the ``interior`` channel of an EXR from ``validate render`` / ``validate run``
-makes idiff report a channel mismatch against a 3-channel image: docs/compare.md shows how to
-strip it (``oiiotool raster.exr --ch R,G,B -o raster_rgb.exr``).
+Two choices differ from idiff's, and the output states both (docs/compare.md, "Conventions"):
+PSNR's peak is the reference's maximum (``peak=`` sets it; idiff: 1.0), and a PNG is compared in
+linear light (``png_values="code"``: its code values, as idiff). The EXRs' ``interior`` channel
+makes idiff report a channel mismatch: docs/compare.md shows how to strip it.
 """
 
 from __future__ import annotations
@@ -454,14 +448,9 @@ def compare_images(reference: InputImage, test: InputImage, *,
 
     # -- PSNR with the stated peak (DESIGN.md's default: the reference's maximum)
     finite_r = r[np.isfinite(r)]
-    psnr_peak = float(peak) if peak is not None else (float(finite_r.max()) if finite_r.size
-                                                     else 0.0)
-    if design.rmse == 0.0:
-        psnr = math.inf
-    elif psnr_peak <= 0.0:
-        psnr = -math.inf
-    else:
-        psnr = 20.0 * math.log10(psnr_peak / design.rmse)
+    psnr_peak = float(peak if peak is not None else finite_r.max() if finite_r.size else 0.0)
+    psnr = (math.inf if design.rmse == 0.0 else -math.inf if psnr_peak <= 0.0
+            else 20.0 * math.log10(psnr_peak / design.rmse))
 
     pixels = int(np.count_nonzero(sel2))
     verdict, reasons = _judge(thresholds, n_fail, n_warn, pixels,
