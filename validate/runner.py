@@ -276,12 +276,13 @@ RUN_EXIT_CODES = {"pass": 0, "fail": 1, "regressed": 1, "error": 2, "too_noisy":
 
 
 def run_verdict(results: Sequence[SceneResult], regressed: int = 0,
-                sweeps_failed: int = 0) -> tuple[str, int]:
+                sweeps_failed: int = 0, scene_errors: int = 0) -> tuple[str, int]:
     """(verdict, exit status) of a run: "error" when a scene could not be rendered or judged (an
-    exception inside, reported in its result), else "fail" when a scene failed or a sweep could
-    not run, else "regressed" when a scene regressed against the baseline, else "too_noisy"
-    when a stochastic reference could not decide, else "pass"."""
-    if any(r.error for r in results):
+    exception inside, reported in its result) or a scene file did not load (``--keep-going``),
+    else "fail" when a scene failed or a sweep could not run, else "regressed" when a scene
+    regressed against the baseline, else "too_noisy" when a stochastic reference could not
+    decide, else "pass"."""
+    if scene_errors or any(r.error for r in results):
         verdict = "error"
     elif any(r.status == "fail" for r in results) or sweeps_failed:
         verdict = "fail"

@@ -1,9 +1,15 @@
-"""``validate baseline``: compare with, or accept, the metrics in the baseline.
+"""``validate baseline``: compare a run's results with, or accept them into, the baseline.
 
-Accepting (``--update``) stores, per scene, the judged metrics of one run and the margin their
-regression check allows, measured as the spread between numeric targets: the accepted run's
-records against those of the same scenes rendered under another target (``--from`` given twice,
-or a run under ``--spread-target``, default this CPU at the other vector width, in a subprocess).
+The baseline accepts exactly the reviewed results, never a re-render: the metrics come from a
+run's results.json (``--from``, default ``reports/latest/results.json``, the folder
+``validate run`` writes by default), which is the run its report showed. The command says which
+run it read. The report offers, per failing or regressed scene, the command that accepts it:
+``validate baseline --update --from RESULTS SCENE``.
+
+Accepting also stores, per metric, the margin its regression check allows, measured as the
+spread between numeric targets: the accepted records against those of the same scenes under
+another target (a second ``--from``, or a run under ``--spread-target``, default another
+machine's round-off, in a subprocess: a render of the OTHER target only).
 validate/judge/baselines.py derives the margins.
 """
 
@@ -18,32 +24,51 @@ from pathlib import Path
 from typing import Any
 
 from validate.cli.common import (
-    DEFAULT_SCENES,
+    DEFAULT_OUT,
     EXIT_FAILED,
     EXIT_OK,
     baseline_options,
-    cache_options,
     esc,
-    load_all,
     make_console,
     print_regression,
-    references_for,
     variant_options,
 )
 from validate.errors import ValidateError
 
+DEFAULT_RESULTS = f"{DEFAULT_OUT}/results.json"
+
 
 def read_records(source: Path) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
-    """(scene name -> baseline record, provenance) of a run's results.json."""
+    """``(scene name -> baseline record, provenance)`` of a run's results.json."""
     try:
         data = json.loads(source.read_text(encoding="utf-8"))
         records = {e["name"]: e["baseline_record"] for e in data["scenes"]}
     except FileNotFoundError:
-        raise ValidateError(f"{source}: results file not found") from None
+        raise ValidateError(f"{source}: results file not found (run `validate run` first, "
+                            "or name one with --from)") from None
     except (ValueError, KeyError, TypeError) as err:
         raise ValidateError(f"{source}: not a results.json with baseline records "
                             f"({err})") from None
-    return records, data.get("provenance", {})
+    provenance = data.get("provenance") if isinstance(data.get("provenance"), dict) else {}
+    return records, provenance
+
+
+def select(records: dict[str, dict[str, Any]], wanted: list[str], source: Path
+           ) -> dict[str, dict[str, Any]]:
+    """The records named by ``wanted``: scene names, or scene files / folders (their names)."""
+    if not wanted:
+        return records
+    from validate.cli.common import load_all
+
+    names: list[str] = []
+    paths = [w for w in wanted if Path(w).exists()]
+    names.extend(s.name for s in (load_all(paths) if paths else []))
+    names.extend(w for w in wanted if not Path(w).exists())
+    missing = [n for n in names if n not in records]
+    if missing:
+        raise ValidateError(f"{source}: scenes: no results for {', '.join(missing)} (the run "
+                            f"has {', '.join(sorted(records)) or 'none'})")
+    return {n: records[n] for n in names}
 
 
 def _spread_run(args: argparse.Namespace, files: list[Path], console: Any) -> Path:
@@ -57,11 +82,8 @@ def _spread_run(args: argparse.Namespace, files: list[Path], console: Any) -> Pa
         cmd += ["--variant", args.variant]
     if args.cache_dir:
         cmd += ["--cache-dir", args.cache_dir]
-    if getattr(args, "no_cache", False):
-        cmd += ["--no-cache"]
-    if not args.quiet:
-        console.print(f"measuring the spread: the scenes under --reference-target "
-                      f"{args.spread_target}")
+    console.print(f"measuring the spread: the scenes under --reference-target "
+                  f"{args.spread_target}")
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     results = out / "results.json"
     if not results.is_file():
@@ -73,31 +95,16 @@ def _spread_run(args: argparse.Namespace, files: list[Path], console: Any) -> Pa
 
 def cmd_baseline(args: argparse.Namespace) -> int:
     from validate.judge import baselines
-    from validate.report import results
-    from validate.runner import RunSettings, run_scene
 
     console = make_console()
-    sources = [Path(f) for f in args.from_results or []]
-    wanted = {s.name for s in load_all(args.scenes)} if args.scenes else None
-    if sources:
-        records, provenance = read_records(sources[0])
-        scene_files = [Path(r["file"]) for r in records.values()]
-    else:
-        scenes = load_all(args.scenes or [DEFAULT_SCENES])
-        settings = RunSettings(variant=args.variant, timing_frames=0,
-                               reference_spp=args.reference_spp)
-        references = references_for(args)
-        out = []
-        for scene in scenes:
-            if not args.quiet:
-                console.print(f"rendering {esc(scene.name)}")
-            out.append(run_scene(scene, settings, references))
-        records = {r.scene.name: baselines.record(r) for r in out}
-        scene_files = [Path(s.file) for s in scenes]
-        provenance = results.provenance(out, settings)
-    if wanted is not None:
-        records = {k: v for k, v in records.items() if k in wanted}
+    sources = [Path(f) for f in args.from_results or [DEFAULT_RESULTS]]
+    source = sources[0]
+    records, provenance = read_records(source)
+    scene_files = [Path(r["file"]) for r in records.values()]
+    records = select(records, args.scenes, source)
     path = Path(args.baseline) if args.baseline else baselines.default_path(scene_files)
+    console.print(f"metrics of {len(records)} scene(s) from {esc(source)} (run of "
+                  f"{esc(provenance.get('created', '?'))}); baseline {esc(path)}")
     try:
         previous = baselines.load(path)
     except baselines.BaselineError as err:
@@ -128,34 +135,31 @@ def cmd_baseline(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("baseline", help="compare with, or update, the accepted metrics",
-                       description="Compare the scenes' current errors with the baseline (the "
-                                   "accepted metrics stored in the repository), or, with "
-                                   "--update, accept them. Renders the scenes (through the "
-                                   "cache) unless --from names a results.json. Accepting also "
-                                   "measures each metric's spread under a second numeric "
-                                   "target, which sets its regression margin.")
-    p.add_argument("scenes", nargs="*", metavar="SCENE.toml|DIR",
-                   help=f"scene files or folders (default: {DEFAULT_SCENES}/; with --from: "
-                        "the scenes of the results to take)")
+    p = sub.add_parser("baseline", help="compare a run with, or accept it into, the baseline",
+                       description="Compare the errors of a run (its results.json) with the "
+                                   "baseline (the accepted metrics stored beside the scenes), "
+                                   "or, with --update, accept them. Nothing is rendered: the "
+                                   "baseline takes exactly the results that were reviewed.")
+    p.add_argument("scenes", nargs="*", metavar="SCENE",
+                   help="scene names, or scene files or folders (default: every scene of "
+                        "the run)")
     p.add_argument("--update", action="store_true",
-                   help="write the current metrics into the baseline (the only way it changes)")
+                   help="write the run's metrics into the baseline (the only way it changes)")
     p.add_argument("--from", dest="from_results", action="append", default=None,
                    metavar="RESULTS.json",
-                   help="take the metrics from a run's results.json instead of rendering; given "
-                        "again, the further runs (under other --reference-target) set the spread")
+                   help=f"the run's results.json (default: {DEFAULT_RESULTS}); given again, "
+                        "the further runs (made under another --reference-target) set the "
+                        "spread when accepting")
     p.add_argument("--spread-target", choices=("other-width", "native", "portable", "none"),
                    default="other-width",
-                   help="with --update and one results source: the numeric target of the "
-                        "second run that measures the spread (default other-width: another "
-                        "machine's round-off; none: margins from the derivation only)")
+                   help="with --update and one --from: the numeric target of the second run "
+                        "that measures the spread (default other-width: another machine's "
+                        "round-off; none: margins from the derivation only)")
     p.add_argument("--strict", action="store_true",
                    help="judge entries whose provenance fingerprint differs instead of "
                         "reporting them as not comparable")
-    variant_options(p)
-    p.add_argument("--reference-spp", type=int, default=None, metavar="N",
-                   help="samples per pixel of stochastic reference passes")
-    cache_options(p)
+    variant_options(p, "Mitsuba variant of the spread run")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="reference cache folder of the spread run")
     baseline_options(p)
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_baseline)

@@ -10,14 +10,16 @@ from typing import Any
 from validate.cli.common import (
     DEFAULT_OUT,
     DEFAULT_SCENES,
+    SceneFilesError,
     baseline_options,
     baseline_path,
     cache_options,
     cache_summary,
     esc,
-    load_all,
+    load_each,
     make_console,
     print_regression,
+    print_scene_errors,
     references_for,
     variant_options,
 )
@@ -32,7 +34,21 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate.report import results
     from validate.runner import RunSettings, run_scene, run_verdict
 
-    scenes = load_all(args.scenes or [DEFAULT_SCENES])
+    console = make_console()
+    # Every scene file that does not load is named. Bad input leaves no partial output: by
+    # default nothing is rendered and the previous report stays as it was; with --keep-going
+    # the others run, results.json lists the broken files ("scene_errors") and the run exits 2.
+    scenes, scene_errors = load_each(args.scenes or [DEFAULT_SCENES])
+    if scene_errors and not (args.keep_going and scenes):
+        if len(scene_errors) == 1:
+            raise scene_errors[0]
+        raise SceneFilesError(scene_errors)
+    print_scene_errors(console, scene_errors)
+    from validate.scene.energy import energy_warnings
+
+    for scene in scenes:  # accepted (a scene may mean it), but said
+        for warning in energy_warnings(scene):
+            console.print(f"[yellow]warning:[/] {esc(warning)}")
     sweep_specs = ([] if args.no_sweeps else
                    [sweeps.load_sweep(f) for f in sweeps.discover(args.scenes or [DEFAULT_SCENES])])
     sweep_names: dict[str, str] = {}
@@ -46,7 +62,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp)
     references = references_for(args)
-    console = make_console()
     out = []
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TimeElapsedColumn(), console=console, transient=False,
@@ -71,6 +86,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                     progress.console.print(f"      [yellow]{esc(reason)}[/]")
         sweep_out = _run_sweeps(sweep_specs, args, progress, references)
     extra: dict = {}  # type: ignore[type-arg]
+    if scene_errors:
+        extra["scene_errors"] = [{"file": e.file, "key": e.key, "message": e.message}
+                                 for e in scene_errors]
     regressed = 0
     if not args.no_baseline:
         path_b = baseline_path(args, scenes)
@@ -91,11 +109,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     failed = sum(r.status == "fail" for r in out)
     noisy = sum(r.status == "too_noisy" for r in out)
     sweeps_failed = sum(isinstance(s, sweeps.SweepFailure) for s in sweep_out)
-    verdict, code = run_verdict(out, regressed, sweeps_failed)
+    verdict, code = run_verdict(out, regressed, sweeps_failed, len(scene_errors))
     console.print(f"{verdict.upper().replace('_', ' ')}: "
                   f"{len(out) - failed - noisy}/{len(out)} scenes passed"
                   + (f", {noisy} too noisy to decide" if noisy else "")
                   + (f", {regressed} regressed" if regressed else "")
+                  + (f", {len(scene_errors)} scene file(s) did not load" if scene_errors
+                     else "")
                   + (f"; {len(sweep_out) - sweeps_failed}/{len(sweep_out)} sweeps ran"
                      if sweep_out else "")
                   + f"; wrote {path} and {Path(args.out) / 'index.html'} (exit {code})")
@@ -145,7 +165,8 @@ def add_parser(sub: Any) -> None:
   1  [fail]       a scene failed its bounds (or its expected deviations), or a sweep could not run
   1  [regressed]  no scene failed, but one regressed against the baseline (entries whose
                   provenance differs are 'not comparable', not regressions, unless --strict)
-  2  [error]      a scene could not be rendered or judged (an error inside it, in results.json)
+  2  [error]      a scene could not be rendered or judged (an error inside it, in results.json),
+                  or, with --keep-going, a scene file did not load (the others ran)
   2               bad input before anything ran: an invalid scene or sweep file, a bad option, an
                   unusable Mitsuba variant (nothing is written then)
   3  [too_noisy]  nothing failed or regressed, but a stochastic reference was too noisy to
@@ -167,6 +188,10 @@ def add_parser(sub: Any) -> None:
                    help="judge baseline entries whose provenance fingerprint differs (another "
                         "GL driver, Mitsuba or reference target) instead of reporting them as "
                         "not comparable")
+    p.add_argument("--keep-going", action="store_true",
+                   help="when scene files do not load, run the others and list the broken "
+                        "files in the report (exit 2); default: name them all and stop "
+                        "before rendering anything")
     p.add_argument("--no-sweeps", action="store_true",
                    help="skip the default sweeps (DIR/sweeps/*.toml of each scene folder)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")

@@ -30,6 +30,7 @@ from validate.judge import baselines
 from validate.judge import tolerances as compare
 from validate.runner import RunSettings, SceneResult, run_verdict
 from validate.scene import imageio
+from validate.scene.energy import energy_warnings
 
 SCHEMA_VERSION = 1
 
@@ -98,6 +99,7 @@ def scene_entry(r: SceneResult, images: dict[str, str],
         "flip": flip,
         "noise": r.noise.to_dict() if r.noise is not None else None,
         "baseline_record": baselines.record(r),
+        "warnings": energy_warnings(s),
     }
     if r.raster is not None:
         t = r.raster.timing
@@ -226,7 +228,8 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
         regression = (extra or {}).get("regression") or {}
         regressed = int((regression.get("summary") or {}).get("regressed", 0))
         sweeps_failed = sum(e["error"] is not None for e in sweep_entries)
-        verdict, exit_code = run_verdict(results, regressed, sweeps_failed)
+        verdict, exit_code = run_verdict(results, regressed, sweeps_failed,
+                                         len((extra or {}).get("scene_errors") or []))
         data = {
             "schema": SCHEMA_VERSION,
             "summary": {
@@ -248,7 +251,7 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
             **(extra or {}),
         }
         (staging / "results.json").write_text(dumps(data))
-        report.write_report(staging)
+        report.write_report(staging, out_dir.resolve() / "results.json")
         _swap_in(staging, out_dir)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
