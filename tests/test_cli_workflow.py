@@ -100,9 +100,13 @@ def test_baseline_update_compare_and_regression_exit(scenes, tmp_path, capsys, g
     assert run("run", str(scenes), "--out", str(out), *common) == 0
     assert results(out)["regression"]["found"] is False
     # accept the current metrics (the default file is baseline.json beside the scenes)
-    assert run("baseline", "--from", str(out / "results.json"), "--update") == 0
+    assert run("baseline", "--from", str(out / "results.json"), "--update",
+               "--cache-dir", cache) == 0
     path = scenes / "baseline.json"
     stored = json.loads(path.read_text())
+    # the margins were measured: a spread against the second target, the target named
+    red_rec = stored["scenes"]["point_plane_red"]
+    assert red_rec["metrics"]["rel_mae"]["spread"] is not None and len(red_rec["targets"]) == 2
     assert set(stored["scenes"]) == {"point_plane_red", "spot_plane_cone"}
     assert stored["scenes"]["point_plane_red"]["file"] == "point_plane_red.toml"
     before = path.read_bytes()
@@ -115,7 +119,7 @@ def test_baseline_update_compare_and_regression_exit(scenes, tmp_path, capsys, g
 
     # pretend the accepted error was zero: the current one is a regression, and run exits 1
     stored["scenes"]["point_plane_red"]["metrics"]["rel_mae"] = {"value": 0.0, "sd": 0.0,
-                                                                 "fp": 0.0}
+                                                                 "fp": 0.0, "margin": 0.0}
     path.write_text(json.dumps(stored))
     capsys.readouterr()
     assert run("run", str(scenes), "--out", str(out), *common) == 1
@@ -140,7 +144,9 @@ def test_baseline_update_compare_and_regression_exit(scenes, tmp_path, capsys, g
     assert "metrics of 1 scene(s) from" in err and "rendering" not in err
     now = json.loads(path.read_text())["scenes"]
     assert now["spot_plane_cone"] == other
-    assert now["point_plane_red"]["metrics"] == reviewed["metrics"]
+    # the reviewed values exactly; the margins come from the spread measured beside them
+    assert ({k: (v["value"], v["sd"]) for k, v in now["point_plane_red"]["metrics"].items()}
+            == {k: (v["value"], v["sd"]) for k, v in reviewed["metrics"].items()})
     assert run("baseline", "--from", str(out / "results.json")) == 0
     assert run("baseline", "--update", "--from", str(out / "results.json"), "no_such") == 2
     assert "no results for no_such" in capsys.readouterr().err
