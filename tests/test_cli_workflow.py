@@ -226,6 +226,13 @@ def test_compare_classifies_every_case(tmp_path) -> None:  # type: ignore[no-unt
     elsewhere = next(s for s in out["scenes"] if s["name"] == "elsewhere")
     assert elsewhere["differing"] == {"gl_renderer": {"baseline": "llvmpipe",
                                                       "current": "NVIDIA"}}
+    # llvmpipe's vector width is not a difference (its images are bit-identical across it)
+    narrow = {"same": _rec(str(tmp_path / "a.toml"), 1e-3,
+                           gl_renderer="llvmpipe (LLVM 15.0.6, 128 bits)")}
+    wide = baselines.build({"same": _rec(str(tmp_path / "a.toml"), 1e-3,
+                                         gl_renderer="llvmpipe (LLVM 15.0.6, 256 bits)")},
+                           path, {})
+    assert baselines.compare(wide, path, narrow)["scenes"][0]["status"] == "unchanged"
     strict = baselines.compare(loaded, path, current, strict=True)
     assert {s["name"]: s["status"] for s in strict["scenes"]}["elsewhere"] == "regressed"
 

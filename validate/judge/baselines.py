@@ -49,6 +49,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -265,10 +266,22 @@ def _metric_change(base: dict[str, Any], cur: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+_LLVMPIPE_WIDTH = re.compile(r"(llvmpipe \(LLVM [^,)]*), \d+ bits\)")
+
+
+def comparable_value(field: str, value: Any) -> str:
+    """A fingerprint field as compared: llvmpipe's vector width is left out of the GL renderer
+    (its images are bit-identical at 128 and 256 bits: DESIGN.md, measured), so a machine whose
+    llvmpipe runs narrower is not set apart for it."""
+    text = str(value or "")
+    return _LLVMPIPE_WIDTH.sub(r"\1)", text) if field == "gl_renderer" else text
+
+
 def _differing(base: dict[str, Any], cur: dict[str, Any]) -> list[str]:
     """The fingerprint fields (``FINGERPRINT_FIELDS``) in which two records differ."""
     a, b = base.get("fingerprint") or {}, cur.get("fingerprint") or {}
-    return [f for f in FINGERPRINT_FIELDS if str(a.get(f, "")) != str(b.get(f, ""))]
+    return [f for f in FINGERPRINT_FIELDS
+            if comparable_value(f, a.get(f)) != comparable_value(f, b.get(f))]
 
 
 STATUSES = ("regressed", "improved", "unchanged", "stale", "not_comparable", "new", "removed",
