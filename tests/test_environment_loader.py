@@ -104,7 +104,7 @@ def test_negative_radiance_is_rejected(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("expect", "key", "message"), [
-    ('parallax = "maybe"', "expect.parallax", "must be one of 'absent', 'present', 'ignore'"),
+    ('parallax = "maybe"', "expect.parallax", "must be one of 'absent', 'present', 'report', 'ignore'"),
     ("background_rel_mae = 0", "expect.background_rel_mae", "must be > 0"),
     ('background_max_rel = "big"', "expect.background_max_rel", "must be a number"),
 ])

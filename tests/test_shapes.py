@@ -128,7 +128,6 @@ f 1/1/-1 2/2/-1 3/3/-1 4/4/-1
 
 
 @pytest.mark.parametrize("text, message", [
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "needs v/vt/vn"),
     ("v 0 0 0\nvt 0 0\nvn 0 0 1\nf 1/1/1 2/1/1 3/1/1\n", "out of range"),
     ("v 0 0 x\n", "cannot parse"),
     ("# empty\n", "no faces"),

@@ -27,7 +27,7 @@ from validate.judge import metrics as m
 from validate.judge import noise
 from validate.scene import lights
 from validate.scene.lights import EPS32, LIGHT_TYPES, SpotLight
-from validate.scene.model import Scene
+from validate.scene.model import UNJUDGED, Scene
 
 EXACT_REL_MAE = 2e-5
 EXACT_MAX_REL = 1e-4
@@ -217,7 +217,7 @@ class Deviation:
 
     @property
     def status(self) -> Literal["pass", "fail", "too_noisy"]:
-        if self.noise is not None and self.expectation != "ignore":
+        if self.noise is not None and self.expectation not in UNJUDGED:
             return self.noise.status
         return "pass" if self.ok else "fail"
 
@@ -298,7 +298,7 @@ def _stochastic_deviation(name: str, model_pass: str, model: np.ndarray, referen
     metrics, fraction, mean_signed = _deviation_stats(real, model, mask)
     mode: noise.Mode = "differ" if expectation == "present" else "equal"
     check = noise_check(name, model, reference, mask, tol, detect_bias, mode)
-    if expectation == "ignore":
+    if expectation in UNJUDGED:
         return Deviation(name, model_pass, expectation, metrics, fraction, mean_signed, True, "",
                          check)
     ok = check.status == "pass"

@@ -157,13 +157,17 @@ def check_environment(path: Path) -> None:
     load_environment(path)
 
 
-def check_obj(path: Path) -> None:
+def check_mesh(path: Path) -> None:
+    """A mesh file (OBJ, PLY, glTF) that both renderers can draw (validate.scene.meshes)."""
     from validate.scene import shapes
 
     try:
-        shapes.load_obj(path)
+        shapes.load_mesh(path)
     except shapes.MeshError as err:
         raise AssetDecodeError(str(err)) from None
+
+
+check_obj = check_mesh  # the name before PLY and glTF
 
 
 def file_digest(path: str | os.PathLike[str]) -> str:

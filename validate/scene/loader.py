@@ -221,9 +221,11 @@ def _object(table: Table, index: int, materials: dict[str, Material]) -> SceneOb
             "reference_geometry",
             f"'analytic' needs a uniform scale, got scale = {fmt_value(list(scale))}",
         )
-    path = table.asset("path", assets.check_obj) if shape == "mesh" else None
+    path = table.asset("path", assets.check_mesh) if shape == "mesh" else None
     if shape == "mesh" and path is None:
         raise table.error("path", "is required for shape 'mesh'")
+    if path is not None:
+        _check_mesh_uvs(table, path, materials[material])
     return SceneObject(
         key=table.key,
         index=index,
@@ -240,6 +242,22 @@ def _object(table: Table, index: int, materials: dict[str, Material]) -> SceneOb
         reference_geometry=reference_geometry,
         path=path,
     )
+
+
+def _check_mesh_uvs(table: Table, path: Path, material: Material) -> None:
+    """A mesh without uvs is fine unless its material reads a map through them."""
+    from validate.scene import shapes
+
+    info = shapes.mesh_info(path)
+    if info.has_uvs:
+        return
+    maps = [name for name in ("diffuse_map", "normal_map", "bump_map")
+            if getattr(material, name) is not None]
+    if maps:
+        lack = "has no uvs" if info.uvs == "none" else "lacks uvs on some face corners"
+        raise table.error("path", f"{path.name} {lack} (OBJ vt / PLY u,v / glTF TEXCOORD_0), "
+                                  f"but {material.key}.{maps[0]} needs them: add uvs to the "
+                                  "mesh or drop the map")
 
 
 def _reject_other_shape_keys(table: Table, shape: str) -> None:
@@ -293,7 +311,7 @@ def _expect(table: Table) -> Expectation:
     max_rel = bound("max_rel")
     table.used.update({"rel_mae", "max_rel"})
     options = get_args(DeviationExpectation)
-    shadow: DeviationExpectation = table.choice("shadow", options, "absent")
+    shadow: DeviationExpectation = table.choice("shadow", options, "report")
     occlusion: DeviationExpectation = table.choice("ambient_occlusion", options, "absent")
     parallax: DeviationExpectation = table.choice("parallax", options, "absent")
     bg_rel_mae = bound("background_rel_mae")

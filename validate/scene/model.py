@@ -37,7 +37,9 @@ ShapeType = Literal["plane", "sphere", "cube", "mesh"]
 ShadingMode = Literal["flat", "gouraud", "phong"]
 ReferenceGeometry = Literal["mesh", "analytic"]
 Framebuffer = Literal["f32", "f16"]
-DeviationExpectation = Literal["absent", "present", "ignore"]
+# "report": measured, shown and kept in results.json, not judged ("ignore" is its older name)
+DeviationExpectation = Literal["absent", "present", "report", "ignore"]
+UNJUDGED: frozenset[str] = frozenset({"report", "ignore"})
 
 # Documented limits (docs/scene-format.md); checked before anything is allocated.
 MAX_RESOLUTION = 8192
@@ -164,7 +166,9 @@ class Expectation:
     key: str
     rel_mae: float | None = None
     max_rel: float | None = None
-    shadow: DeviationExpectation = "absent"
+    # "report" by default: the raster model has no shadows (DESIGN.md), so a scene's own concave
+    # model must not fail over a term the raster is documented not to have (docs/scene-format.md)
+    shadow: DeviationExpectation = "report"
     ambient_occlusion: DeviationExpectation = "absent"
     note: str = ""
     detect_bias: float = 0.01  # stochastic passes: relative global bias the test must detect

@@ -8,8 +8,9 @@ Object-space conventions (DESIGN.md):
 - ``cube``: [-0.5, 0.5]^3; each face maps to [0, 1]^2 as seen from outside the cube with u to the
   right and v downward; "up" is +Y on the four side faces, -Z on the top (+Y) face (as the plane)
   and +Z on the bottom (-Y) face.
-- ``mesh``: an OBJ file with positions, normals and uvs; OBJ's v (0 at the bottom) is flipped to
-  v = 1 - v, as Mitsuba's obj plugin does by default.
+- ``mesh``: an OBJ, PLY or glTF file read by ``validate.scene.meshes`` (missing normals computed,
+  missing uvs zero; OBJ's and PLY's v, 0 at the bottom, is flipped to v = 1 - v, as Mitsuba's obj
+  plugin does by default).
 Triangles wind counter-clockwise around their vertex normals (cross(p1 - p0, p2 - p0) points to
 the side the normals face).
 """
@@ -24,13 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from validate.scene import meshes
 from validate.scene.model import SceneObject
 
-MAX_OBJ_COORDINATE = 1e6  # |v| and |vt| in an OBJ file (as scene lengths: validate.scene)
-
-
-class MeshError(Exception):
-    """An OBJ file cannot be used; the scene loader adds the file and key."""
+MAX_OBJ_COORDINATE = meshes.MAX_COORDINATE
+MeshError = meshes.MeshError
 
 
 @dataclass(frozen=True)
@@ -169,95 +168,31 @@ def _orient(mesh: TriangleMesh) -> TriangleMesh:
     return _mesh(mesh.positions, mesh.normals, mesh.uvs, idx)
 
 
-# -- OBJ ------------------------------------------------------------------------------------
+# -- mesh files (validate.scene.meshes: OBJ, PLY, glTF) ---------------------------------------
 @functools.lru_cache(maxsize=16)
-def _load_obj_cached(path: str, size: int, mtime: int) -> TriangleMesh:
+def _load_mesh_cached(path: str, size: int, mtime: int) -> tuple[TriangleMesh, meshes.MeshInfo]:
     del size, mtime  # part of the cache key only
-    v: list[list[float]] = []
-    vt: list[list[float]] = []
-    vn: list[list[float]] = []
-    corners: dict[tuple[int, int, int], int] = {}
-    tris: list[list[int]] = []
-    name = Path(path).name
-
-    def index(token: str, count: int, line_no: int, what: str) -> int:
-        try:
-            i = int(token)
-        except ValueError:
-            raise MeshError(f"{name}:{line_no}: bad {what} index {token!r}") from None
-        i = i - 1 if i > 0 else count + i
-        if not 0 <= i < count:
-            raise MeshError(f"{name}:{line_no}: {what} index {token} out of range")
-        return i
-
-    try:
-        text = Path(path).read_text(encoding="utf-8", errors="strict")
-    except (OSError, UnicodeDecodeError) as err:
-        raise MeshError(f"cannot read OBJ file: {err}") from None
-    for line_no, line in enumerate(text.splitlines(), 1):
-        parts = line.split("#", 1)[0].split()
-        if not parts:
-            continue
-        tag, args = parts[0], parts[1:]
-        try:
-            if tag == "v":
-                v.append([float(a) for a in args[:3]])
-            elif tag == "vt":
-                vt.append([float(a) for a in args[:2]])
-            elif tag == "vn":
-                vn.append([float(a) for a in args[:3]])
-            elif tag == "f":
-                face: list[int] = []
-                for corner in args:
-                    fields = corner.split("/")
-                    if len(fields) != 3 or not fields[1] or not fields[2]:
-                        raise MeshError(
-                            f"{name}:{line_no}: face corner {corner!r} needs v/vt/vn "
-                            "(the mesh must have normals and uvs)"
-                        )
-                    key = (
-                        index(fields[0], len(v), line_no, "position"),
-                        index(fields[1], len(vt), line_no, "uv"),
-                        index(fields[2], len(vn), line_no, "normal"),
-                    )
-                    if key not in corners:
-                        corners[key] = len(corners)
-                    face.append(corners[key])
-                if len(face) < 3:
-                    raise MeshError(f"{name}:{line_no}: a face needs at least 3 corners")
-                tris += [[face[0], face[k], face[k + 1]] for k in range(1, len(face) - 1)]
-        except ValueError:
-            raise MeshError(f"{name}:{line_no}: cannot parse {line.strip()!r}") from None
-        if tag in ("v", "vn") and len((v if tag == "v" else vn)[-1]) != 3:
-            raise MeshError(f"{name}:{line_no}: {tag} needs 3 numbers")
-        if tag == "vt" and len(vt[-1]) != 2:
-            raise MeshError(f"{name}:{line_no}: vt needs 2 numbers")
-    if not tris:
-        raise MeshError(f"{name}: no faces")
-    keys = np.array(list(corners.keys()), dtype=np.int64)
-    p = np.array(v, np.float64)[keys[:, 0]]
-    uv = np.array(vt, np.float64)[keys[:, 1]]
-    n = np.array(vn, np.float64)[keys[:, 2]]
-    if not (np.isfinite(p).all() and np.isfinite(uv).all() and np.isfinite(n).all()):
-        raise MeshError(f"{name}: non-finite coordinates")
-    for what, data in (("position", p), ("uv", uv)):
-        big = np.abs(data).max(initial=0.0)
-        if big > MAX_OBJ_COORDINATE:
-            raise MeshError(f"{name}: a {what} coordinate is {big:g}, beyond the documented "
-                            f"float32-safe limit of {MAX_OBJ_COORDINATE:g}")
-    uv[:, 1] = 1.0 - uv[:, 1]  # OBJ v = 0 is the bottom of the image
-    # Unit normals, as Mitsuba's obj plugin stores them (normalized in float64 here, so a
-    # normal of any finite length keeps its direction in float32); zero normals stay zero
-    # (Mitsuba's plugin rejects them; docs/numerical-notes.md)
-    scaled = n / np.maximum(np.abs(n).max(axis=1, keepdims=True), 1e-300)  # no overflow
-    length = np.linalg.norm(scaled, axis=1, keepdims=True)
-    n = np.divide(scaled, length, out=np.zeros_like(n), where=length > 0)
-    return _mesh(p, n, uv, np.array(tris))
+    data = meshes.load(Path(path))
+    return _mesh(data.positions, data.normals, data.uvs, data.indices), data.info
 
 
-def load_obj(path: str | os.PathLike[str]) -> TriangleMesh:
+def _mesh_key(path: str | os.PathLike[str]) -> tuple[str, int, int]:
     st = os.stat(path)
-    return _load_obj_cached(str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    return str(Path(path).resolve()), st.st_size, st.st_mtime_ns
+
+
+def load_mesh(path: str | os.PathLike[str]) -> TriangleMesh:
+    """The triangle mesh of a mesh file (cached per path, size and modification time): the
+    one both renderers draw."""
+    return _load_mesh_cached(*_mesh_key(path))[0]
+
+
+def mesh_info(path: str | os.PathLike[str]) -> meshes.MeshInfo:
+    """How a mesh file was read: normals from the file or computed, uvs, ignored statements."""
+    return _load_mesh_cached(*_mesh_key(path))[1]
+
+
+load_obj = load_mesh  # the name before PLY and glTF
 
 
 def object_mesh(obj: SceneObject) -> TriangleMesh:
@@ -269,7 +204,7 @@ def object_mesh(obj: SceneObject) -> TriangleMesh:
     if obj.shape == "sphere":
         return sphere(obj.radius, obj.segments, obj.rings)
     assert obj.path is not None
-    return load_obj(obj.path)
+    return load_mesh(obj.path)
 
 
 # -- transforms -----------------------------------------------------------------------------

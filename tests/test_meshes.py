@@ -1,0 +1,280 @@
+"""Mesh files as other tools write them (validate.scene.meshes): every OBJ edge case of issue 17,
+accepted or refused with file:line, computed normals, PLY and glTF. The files are written by the
+tests themselves; expected values are closed forms (areas, unit normals, the file's own uvs)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from validate.scene import meshes, shapes
+from validate.scene.errors import SceneError
+
+QUAD = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+TRI = "v 0 0 0\nv 1 0 0\nv 0 1 0\n"
+
+
+def _area(d: meshes.MeshData) -> float:
+    p = d.positions[d.indices]
+    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+
+
+def _winding_agrees(d: meshes.MeshData) -> bool:
+    p = d.positions[d.indices]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    return bool((np.einsum("ij,ij->i", fn, d.normals[d.indices].sum(axis=1)) > 0).all())
+
+
+# (file name, bytes, triangles or None when refused, message part when refused)
+ACCEPTED = [
+    ("positions_only_quad.obj", QUAD + "f 1 2 3 4\n", 2),
+    ("v_vn.obj", TRI + "vn 0 0 1\nf 1//1 2//1 3//1\n", 1),
+    ("v_vt.obj", TRI + "vt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n", 1),
+    ("v_vt_vn.obj", TRI + "vt 0 0\nvn 0 0 1\nf 1/1/1 2/1/1 3/1/1\n", 1),
+    ("negative_indices.obj", TRI + "f -3 -2 -1\n", 1),
+    ("concave_pentagon.obj", "v 0 0 0\nv 2 0 0\nv 2 2 0\nv 1 0.5 0\nv 0 2 0\nf 1 2 3 4 5\n", 3),
+    ("lines_points_mixed.obj", QUAD + "l 1 2 3\np 4\nf 1 2 3\nl 3 4\n", 1),
+    ("mtllib_usemtl_anywhere.obj", "usemtl a\n" + QUAD + "mtllib m.mtl\nf 1 2 3\nusemtl b\n"
+     "f 1 3 4\nmtllib other.mtl\n", 2),
+    ("crlf.obj", (QUAD + "f 1 2 3 4\n").replace("\n", "\r\n"), 2),
+    ("no_final_newline.obj", QUAD + "f 1 2 3 4", 2),
+    ("very_long_line.obj", "# " + "x" * 200_000 + "\n" + QUAD + "f " + " ".join(
+        ["1", "2", "3", "4"]) + " " * 10_000 + "\n", 2),
+    ("runs_of_spaces_tabs.obj", "v   0\t0  0\nv 1 0 0\nv\t\t1 1 0\nv 0 1 0\nf  1   2\t3 4  \n", 2),
+    ("latin1_comment_and_name.obj", b"# caf\xe9 \xe6\xf8\xe5\nusemtl M\xe6t\n" + QUAD.encode()
+     + b"f 1 2 3 4\n", 2),
+    ("cp1252_name.obj", b"o Mod\x93ell\x94\n" + QUAD.encode() + b"f 1 2 3 4\n", 2),
+    ("utf8_bom.obj", b"\xef\xbb\xbf" + QUAD.encode() + b"f 1 2 3 4\n", 2),
+    ("utf16_bom.obj", ("# utf-16\n" + QUAD + "f 1 2 3 4\n").encode("utf-16"), 2),
+    ("line_continuation.obj", QUAD + "f 1 2 \\\n 3 4\n", 2),
+    ("vertex_colours_and_w.obj", "v 0 0 0 1 0 0\nv 1 0 0 0 1 0\nv 0 1 0 1.0\nf 1 2 3\n", 1),
+    ("smoothing_groups.obj", "s 1\n" + QUAD + "v 0 0 1\nf 1 2 3\nf 1 4 5\n", 2),
+]
+REFUSED = [
+    ("out_of_range.obj", TRI + "f 1 2 4\n", "out_of_range.obj:4: position index 4 out of range"),
+    ("index_zero.obj", TRI + "f 0 1 2\n", "index_zero.obj:4: position index 0"),
+    ("uv_out_of_range.obj", TRI + "vt 0 0\nf 1/2 2/1 3/1\n", "uv_out_of_range.obj:5: uv index 2"),
+    ("two_corners.obj", TRI + "f 1 2\n", "two_corners.obj:4: a face needs at least 3 corners"),
+    ("no_faces.obj", "# nothing\nv 0 0 0\n", "no_faces.obj:2: no faces"),
+    ("only_lines_points.obj", TRI + "l 1 2\np 3\n", "(only 1 lines, 1 points"),
+    ("bad_number.obj", "v 0 0 x\n", "bad_number.obj:1: cannot parse 'v 0 0 x'"),
+    ("too_few_numbers.obj", "v 0 0\n", "too_few_numbers.obj:1: v needs 3 to 7 numbers"),
+    ("bad_corner.obj", TRI + "f 1/1/1/1 2 3\n", "bad_corner.obj:4: bad face corner"),
+    ("utf16_no_bom.obj", ("# x\n" + QUAD + "f 1 2 3\n").encode("utf-16-le"), "NUL bytes"),
+    ("broken_utf16.obj", b"\xff\xfe" + "v 0 0 0\n".encode("utf-16-le") + b"\x00\xd8",
+     "not valid UTF-16"),
+    ("nan.obj", "v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "non-finite position"),
+    ("huge.obj", "v 1e9 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "float32-safe limit"),
+]
+
+
+def _write(tmp_path: Path, name: str, content: str | bytes) -> Path:
+    path = tmp_path / name
+    if isinstance(content, str):
+        path.write_bytes(content.encode())  # exactly these bytes, no newline translation
+    else:
+        path.write_bytes(content)
+    return path
+
+
+@pytest.mark.parametrize("name, content, triangles", ACCEPTED, ids=[c[0] for c in ACCEPTED])
+def test_obj_accepted(tmp_path: Path, name: str, content: str | bytes, triangles: int) -> None:
+    d = meshes.load(_write(tmp_path, name, content))
+    assert d.indices.shape == (triangles, 3)
+    np.testing.assert_allclose(np.linalg.norm(d.normals, axis=1), 1.0, atol=1e-12)
+    assert _winding_agrees(d)
+    print(f"{name}: accepted, {meshes.describe(d.info)}")
+
+
+@pytest.mark.parametrize("name, content, message", REFUSED, ids=[c[0] for c in REFUSED])
+def test_obj_refused(tmp_path: Path, name: str, content: str | bytes, message: str) -> None:
+    with pytest.raises(meshes.MeshError) as err:
+        meshes.load(_write(tmp_path, name, content))
+    assert message in str(err.value)
+    print(f"{name}: refused: {err.value}")
+
+
+def test_concave_polygon_is_ear_clipped(tmp_path: Path) -> None:
+    # A fan from corner 0 would cover area outside the polygon; ear clipping keeps the area.
+    d = meshes.load(_write(tmp_path, "c.obj", ACCEPTED[5][1]))
+    shoelace = 0.5 * abs(sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(
+        [(0, 0), (2, 0), (2, 2), (1, 0.5), (0, 2)],
+        [(2, 0), (2, 2), (1, 0.5), (0, 2), (0, 0)], strict=True)))
+    assert _area(d) == pytest.approx(shoelace, rel=1e-12)
+
+
+def test_ignored_statements_are_counted(tmp_path: Path) -> None:
+    d = meshes.load(_write(tmp_path, "m.obj", ACCEPTED[6][1]))
+    assert d.info.ignored == {"lines": 2, "points": 1}
+    d = meshes.load(_write(tmp_path, "n.obj", ACCEPTED[7][1]))
+    assert d.info.ignored == {"usemtl": 2, "mtllib": 2}
+
+
+def test_normals_smooth_in_groups_flat_outside(tmp_path: Path) -> None:
+    # Two triangles of area 1/2 at a right angle sharing the edge (0,0,0)-(0,1,0): (1 2 3) in
+    # z = 0 (normal +Z by its winding) and (1 3 4) in x = 0 (normal +X); in one smoothing group
+    # their shared corners get the area-weighted mean, outside any group each keeps its own.
+    text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"
+    smooth = meshes.load(_write(tmp_path, "s.obj", "s 1\n" + text + "f 1 2 3\nf 1 3 4\n"))
+    flat = meshes.load(_write(tmp_path, "f.obj", "s off\n" + text + "f 1 2 3\nf 1 3 4\n"))
+    mixed = meshes.load(_write(tmp_path, "m.obj", text + "s 1\nf 1 2 3\ns 2\nf 1 3 4\n"))
+    n1, n2 = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    mean = (n1 + n2) / np.linalg.norm(n1 + n2)
+    origin = np.all(smooth.positions == 0, axis=1)
+    assert origin.sum() == 1  # one shared vertex in the group
+    np.testing.assert_allclose(smooth.normals[origin][0], mean, atol=1e-15)
+    assert np.all(flat.positions == 0, axis=1).sum() == 2  # one per face
+    np.testing.assert_allclose(sorted(map(tuple, flat.normals[np.all(flat.positions == 0, 1)])),
+                               sorted([tuple(n1), tuple(n2)]), atol=1e-15)
+    assert np.all(mixed.positions == 0, axis=1).sum() == 2  # different groups: not averaged
+    assert "smooth in smoothing groups" in smooth.info.normals_computed
+    assert "flat per face" in flat.info.normals_computed
+    assert smooth.info.normals == "computed"
+
+
+def test_file_normals_are_kept_and_obj_v_flipped(tmp_path: Path) -> None:
+    d = meshes.load(_write(tmp_path, "q.obj", QUAD + "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                           "vn 0 0 5\nf 1/1/1 2/2/1 3/3/1 4/4/1\n"))
+    np.testing.assert_array_equal(d.normals, np.tile([0.0, 0.0, 1.0], (4, 1)))
+    np.testing.assert_array_equal(d.uvs[:, 1], 1.0 - d.positions[:, 1])  # v flipped
+    assert d.info.normals == "file" and d.info.uvs == "file"
+
+
+def test_same_mesh_for_both_renderers(tmp_path: Path) -> None:
+    path = _write(tmp_path, "q.obj", QUAD + "f 1 2 3 4\n")
+    assert shapes.load_mesh(path) is shapes.load_mesh(path)  # one cached, read-only object
+    assert not shapes.load_mesh(path).positions.flags.writeable
+
+
+PLY = """\
+ply
+format ascii 1.0
+comment written by a test
+element vertex 4
+property float x
+property float y
+property float z
+{extra}element face 1
+property list uchar int vertex_indices
+end_header
+{rows}4 0 1 2 3
+"""
+
+
+def test_ply_with_normals_and_uvs(tmp_path: Path) -> None:
+    extra = "property float nx\nproperty float ny\nproperty float nz\nproperty float s\n" \
+            "property float t\n"
+    rows = "0 0 0 0 0 1 0 0\n1 0 0 0 0 1 1 0\n1 1 0 0 0 1 1 1\n0 1 0 0 0 1 0 1\n"
+    d = meshes.load(_write(tmp_path, "q.ply", PLY.format(extra=extra, rows=rows)))
+    assert d.indices.shape == (2, 3) and _area(d) == pytest.approx(1.0)
+    np.testing.assert_array_equal(d.normals, np.tile([0.0, 0.0, 1.0], (4, 1)))
+    np.testing.assert_allclose(d.uvs[:, 1], 1.0 - d.positions[:, 1])  # t = 0 at the bottom
+    assert d.info.normals == "file" and d.info.uvs == "file"
+
+
+def test_ply_positions_only_gets_smooth_normals(tmp_path: Path) -> None:
+    rows = "0 0 0\n1 0 0\n1 1 0\n0 1 0\n"
+    d = meshes.load(_write(tmp_path, "p.ply", PLY.format(extra="", rows=rows)))
+    np.testing.assert_allclose(d.normals, np.tile([0.0, 0.0, 1.0], (4, 1)), atol=1e-15)
+    assert d.info.normals == "computed" and d.info.uvs == "none"
+
+
+def _gltf(uvs: bool, material: bool) -> dict:  # type: ignore[type-arg]
+    p = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    n = np.array([[0, 0, 1]] * 3, np.float32)
+    uv = np.array([[0.25, 0.0], [1.0, 0.0], [0.0, 0.75]], np.float32)  # (0, 0) = top-left
+    idx = np.array([0, 1, 2], np.uint16)
+    blob = p.tobytes() + n.tobytes() + uv.tobytes() + idx.tobytes() + b"\0\0"
+    attributes = {"POSITION": 0, "NORMAL": 1, **({"TEXCOORD_0": 2} if uvs else {})}
+    primitive = {"attributes": attributes, "indices": 3, **({"material": 0} if material else {})}
+    views = [(0, 36), (36, 36), (72, 24), (96, 6)]
+    return {
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "translation": [0.0, 0.0, 2.0], "scale": [2.0, 2.0, 2.0]}],
+        "meshes": [{"primitives": [primitive]}],
+        **({"materials": [{"name": "ignored"}]} if material else {}),
+        "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64,"
+                     + base64.b64encode(blob).decode()}],
+        "bufferViews": [{"buffer": 0, "byteOffset": o, "byteLength": n_} for o, n_ in views],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+             "min": [0, 0, 0], "max": [1, 1, 0]},
+            {"bufferView": 1, "componentType": 5126, "count": 3, "type": "VEC3"},
+            {"bufferView": 2, "componentType": 5126, "count": 3, "type": "VEC2"},
+            {"bufferView": 3, "componentType": 5123, "count": 3, "type": "SCALAR"}],
+    }
+
+
+@pytest.mark.parametrize("material", [False, True])
+def test_gltf_positions_normals_uvs_and_node_transform(tmp_path: Path, material: bool) -> None:
+    d = meshes.load(_write(tmp_path, "t.gltf", json.dumps(_gltf(True, material))))
+    np.testing.assert_allclose(d.positions, [[0, 0, 2], [2, 0, 2], [0, 2, 2]])
+    np.testing.assert_allclose(d.normals, np.tile([0.0, 0.0, 1.0], (3, 1)), atol=1e-15)
+    # glTF's (0, 0) is the top-left already: the uvs are the file's, unflipped
+    np.testing.assert_allclose(d.uvs, [[0.25, 0.0], [1.0, 0.0], [0.0, 0.75]])
+    assert d.info.uvs == "file"
+
+
+def test_glb_binary_container(tmp_path: Path) -> None:
+    doc = _gltf(True, False)
+    blob = base64.b64decode(doc["buffers"][0].pop("uri").split(",", 1)[1])
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    body = (struct.pack("<II", len(text), 0x4E4F534A) + text
+            + struct.pack("<II", len(blob), 0x004E4942) + blob)
+    data = struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body
+    d = meshes.load(_write(tmp_path, "t.glb", data))
+    assert d.indices.shape == (1, 3) and d.info.uvs == "file"
+    np.testing.assert_allclose(d.uvs, [[0.25, 0.0], [1.0, 0.0], [0.0, 0.75]])
+
+
+def test_broken_glb_and_unknown_suffix(tmp_path: Path) -> None:
+    with pytest.raises(meshes.MeshError, match=r"t\.glb: cannot read GLB file"):
+        meshes.load(_write(tmp_path, "t.glb", b"not a glb at all"))
+    with pytest.raises(meshes.MeshError, match=r"unsupported mesh type '\.stl'"):
+        meshes.load(_write(tmp_path, "t.stl", b"solid x\nendsolid x\n"))
+
+
+SCENE = """\
+[camera]
+position = [0.0, 0.0, 3.0]
+target = [0.0, 0.0, 0.0]
+[[lights]]
+type = "point"
+position = [0.0, 0.0, 3.0]
+intensity = 1.0
+[materials.m]
+kd = 0.5
+{map}
+[[objects]]
+shape = "mesh"
+material = "m"
+path = "{mesh}"
+"""
+
+
+def test_missing_uvs_allowed_unless_a_map_needs_them(tmp_path: Path, make_scene) -> None:  # type: ignore[no-untyped-def]
+    from PIL import Image
+
+    _write(tmp_path, "quad.obj", QUAD + "f 1 2 3 4\n")
+    Image.new("RGB", (2, 2)).save(tmp_path / "tex.png")
+    scene = make_scene(SCENE.format(map="", mesh="quad.obj"))
+    assert scene.objects[0].path is not None
+    with pytest.raises(SceneError) as err:
+        make_scene(SCENE.format(map='diffuse_map = "tex.png"', mesh="quad.obj"), name="bad.toml")
+    text = str(err.value)
+    assert "bad.toml: objects[0].path" in text and "materials.m.diffuse_map needs them" in text
+
+
+def test_scene_names_the_mesh_file_line(tmp_path: Path, make_scene) -> None:  # type: ignore[no-untyped-def]
+    _write(tmp_path, "broken.obj", TRI + "f 1 2 9\n")
+    with pytest.raises(SceneError) as err:
+        make_scene(SCENE.format(map="", mesh="broken.obj"), name="s.toml")
+    assert "s.toml: objects[0].path" in str(err.value)
+    assert "broken.obj:4: position index 9 out of range" in str(err.value)
+
