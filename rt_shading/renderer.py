@@ -36,6 +36,8 @@ class RenderOptions:
     timing_frames: timed frames after ``warmup_frames`` untimed ones (0: render once, untimed)
     shader:  "model" (DESIGN.md's model), "constant" (a trivial fill shader, for benchmarks) or
              "uv" (the interpolated mesh uv in rg, for measuring interpolation precision)
+    surface_layers: render the first two surfaces per sample (untimed) and flag the pixels
+             where they lie within the depth budget of each other (``RasterImage.intersection``)
     subpixel_offset: shifts the sample grid by (dx, dy) output pixels (+x right, +y down),
              e.g. for temporal jitter; (0, 0) puts samples where Mitsuba's stratified grid is
     reflection: include the reflection-mapping term kr * env(reflect(-v, n)) (needs an environment)
@@ -54,6 +56,7 @@ class RenderOptions:
     reflection: bool = True
     background: bool = True
     environment_lookup: Literal["cube", "latlong", "direction"] = "cube"
+    surface_layers: bool = False  # also find where two surfaces cross (rt_shading.layers)
 
 
 @dataclass
@@ -84,6 +87,8 @@ class RasterImage:
                  discontinuity (specular cut at n.l = 0, n.v = 0, a hard spot edge)
     background : (H, W) bool, no sample hit anything
     silhouette : (H, W) bool, neither interior nor background (object edges, discontinuities)
+    intersection : (H, W) bool or None, some sample's first two surfaces lie within the depth
+                 budget of each other (rt_shading.layers; only with options.surface_layers)
     saturated  : (H, W) bool, some sample's radiance exceeded the framebuffer's largest finite
                  value (65504 for f16, float32 max) and was clamped to it (flag 4), or had a
                  NaN replaced by 0 (flag 8, counted in meta["nan_replaced_samples"]: a bug)
@@ -99,6 +104,7 @@ class RasterImage:
     timing: RasterTiming
     meta: dict[str, object]
     saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    intersection: np.ndarray | None = None  # (H, W) bool, with options.surface_layers
 
 
 # -- GPU resources -----------------------------------------------------------------------
@@ -423,6 +429,17 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     })
     if env is not None:
         meta.update(env.meta)
+    intersection = None
+    if options.surface_layers:
+        from rt_shading.layers import surface_layers
+
+        found = surface_layers(scene)
+        intersection = found.pixels(k)
+        meta["intersection_samples"] = int(found.crossing.sum())
+    meshes_info = [{"object": o.key, "file": o.path.name, **shapes.mesh_info(o.path).to_dict()}
+                   for o in scene.objects if o.shape == "mesh" and o.path is not None]
+    if meshes_info:
+        meta["meshes"] = meshes_info
     return RasterImage(
         rgb=rgb,
         object_ids=cov.ids,
@@ -434,4 +451,5 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         timing=timing,
         meta=meta,
         saturated=cov.saturated,
+        intersection=intersection,
     )

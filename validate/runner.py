@@ -145,7 +145,8 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     import rt_shading
 
     full = rt_shading.render(scene, rt_shading.RenderOptions(
-        timing_frames=settings.timing_frames, warmup_frames=settings.warmup_frames))
+        timing_frames=settings.timing_frames, warmup_frames=settings.warmup_frames,
+        surface_layers=True))
     result.raster = full
     interior = agreed_interior(scene, full, references, result.mask_counts)
     result.interior = interior

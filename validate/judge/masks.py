@@ -71,7 +71,8 @@ def agreed_interior(scene: Scene, raster: Any, references: Any,
     none of which is near a discontinuity of the model in the raster). Where a sample lies on
     an edge to within round-off, rasterization and ray casting may disagree about it (coverage
     at a silhouette; a ray slipping through the crack between two triangles and hitting the
-    far side): such a pixel is an edge pixel, measured with the silhouettes."""
+    far side; two surfaces crossing within the depth budget, ``raster.intersection``): such a
+    pixel is an edge pixel, measured with the silhouettes."""
     k = scene.render.ssaa
     h, w = scene.render.height, scene.render.width
     cov, _ = references.get(scene, COVERAGE)
@@ -80,6 +81,12 @@ def agreed_interior(scene: Scene, raster: Any, references: Any,
     same = (mitsuba_ids == raster.object_ids) & (mitsuba_back == raster.back_side)
     agree = same.reshape(h, k, w, k).all(axis=(1, 3))
     interior = raster.interior & agree
+    crossing = getattr(raster, "intersection", None)
+    if crossing is not None:
+        # two surfaces within the depth budget (rt_shading.layers): which one a sample sees is
+        # round-off, as a silhouette's coverage is
+        counts["intersection"] = int((interior & crossing).sum())
+        interior = interior & ~crossing
     counts["interior"] = int(interior.sum())
     counts["coverage_disagreement"] = int((~agree).sum())
     counts["near_discontinuity"] = int(raster.discontinuity.sum())
