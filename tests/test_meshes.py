@@ -278,3 +278,36 @@ def test_scene_names_the_mesh_file_line(tmp_path: Path, make_scene) -> None:  # 
     assert "s.toml: objects[0].path" in str(err.value)
     assert "broken.obj:4: position index 9 out of range" in str(err.value)
 
+
+
+# -- the shipped real models (tools/make_meshes.py) ----------------------------------------
+ROOT = Path(__file__).resolve().parent.parent
+MESHES = ROOT / "reference_scenes" / "meshes"
+
+
+def _make_meshes():  # type: ignore[no-untyped-def]
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_meshes", ROOT / "tools" / "make_meshes.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_real_model_meshes_regenerate_bit_for_bit() -> None:
+    make_meshes = _make_meshes()
+    for name, recipe in make_meshes.FILES.items():
+        assert (MESHES / name).read_bytes() == recipe().encode("ascii"), (
+            f"{name} differs from tools/make_meshes.py: rerun it")
+
+
+def test_real_models_are_what_the_scenes_claim() -> None:
+    vase = meshes.load(MESHES / "teapot_like_vase.obj")
+    assert vase.info.uvs == "none" and vase.info.normals == "computed"
+    assert "smooth in smoothing groups" in vase.info.normals_computed
+    assert "flat per face" in vase.info.normals_computed
+    assert vase.info.ignored["lines"] == 1 and _winding_agrees(vase)
+    figure = meshes.load(MESHES / "figure_interpenetrating.obj")
+    assert figure.info.uvs == "file" and figure.info.normals == "file"
+    assert _winding_agrees(figure)
