@@ -15,7 +15,8 @@ export: positions only or v/vt/vn, quads, smoothing groups, comments, ``mtllib``
   rim facets; NO normals and NO uvs (the loader computes smooth normals per group and flat
   ones on the facets). Concave: it shadows itself.
 - ``figure_interpenetrating.obj``: a character-like figure whose parts interpenetrate, in one
-  mesh: an ellipsoid body, a sphere head sunk into it, two cylinder legs pushed up into the
+  mesh: an ellipsoid body, a belly ellipsoid crossing its front at a shallow angle, a sphere
+  head sunk into it, two cylinder legs pushed up into the
   body and two tilted cylinder arms through its sides; v/vt/vn throughout (the uvs wrap each
   part once), so it also has a textured variant.
 """
@@ -166,6 +167,8 @@ def figure() -> str:
     obj = Obj()
     obj.lines += ["o body", "usemtl skin"]
     _ellipsoid(obj, (0.0, 0.0, 0.0), (0.42, 0.55, 0.32), 48, 24)
+    obj.lines.append("o belly")  # crosses the body's front at a shallow angle
+    _ellipsoid(obj, (0.0, -0.08, 0.02), (0.40, 0.46, 0.33), 48, 24)
     obj.lines.append("o head")
     _ellipsoid(obj, (0.0, 0.68, 0.02), (0.24, 0.24, 0.24), 32, 16)
     obj.lines.append("o legs")

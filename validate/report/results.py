@@ -111,6 +111,9 @@ def scene_entry(r: SceneResult, images: dict[str, str],
             "resolution": [s.render.width, s.render.height],
             "ssaa": s.render.ssaa,
             "gl_renderer": r.raster.meta.get("gl_renderer"),
+            # mesh files: format, normals read or computed (how), uvs, ignored statements
+            "meshes": r.raster.meta.get("meshes", []),
+            "intersection_samples": r.raster.meta.get("intersection_samples"),
         }
     if r.passes:
         entry["reference"] = {
