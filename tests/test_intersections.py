@@ -143,3 +143,12 @@ def test_interpenetration_masked_and_the_rest_exact(boxes) -> None:  # type: ign
     assert not (result.interior & result.raster.intersection).any()
     assert result.deviations["shadow[0]"].expectation == "report"
 
+
+
+def test_the_same_concave_mesh_fails_only_when_it_asserts_no_shadow(boxes) -> None:  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    absent = dataclasses.replace(boxes, expect=dataclasses.replace(boxes.expect, shadow="absent"))
+    result = run_scene(absent, RunSettings(timing_frames=0))
+    assert not result.passed
+    assert any("shadow[0] was expected absent" in r for r in result.verdict.reasons)
