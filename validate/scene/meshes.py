@@ -9,7 +9,8 @@ Why OBJ has its own parser (docs/meshes.md): the scene format promises errors na
 ``file:line``, smoothing groups decide the computed normals, concave polygons must be
 triangulated correctly (ear clipping, not a fan) and the counts of ignored statements go into
 the scene's provenance. Generic loaders (trimesh's included) report none of that; PLY and glTF
-are binary formats with a well-kept reader, so those go through trimesh.
+are binary formats with a well-kept reader, so those go through trimesh
+(``validate.scene.trimesh_reader``).
 
 Conventions (DESIGN.md): uv (0, 0) is the top-left of the image. OBJ and PLY store v = 0 at the
 bottom and are flipped (v = 1 - v, as Mitsuba's obj plugin); glTF stores (0, 0) at the top-left
@@ -23,9 +24,6 @@ smooth over the whole mesh for PLY / glTF files without normals (no groups there
 from __future__ import annotations
 
 import codecs
-import io
-import json
-import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,7 +87,9 @@ def load(path: Path) -> MeshData:
     if suffix == ".obj":
         return load_obj(path)
     if suffix in (".ply", ".glb", ".gltf"):
-        return load_with_trimesh(path)
+        from validate.scene import trimesh_reader
+
+        return trimesh_reader.load(path)
     raise MeshError(f"{path.name}: unsupported mesh type {suffix!r} "
                     f"(use {', '.join(MESH_SUFFIXES)})")
 
@@ -302,7 +302,7 @@ def load_obj(path: Path) -> MeshData:
                       np.array(vn, np.float64).reshape(-1, 3), faces, dict(ignored))
 
 
-def _check_coordinates(name: str, what: str, data: np.ndarray) -> None:
+def check_coordinates(name: str, what: str, data: np.ndarray) -> None:
     if not np.isfinite(data).all():
         raise MeshError(f"{name}: non-finite {what} coordinates (NaN or Inf)")
     big = float(np.abs(data).max(initial=0.0))
@@ -311,7 +311,7 @@ def _check_coordinates(name: str, what: str, data: np.ndarray) -> None:
                         f"float32-safe limit of {MAX_COORDINATE:g}")
 
 
-def _unit(n: np.ndarray) -> np.ndarray:
+def unit_rows(n: np.ndarray) -> np.ndarray:
     """Rows normalized in float64 (scaled first, so no length overflows); zero rows stay 0."""
     scaled = n / np.maximum(np.abs(n).max(axis=1, keepdims=True), 1e-300)
     length = np.linalg.norm(scaled, axis=1, keepdims=True)
@@ -321,8 +321,8 @@ def _unit(n: np.ndarray) -> np.ndarray:
 def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.ndarray,
                faces: list[tuple[list[tuple[int, int, int]], int]],
                ignored: dict[str, int]) -> MeshData:
-    _check_coordinates(name, "position", v)
-    _check_coordinates(name, "uv", vt)
+    check_coordinates(name, "position", v)
+    check_coordinates(name, "uv", vt)
     if not np.isfinite(vn).all():
         raise MeshError(f"{name}: non-finite normal coordinates (NaN or Inf)")
     # Triangulate every face (ear clipping in its plane) and sum the smooth groups' face area
@@ -371,7 +371,7 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
     has_uv = k[:, 1] >= 0
     uvs[has_uv] = vt[k[has_uv, 1]]
     uvs[has_uv, 1] = 1.0 - uvs[has_uv, 1]  # OBJ v = 0 is the bottom of the image
-    n = _unit(np.array(normals, np.float64).reshape(-1, 3))
+    n = unit_rows(np.array(normals, np.float64).reshape(-1, 3))
     total = len(faces)
     source = ("file" if counts["file"] == total else
               "computed" if counts["file"] == 0 else "file+computed")
@@ -388,7 +388,6 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
     return MeshData(positions, n, uvs, np.array(tris, np.int64).reshape(-1, 3), info)
 
 
-# -- PLY and glTF through trimesh -------------------------------------------------------------
 def smooth_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
     """(n, 3) float64 unit normals: the area-weighted mean of the face normals around each
     vertex (zero where every face around it is degenerate)."""
@@ -397,121 +396,7 @@ def smooth_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
     sums = np.zeros_like(positions)
     for corner in range(3):
         np.add.at(sums, indices[:, corner], area)
-    return _unit(sums)
-
-
-GLB_MAGIC, GLB_JSON, GLB_BIN = 0x46546C67, 0x4E4F534A, 0x004E4942
-
-
-def _gltf_with_default_materials(data: bytes, kind: str) -> bytes:
-    """The glTF with an empty material given to every primitive that has none. trimesh reads a
-    primitive's TEXCOORD_0 only when it has a material; glTF's default material is implicit.
-    Materials are ignored anyway (the scene file supplies them)."""
-    chunks: list[tuple[int, bytes]] = []
-    if kind == "glb":
-        magic, _version, _length = struct.unpack_from("<III", data, 0)
-        if magic != GLB_MAGIC:
-            raise ValueError("not a binary glTF (no 'glTF' magic)")
-        offset = 12
-        while offset + 8 <= len(data):
-            length, ctype = struct.unpack_from("<II", data, offset)
-            chunks.append((ctype, data[offset + 8:offset + 8 + length]))
-            offset += 8 + length
-        if not chunks or chunks[0][0] != GLB_JSON:
-            raise ValueError("the first GLB chunk is not JSON")
-        doc = json.loads(chunks[0][1].decode("utf-8"))
-    else:
-        doc = json.loads(decode_text(data, "glTF")[0])
-    materials = doc.setdefault("materials", [])
-    default = None
-    for mesh in doc.get("meshes", []):
-        for primitive in mesh.get("primitives", []):
-            if "material" not in primitive:
-                if default is None:
-                    default = len(materials)
-                    materials.append({"name": "default"})
-                primitive["material"] = default
-    text = json.dumps(doc).encode("utf-8")
-    if kind != "glb":
-        return text
-    text += b" " * (-len(text) % 4)
-    body = b"".join(struct.pack("<II", len(c), t) + c
-                    for t, c in [(GLB_JSON, text), *chunks[1:]])
-    return struct.pack("<III", GLB_MAGIC, 2, 12 + len(body)) + body
-
-
-def load_with_trimesh(path: Path) -> MeshData:
-    """A PLY or glTF (.glb / .gltf) mesh: positions, normals and uvs (TEXCOORD_0) where the file
-    has them; every mesh of a glTF scene with its node transform applied; glTF materials,
-    cameras and lights are ignored (the scene file supplies those)."""
-    import trimesh
-
-    name = path.name
-    kind = path.suffix.lower().lstrip(".")
-    try:
-        if kind in ("gltf", "glb"):
-            data = _gltf_with_default_materials(path.read_bytes(), kind)
-            loaded = trimesh.load(io.BytesIO(data), file_type=kind, process=False,
-                                  force="scene",
-                                  resolver=trimesh.resolvers.FilePathResolver(str(path)))
-        else:
-            loaded = trimesh.load(str(path), process=False, force="scene")
-    except Exception as err:  # trimesh raises many types for a malformed file
-        raise MeshError(f"{name}: cannot read {kind.upper()} file: {type(err).__name__}: "
-                        f"{err}") from None
-    geometries = []
-    for node in loaded.graph.nodes_geometry:
-        transform, geometry_name = loaded.graph[node]
-        geom = loaded.geometry[geometry_name]
-        if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
-            geometries.append((np.asarray(transform, np.float64), geom))
-    ignored = {"non-triangle geometry (points, lines)": sum(
-        1 for g in loaded.geometry.values() if not isinstance(g, trimesh.Trimesh))}
-    ignored = {k: n for k, n in ignored.items() if n}
-    if not geometries:
-        raise MeshError(f"{name}: no faces")
-    parts_p, parts_n, parts_uv, parts_i = [], [], [], []
-    normals_from_file, uvs_from_file = [], []
-    base = 0
-    for transform, geom in geometries:
-        p = np.asarray(geom.vertices, np.float64)
-        idx = np.asarray(geom.faces, np.int64)
-        cached = geom._cache.cache.get("vertex_normals")  # the file's normals, if it had any
-        file_normals = cached is not None and len(cached) == len(p)
-        n = np.asarray(cached, np.float64) if file_normals else smooth_normals(p, idx)
-        uv = getattr(geom.visual, "uv", None)
-        file_uvs = uv is not None and len(uv) == len(p)
-        uv = np.asarray(uv, np.float64)[:, :2].copy() if file_uvs else np.zeros((len(p), 2))
-        if file_uvs:
-            uv[:, 1] = 1.0 - uv[:, 1]  # trimesh keeps OBJ's convention (v = 0 at the bottom)
-        p = p @ transform[:3, :3].T + transform[:3, 3]
-        n = n @ np.linalg.inv(transform[:3, :3])  # normals by the inverse transpose
-        if np.linalg.det(transform[:3, :3]) < 0:
-            idx = idx[:, [0, 2, 1]]
-        parts_p.append(p)
-        parts_n.append(n)
-        parts_uv.append(uv)
-        parts_i.append(idx + base)
-        base += len(p)
-        normals_from_file.append(file_normals)
-        uvs_from_file.append(file_uvs)
-    positions = np.concatenate(parts_p)
-    _check_coordinates(name, "position", positions)
-    uvs = np.concatenate(parts_uv)
-    _check_coordinates(name, "uv", uvs)
-    normals = np.concatenate(parts_n)
-    if not np.isfinite(normals).all():
-        raise MeshError(f"{name}: non-finite normal coordinates (NaN or Inf)")
-    indices = np.concatenate(parts_i)
-    source = ("file" if all(normals_from_file) else
-              "computed" if not any(normals_from_file) else "file+computed")
-    uv_source = ("file" if all(uvs_from_file) else
-                 "none" if not any(uvs_from_file) else "partial")
-    info = MeshInfo(kind, "read by trimesh", len(indices),
-                    len(indices), source,
-                    "none" if source == "file" else "smooth over the mesh (area-weighted)",
-                    uv_source, ignored)
-    return MeshData(positions, _unit(normals), uvs, indices, info)
+    return unit_rows(sums)
 
 
 def describe(info: MeshInfo) -> str:
