@@ -236,8 +236,20 @@ def test_glb_binary_container(tmp_path: Path) -> None:
 def test_broken_glb_and_unknown_suffix(tmp_path: Path) -> None:
     with pytest.raises(meshes.MeshError, match=r"t\.glb: cannot read GLB file"):
         meshes.load(_write(tmp_path, "t.glb", b"not a glb at all"))
-    with pytest.raises(meshes.MeshError, match=r"unsupported mesh type '\.stl'"):
-        meshes.load(_write(tmp_path, "t.stl", b"solid x\nendsolid x\n"))
+    with pytest.raises(meshes.MeshError, match=r"unsupported mesh type '\.fbx'"):
+        meshes.load(_write(tmp_path, "t.fbx", b"Kaydara FBX Binary"))
+
+
+def test_stl_facets_get_flat_normals(tmp_path: Path) -> None:
+    # two facets at a right angle sharing an edge: flat normals, no averaging across the edge
+    facet = " facet normal 0 0 0\n  outer loop\n{}  endloop\n endfacet\n"
+    corners = [[(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 0, 0), (0, 1, 0), (0, 0, 1)]]
+    text = "solid t\n" + "".join(facet.format("".join(
+        f"   vertex {x} {y} {z}\n" for x, y, z in tri)) for tri in corners) + "endsolid t\n"
+    d = meshes.load(_write(tmp_path, "t.stl", text))
+    assert d.indices.shape == (2, 3) and d.info.normals == "computed"
+    np.testing.assert_allclose(d.normals[d.indices[0]], np.tile([0.0, 0.0, 1.0], (3, 1)))
+    np.testing.assert_allclose(d.normals[d.indices[1]], np.tile([1.0, 0.0, 0.0], (3, 1)))
 
 
 SCENE = """\

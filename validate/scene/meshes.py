@@ -18,7 +18,8 @@ already (trimesh flips it to the OBJ convention on load, and it is flipped back 
 Normals: those in the file are used (normalized in float64). Missing ones are computed from
 the triangles: smooth (area-weighted mean of the face normals around a position) within an OBJ
 smoothing group, flat per face outside any group (``s off`` / ``s 0``, or no ``s`` at all), and
-smooth over the whole mesh for PLY / glTF files without normals (no groups there).
+smooth over the whole mesh for PLY / glTF files without normals (no groups there), flat for
+STL (facets).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 MAX_COORDINATE = 1e6  # |v| and |vt| in a mesh file (as scene lengths: validate.scene.model)
-MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf")
 
 
 class MeshError(Exception):
@@ -86,7 +87,7 @@ def load(path: Path) -> MeshData:
     suffix = path.suffix.lower()
     if suffix == ".obj":
         return load_obj(path)
-    if suffix in (".ply", ".glb", ".gltf"):
+    if suffix in (".ply", ".stl", ".glb", ".gltf"):
         from validate.scene import trimesh_reader
 
         return trimesh_reader.load(path)

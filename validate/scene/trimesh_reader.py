@@ -1,4 +1,4 @@
-"""PLY and glTF (``.glb`` / ``.gltf``) meshes through trimesh, into ``validate.scene.meshes``
+"""PLY, STL and glTF (``.glb`` / ``.gltf``) meshes through trimesh, into ``validate.scene.meshes``
 ``MeshData`` (conventions and provenance there; docs/meshes.md)."""
 
 from __future__ import annotations
@@ -96,8 +96,13 @@ def load(path: Path) -> MeshData:
     for transform, geom in geometries:
         p = np.asarray(geom.vertices, np.float64)
         idx = np.asarray(geom.faces, np.int64)
-        cached = geom._cache.cache.get("vertex_normals")  # the file's normals, if it had any
-        file_normals = cached is not None and len(cached) == len(p)
+        # the file's normals, if it had any: trimesh keeps them in its cache (with
+        # process=False); a trimesh without that cache reads as "none" and they are computed
+        cached = getattr(getattr(geom, "_cache", None), "cache", {}).get("vertex_normals")
+        file_normals = kind != "stl" and cached is not None and len(cached) == len(p)
+        if kind == "stl":
+            # STL stores facets: flat normals, each triangle its own three vertices
+            p, idx = p[idx].reshape(-1, 3), np.arange(3 * len(idx)).reshape(-1, 3)
         n = np.asarray(cached, np.float64) if file_normals else smooth_normals(p, idx)
         uv = getattr(geom.visual, "uv", None)
         file_uvs = uv is not None and len(uv) == len(p)
@@ -129,6 +134,8 @@ def load(path: Path) -> MeshData:
                  "none" if not any(uvs_from_file) else "partial")
     info = MeshInfo(kind, "read by trimesh", len(indices),
                     len(indices), source,
-                    "none" if source == "file" else "smooth over the mesh (area-weighted)",
+                    "none" if source == "file" else
+                    "flat per face (STL facets)" if kind == "stl" else
+                    "smooth over the mesh (area-weighted)",
                     uv_source, ignored)
     return MeshData(positions, unit_rows(normals), uvs, indices, info)
