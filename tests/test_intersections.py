@@ -7,6 +7,7 @@ both renderers."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -78,11 +79,16 @@ def oracle_gap(scene) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyp
     """(view-axis depth of the first surface, gap to the second), (kH, kW) float64."""
     k = scene.render.ssaa
     w, h = scene.render.width * k, scene.render.height * k
-    f, _, _ = cameras.camera_basis(scene.camera)
+    f, right, up = cameras.camera_basis(scene.camera)
     ys, xs = np.mgrid[0:h, 0:w]
-    dirs = np.array([cameras.film_ray_direction(scene.camera, w, h, (x + 0.5) / w,
-                                                (y + 0.5) / h)
-                     for x, y in zip(xs.ravel(), ys.ravel(), strict=True)])
+    # DESIGN.md's film point -> direction (cameras.film_ray_direction, for all samples at once)
+    t = math.tan(math.radians(scene.camera.fov) / 2.0)
+    x = ((xs.ravel() + 0.5) / w)[:, None]
+    y = ((ys.ravel() + 0.5) / h)[:, None]
+    dirs = f + (2 * x - 1) * t * right + (1 - 2 * y) * t * (h / w) * up
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    probe = cameras.film_ray_direction(scene.camera, w, h, 0.5 / w, 0.5 / h)
+    np.testing.assert_allclose(dirs[0], probe, atol=1e-15)
     o = np.tile(np.asarray(scene.camera.position, float), (len(dirs), 1))
     a_in, a_out = _slab(o, dirs, np.full(3, 0.5))
     r = _rotation_b()  # world = R (S local): rays into B's rotated frame, t unchanged

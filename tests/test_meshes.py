@@ -323,3 +323,40 @@ def test_real_models_are_what_the_scenes_claim() -> None:
     figure = meshes.load(MESHES / "figure_interpenetrating.obj")
     assert figure.info.uvs == "file" and figure.info.normals == "file"
     assert _winding_agrees(figure)
+
+
+def test_gltf_and_obj_of_one_model_render_alike_and_pass(tmp_path: Path) -> None:
+    # The shipped figure written as GLB by trimesh (a writer independent of our reader): both
+    # files must give the raster the same picture, and the GLB scene must pass against Mitsuba.
+    import dataclasses
+
+    import trimesh
+
+    import rt_shading
+    from validate.runner import RunSettings, run_scene
+    from validate.scene.loader import load_scene
+
+    d = meshes.load(MESHES / "figure_interpenetrating.obj")
+    uv = d.uvs.copy()
+    uv[:, 1] = 1.0 - uv[:, 1]  # trimesh keeps OBJ's convention; its writer flips to glTF's
+    mesh = trimesh.Trimesh(d.positions, d.indices, vertex_normals=d.normals, process=False,
+                           visual=trimesh.visual.TextureVisuals(uv=uv))
+    (tmp_path / "figure.glb").write_bytes(trimesh.exchange.gltf.export_glb(
+        trimesh.Scene(mesh), include_normals=True))
+    scene = load_scene(ROOT / "reference_scenes" / "real_figure_point.toml")
+    small = dataclasses.replace(scene.render, width=48, height=48)
+    obj_scene = dataclasses.replace(scene, render=small)
+    glb_scene = dataclasses.replace(obj_scene, objects=(dataclasses.replace(
+        scene.objects[0], path=tmp_path / "figure.glb"),))
+    info = shapes.mesh_info(tmp_path / "figure.glb")
+    assert info.normals == "file" and info.uvs == "file"
+    # the GLB stores 1 - v in float32 and the reader flips it twice: one float32 ulp at 1
+    np.testing.assert_allclose(shapes.load_mesh(tmp_path / "figure.glb").uvs,
+                               shapes.load_mesh(MESHES / "figure_interpenetrating.obj").uvs,
+                               rtol=0, atol=2.0**-23)
+    a = rt_shading.render(obj_scene).rgb
+    b = rt_shading.render(glb_scene).rgb
+    # float32 storage of the same float64 arrays on both paths: equal to a few ulp
+    np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6 * float(a.max()))
+    result = run_scene(glb_scene, RunSettings(timing_frames=0, deviations=False))
+    assert result.passed, result.verdict.reasons
