@@ -23,6 +23,7 @@ dz_w/dd = f n / ((f - n) d^2); the second both renderers' float32 hit points (as
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import moderngl
 import numpy as np
@@ -76,7 +77,7 @@ class SurfaceLayers:
     def pixels(self, k: int) -> np.ndarray:
         """(H, W) bool: pixels with a crossing sample."""
         kh, kw = self.crossing.shape
-        return self.crossing.reshape(kh // k, k, kw // k, k).any(axis=(1, 3))
+        return np.asarray(self.crossing.reshape(kh // k, k, kw // k, k).any(axis=(1, 3)), bool)
 
 
 def depth_budget(scene: Scene, depth: np.ndarray) -> np.ndarray:
@@ -96,8 +97,8 @@ def surface_layers(scene: Scene) -> SurfaceLayers:
     width, height = scene.render.width * k, scene.render.height * k
     program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
     clip = cameras.clip_from_world(scene.camera, scene.render.width, scene.render.height)
-    program["clip_from_world"].write(np.ascontiguousarray(clip.T, np.float32).tobytes())
-    resources: list = []  # type: ignore[type-arg]
+    program["clip_from_world"].write(np.ascontiguousarray(clip.T, np.float32).tobytes())  # type: ignore[union-attr]
+    resources: list[Any] = []
     try:
         vaos = []
         for obj in scene.objects:
@@ -121,13 +122,13 @@ def surface_layers(scene: Scene) -> SurfaceLayers:
             ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
             ctx.depth_func = "<"
             fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-            program["peel"].value = peel
+            program["peel"].value = peel  # type: ignore[union-attr]
             if peel == 1 and "first_layer" in program:
                 assert first is not None
                 first.use(location=0)
-                program["first_layer"].value = 0
+                program["first_layer"].value = 0  # type: ignore[union-attr]
             for object_id, vao in vaos:
-                program["object_id"].value = float(object_id)
+                program["object_id"].value = float(object_id)  # type: ignore[union-attr]
                 vao.render(moderngl.TRIANGLES)
             data = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32)
             layers.append(np.flipud(data.reshape(height, width, 4)))

@@ -338,8 +338,8 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
         face_vectors.append(vec)
         if group and any(c[2] < 0 for c in corners):
             for c in corners:
-                key = (c[0], group)
-                area_sums[key] = area_sums.get(key, 0.0) + vec
+                at = (c[0], group)
+                area_sums[at] = area_sums.get(at, 0.0) + vec
     counts = {"file": 0, "smooth": 0, "flat": 0}
     normals: list[np.ndarray] = []
     missing_uv = 0

@@ -79,14 +79,15 @@ def load(path: Path) -> MeshData:
     except Exception as err:  # trimesh raises many types for a malformed file
         raise MeshError(f"{name}: cannot read {kind.upper()} file: {type(err).__name__}: "
                         f"{err}") from None
+    assert isinstance(loaded, trimesh.Scene)  # force="scene"
     geometries = []
     for node in loaded.graph.nodes_geometry:
         transform, geometry_name = loaded.graph[node]
         geom = loaded.geometry[geometry_name]
         if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
             geometries.append((np.asarray(transform, np.float64), geom))
-    ignored = {"non-triangle geometry (points, lines)": sum(
-        1 for g in loaded.geometry.values() if not isinstance(g, trimesh.Trimesh))}
+    skipped = [g for g in loaded.geometry.values() if not isinstance(g, trimesh.Trimesh)]
+    ignored = {"non-triangle geometry (points, lines)": len(skipped)}
     ignored = {k: n for k, n in ignored.items() if n}
     if not geometries:
         raise MeshError(f"{name}: no faces")
