@@ -4,7 +4,8 @@ Exit codes of ``run``: 0 every scene passed and nothing regressed against the ba
 scene failed or regressed; 2 bad input or an error; 3 no scene failed or regressed, but some
 stochastic reference was too noisy to decide (raise its ``[reference] spp``).
 ``baseline`` (without ``--update``) exits 1 when a scene regressed; ``refs --verify`` exits 1
-when a cache entry is corrupt.
+when a cache entry is corrupt. ``merge`` exits as the merged run would have (``run``'s codes), or
+2 when its folders are not the shards of one run.
 Exit codes of ``compare`` (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel mismatch,
 4 an input could not be read (or the arguments are invalid).
 """
@@ -17,7 +18,17 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from validate.cli import baseline, compare, refs, render, report_page, run, scenes, sweep
+from validate.cli import (
+    baseline,
+    compare,
+    merge,
+    refs,
+    render,
+    report_page,
+    run,
+    scenes,
+    sweep,
+)
 from validate.cli.common import (
     EXIT_ERROR,
     UsageError,
@@ -29,7 +40,7 @@ from validate.cli.compare import COMPARE_EXIT_UNREADABLE
 from validate.errors import ValidateError
 
 # The commands in the order ``validate --help`` lists them; each module adds its sub-parser.
-COMMANDS = (run, refs, baseline, sweep, render, compare, report_page, scenes)
+COMMANDS = (run, merge, refs, baseline, sweep, render, compare, report_page, scenes)
 
 
 def build_parser() -> argparse.ArgumentParser:

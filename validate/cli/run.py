@@ -43,6 +43,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise SweepError(spec.file, "name", f"{spec.name!r} is also the name of "
                                                 f"{sweep_names[spec.name]}")
         sweep_names[spec.name] = spec.file
+    shard_record = None
+    whole_run = scenes  # the baseline's default folder is the whole run's, whatever the shard
+    if args.shard:
+        from validate.shards import parse_shard
+
+        shard = parse_shard(args.shard)
+        all_scenes = [s.name for s in scenes]
+        all_sweeps = [s.name for s in sweep_specs]
+        scenes = [scenes[i] for i in shard.select(all_scenes)]
+        sweep_specs = [sweep_specs[i] for i in shard.select(all_sweeps)]
+        shard_record = {"index": shard.index, "count": shard.count, "scenes": all_scenes,
+                        "sweeps": all_sweeps, "baseline": None}
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp)
     references = references_for(args)
@@ -73,7 +85,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     extra: dict = {}  # type: ignore[type-arg]
     regressed = 0
     if not args.no_baseline:
-        path_b = baseline_path(args, scenes)
+        path_b = baseline_path(args, whole_run)
+        if shard_record is not None:
+            shard_record["baseline"] = {"path": _portable(path_b), "strict": bool(args.strict)}
         regression = baselines.compare(baselines.load(path_b), path_b,
                                        {r.scene.name: baselines.record(r) for r in out},
                                        strict=args.strict)
@@ -81,6 +95,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         regressed = regression["summary"]["regressed"]
         if not args.quiet:
             print_regression(console, regression)
+    if shard_record is not None:
+        extra["shard"] = shard_record
     cache = cache_summary(references)
     if cache is not None:
         extra["cache"] = cache
@@ -100,6 +116,15 @@ def cmd_run(args: argparse.Namespace) -> int:
                      if sweep_out else "")
                   + f"; wrote {path} and {Path(args.out) / 'index.html'} (exit {code})")
     return code
+
+
+def _portable(path: Path) -> str:
+    """``path`` relative to the working directory when it lies below it (the shards of a CI
+    matrix run in checkouts at different places; ``validate merge`` runs in another)."""
+    try:
+        return Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ignore[no-untyped-def, type-arg]
@@ -169,5 +194,9 @@ def add_parser(sub: Any) -> None:
                         "not comparable")
     p.add_argument("--no-sweeps", action="store_true",
                    help="skip the default sweeps (DIR/sweeps/*.toml of each scene folder)")
+    p.add_argument("--shard", default=None, metavar="K/N",
+                   help="run only shard K of N: the scenes and the sweeps, sorted by name, "
+                        "dealt round-robin (`validate merge` puts the N run folders back "
+                        "together; docs/ci.md)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_run)

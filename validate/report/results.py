@@ -33,8 +33,8 @@ from validate.scene import imageio
 
 SCHEMA_VERSION = 1
 
-__all__ = ["SCHEMA_VERSION", "dumps", "json_safe", "scene_entry", "write_image_set",
-           "write_run", "write_scene_files", "write_scene_images"]
+__all__ = ["SCHEMA_VERSION", "dumps", "json_safe", "run_summary", "scene_entry",
+           "write_image_set", "write_run", "write_scene_files", "write_scene_images"]
 
 
 def provenance(results: list[SceneResult], settings: RunSettings) -> dict[str, Any]:
@@ -223,25 +223,9 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
             images, flip = write_scene_files(folder, r)
             entries.append(scene_entry(r, images, flip))
         sweep_entries = _write_sweeps(staging, sweeps)
-        regression = (extra or {}).get("regression") or {}
-        regressed = int((regression.get("summary") or {}).get("regressed", 0))
-        sweeps_failed = sum(e["error"] is not None for e in sweep_entries)
-        verdict, exit_code = run_verdict(results, regressed, sweeps_failed)
         data = {
             "schema": SCHEMA_VERSION,
-            "summary": {
-                "verdict": verdict,
-                "exit_code": exit_code,
-                "regressed": regressed,
-                "regressions": [s["name"] for s in regression.get("scenes", [])
-                                if s.get("status") == "regressed"],
-                "scenes": len(results),
-                "passed": sum(r.passed for r in results),
-                "failed": sum(r.status == "fail" for r in results),
-                "too_noisy": sum(r.status == "too_noisy" for r in results),
-                "sweeps": len(sweep_entries),
-                "sweeps_failed": sweeps_failed,
-            },
+            "summary": run_summary(results, (extra or {}).get("regression"), sweep_entries),
             "provenance": provenance(results, settings),
             "scenes": entries,
             "sweeps": sweep_entries,
@@ -254,6 +238,31 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return out_dir / "results.json"
+
+
+def run_summary(results: Sequence[Any], regression: dict[str, Any] | None,
+                sweep_entries: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """results.json's ``summary``: the verdict and exit status (``runner.run_verdict``) and the
+    counts. ``results``: ``SceneResult``s, or any records with their ``status``, ``passed`` and
+    ``error`` (``validate merge`` passes its shards' scene entries this way, so a merged run
+    is summed up by the same function as a whole one)."""
+    regression = regression or {}
+    regressed = int((regression.get("summary") or {}).get("regressed", 0))
+    sweeps_failed = sum(e.get("error") is not None for e in sweep_entries)
+    verdict, exit_code = run_verdict(results, regressed, sweeps_failed)
+    return {
+        "verdict": verdict,
+        "exit_code": exit_code,
+        "regressed": regressed,
+        "regressions": [s["name"] for s in regression.get("scenes", [])
+                        if s.get("status") == "regressed"],
+        "scenes": len(results),
+        "passed": sum(bool(r.passed) for r in results),
+        "failed": sum(r.status == "fail" for r in results),
+        "too_noisy": sum(r.status == "too_noisy" for r in results),
+        "sweeps": len(sweep_entries),
+        "sweeps_failed": sweeps_failed,
+    }
 
 
 def _write_sweeps(folder: Path, sweeps: Sequence[Any]) -> list[dict[str, Any]]:

@@ -1,0 +1,182 @@
+"""``validate run --shard K/N`` and ``validate merge``: the split is a partition, and shards 1/2
+and 2/2 merged give the same results.json verdicts and metrics as one whole run (the same
+scenes, the same sweep, the same reference cache)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REFERENCE_SCENES
+from validate.cli import main as cli
+from validate.judge import baselines
+from validate.shards import ShardError, parse_shard
+
+SCENES = ("point_plane_red.toml", "spot_plane_cone.toml", "directional_plane_tilted.toml")
+
+REGRESSING = "point_plane_red"
+
+# A two-point sweep of the cheapest scene (raster ssaa 1, 2 against ssaa 4), so that sweeps are
+# dealt and merged too.
+SWEEP = """\
+name = "tiny_ssaa"
+description = "ssaa 1, 2 against 4 on the red plane"
+scene = "../point_plane_red.toml"
+
+[converged]
+"render.ssaa" = 4
+
+[[vary]]
+key = "render.ssaa"
+values = [1, 2]
+"""
+
+
+# -- the split ------------------------------------------------------------------------------
+@pytest.mark.parametrize("count", [1, 2, 3, 7])
+def test_shards_partition_the_names_by_sorted_round_robin(count: int) -> None:
+    names = ["delta", "alpha", "echo", "charlie", "bravo"]
+    taken = [parse_shard(f"{k}/{count}").select(names) for k in range(1, count + 1)]
+    flat = sorted(i for part in taken for i in part)
+    assert flat == list(range(len(names)))  # every item exactly once
+    ranks = {n: i for i, n in enumerate(sorted(names))}
+    for k, part in enumerate(taken, start=1):
+        assert all(ranks[names[i]] % count == k - 1 for i in part)
+        assert part == sorted(part)  # run order kept inside a shard
+        assert all(parse_shard(f"{k}/{count}").owns(names[i], names) for i in part)
+
+
+def test_the_split_does_not_depend_on_the_order_given() -> None:
+    names = ["b", "a", "d", "c"]
+    first = {names[i] for i in parse_shard("1/2").select(names)}
+    second = {list(reversed(names))[i] for i in parse_shard("1/2").select(list(reversed(names)))}
+    assert first == second == {"a", "c"}
+
+
+@pytest.mark.parametrize("text", ["", "1", "0/2", "3/2", "1/0", "a/b", "1/2/3", "-1/2"])
+def test_bad_shard_values_are_named(text: str) -> None:
+    with pytest.raises(ShardError, match="--shard"):
+        parse_shard(text)
+
+
+# -- run, shard, merge ----------------------------------------------------------------------
+def _run(*argv: str) -> int:
+    return cli.main(list(argv))
+
+
+def _results(folder: Path) -> dict:  # type: ignore[type-arg]
+    return json.loads((folder / "results.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory, gl_context, mitsuba_variant):  # type: ignore[no-untyped-def]
+    """(scene folder, whole run, shard 1/2, shard 2/2, merged) run folders."""
+    root = tmp_path_factory.mktemp("shards")
+    scenes = root / "scenes"
+    (scenes / "sweeps").mkdir(parents=True)
+    for name in SCENES:
+        shutil.copy(REFERENCE_SCENES / name, scenes / name)
+    (scenes / "sweeps" / "tiny_ssaa.toml").write_text(SWEEP)
+    common = ["--cache-dir", str(root / "cache"), "--frames", "0", "-q"]
+    codes = {}
+    for shard in ("1/2", "2/2"):
+        out = root / f"shard{shard[0]}"
+        codes[shard] = _run("run", str(scenes), "--shard", shard, "--out", str(out), *common)
+    # a baseline accepted from the shards' records, one scene's rel_mae set below anything a
+    # run can measure so that it regresses: the merge must find that without the shards having
+    # seen the baseline (they ran before it existed)
+    records = {e["name"]: e["baseline_record"]
+               for shard in ("shard1", "shard2") for e in _results(root / shard)["scenes"]}
+    records[REGRESSING]["metrics"]["rel_mae"]["value"] = -1.0
+    baselines.write(scenes / "baseline.json",
+                    baselines.build(records, scenes / "baseline.json", {}))
+    codes["whole"] = _run("run", str(scenes), "--out", str(root / "whole"), *common)
+    codes["merge"] = _run("merge", str(root / "shard2"), str(root / "shard1"),
+                          "--out", str(root / "merged"))
+    return root, codes
+
+
+JUDGED = ("name", "file", "passed", "status", "reasons", "too_noisy", "error", "tolerance",
+          "metrics", "silhouette", "background", "max_rel_excess", "pixel_counts",
+          "deviations", "flip", "noise")
+
+
+def _judged(entry: dict) -> dict:  # type: ignore[type-arg]
+    out = {k: entry.get(k) for k in JUDGED}
+    out["passes"] = {n: {k: v for k, v in p.items() if k not in ("reference_s", "cached")}
+                     for n, p in entry["passes"].items()}
+    out["baseline_record"] = {k: v for k, v in entry["baseline_record"].items()
+                              if k not in ("raster_ms",)}
+    return out
+
+
+@pytest.mark.slow
+def test_merged_shards_equal_the_whole_run(runs) -> None:  # type: ignore[no-untyped-def]
+    root, codes = runs
+    whole, merged = _results(root / "whole"), _results(root / "merged")
+    shard1, shard2 = _results(root / "shard1"), _results(root / "shard2")
+    # the shards hold disjoint parts: sorted names dealt round-robin
+    names = sorted(e["name"] for e in whole["scenes"])
+    assert [e["name"] for e in shard1["scenes"]] == [n for n in
+                                                    (e["name"] for e in whole["scenes"])
+                                                    if names.index(n) % 2 == 0]
+    assert len(shard1["scenes"]) + len(shard2["scenes"]) == len(SCENES)
+    assert [s["name"] for s in shard1["sweeps"] + shard2["sweeps"]] == ["tiny_ssaa"]
+    # merged: the same scenes in the same order, the same verdicts and metrics
+    assert [e["name"] for e in merged["scenes"]] == [e["name"] for e in whole["scenes"]]
+    for m, w in zip(merged["scenes"], whole["scenes"], strict=True):
+        assert _judged(m) == _judged(w), m["name"]
+        for key, rel in m["images"].items():
+            assert (root / "merged" / rel).is_file(), (key, rel)
+            assert set(m["images"]) == set(w["images"])
+    assert merged["summary"] == whole["summary"]
+    assert codes["merge"] == codes["whole"] == whole["summary"]["exit_code"]
+    # the sweep: the same points and metrics, its files copied
+    (ms,), (ws,) = merged["sweeps"], whole["sweeps"]
+    assert ms["name"] == ws["name"] and ms["points"] == ws["points"]
+    assert (root / "merged" / ms["path"]).is_file()
+    msj = json.loads((root / "merged" / ms["path"]).read_text())
+    wsj = json.loads((root / "whole" / ws["path"]).read_text())
+    assert ([p["metrics"] for p in msj["points"]] == [p["metrics"] for p in wsj["points"]])
+    # the comparison with the baseline is recomputed over every scene (no scene "not run")
+    assert ({s["name"]: s["status"] for s in merged["regression"]["scenes"]}
+            == {s["name"]: s["status"] for s in whole["regression"]["scenes"]})
+    assert merged["regression"]["summary"] == whole["regression"]["summary"]
+    assert merged["summary"]["regressions"] == [REGRESSING]
+    assert merged["summary"]["verdict"] == "regressed" and codes["merge"] == 1
+    assert all(not s["regression"]["found"] for s in (shard1, shard2))
+    # the cache's counts add up over the shards; the provenance names them
+    assert merged["cache"]["hits"] == shard1["cache"]["hits"] + shard2["cache"]["hits"]
+    assert [s["shard"] for s in merged["provenance"]["shards"]] == ["1/2", "2/2"]
+    assert (root / "merged" / "index.html").is_file()
+    assert "shard" not in merged and "shard" not in whole
+
+
+@pytest.mark.slow
+def test_merge_refuses_an_incomplete_or_doubled_set(runs, capsys) -> None:  # type: ignore[no-untyped-def]
+    root, _ = runs
+    out = root / "bad"
+    capsys.readouterr()
+    assert _run("merge", str(root / "shard1"), "--out", str(out)) == 2
+    err = capsys.readouterr().err.replace("\n", "")
+    assert "shard.count" in err and "missing 2/2" in err
+    assert _run("merge", str(root / "shard1"), str(root / "shard1"), "--out", str(out)) == 2
+    assert "shard 1/2 is also" in capsys.readouterr().err.replace("\n", "")
+    assert _run("merge", str(root / "whole"), "--out", str(out)) == 2
+    assert "only the folders of `validate run --shard K/N`" in capsys.readouterr().err.replace(
+        "\n", "")
+    assert _run("merge", str(root / "nowhere"), "--out", str(out)) == 2
+    assert "no results.json" in capsys.readouterr().err
+    assert not out.exists()  # nothing written
+    assert not list(root.glob(".bad.*"))  # no staging left behind
+
+
+def test_run_rejects_a_bad_shard_before_rendering(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "out"
+    assert _run("run", str(REFERENCE_SCENES / SCENES[0]), "--shard", "3/2",
+                "--out", str(out), "--no-sweeps") == 2
+    assert "--shard" in capsys.readouterr().err
+    assert not out.exists()
