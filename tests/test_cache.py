@@ -275,3 +275,54 @@ def test_real_reference_round_trips_bit_for_bit(make_scene, tmp_path, mitsuba_va
                 assert np.array_equal(a, b), f"{spec.name}.{name}"
         assert hit.stochastic == direct.stochastic and hit.spp == direct.spp
         assert hit.meta["variant"] == mitsuba_variant
+
+
+# -- timed passes (a sweep's measured reference cost, kept with the reference) ---------------
+class FakeMeasurement:
+    """Stands in for a timed render: counts its calls, each giving another timing."""
+
+    def __init__(self, renderer: FakeRenderer, scene: Scene) -> None:
+        self.renderer, self.scene, self.calls = renderer, scene, 0
+
+    def __call__(self) -> tuple[ReferenceImage, dict[str, object]]:
+        self.calls += 1
+        ref = self.renderer(self.scene, LIGHT0)
+        return ref, {"median_s": 0.25 * self.calls, "times_s": [0.25 * self.calls]}
+
+
+def test_a_timed_pass_is_measured_once_and_read_back_with_its_timing(tmp_path, write_scene) -> None:  # type: ignore[no-untyped-def]
+    scene = write_scene()
+    renderer = FakeRenderer()
+    cache = c.ReferenceCache(root=tmp_path / "cache", render=renderer)
+    measure = FakeMeasurement(renderer, scene)
+    # an entry written by a plain get has no timing: the first timed request measures it
+    cache.get(scene, LIGHT0)
+    ref, timing, cached = cache.get_timed(scene, LIGHT0, measure)
+    assert (measure.calls, cached, timing["median_s"]) == (1, False, 0.25)
+    assert float(ref.rgb[0, 0, 0]) == 2.0
+    # another process (a warm run) reads image and timing back and measures nothing
+    warm = c.ReferenceCache(root=tmp_path / "cache", render=renderer)
+    ref2, timing2, cached2 = warm.get_timed(scene, LIGHT0, measure)
+    assert (measure.calls, cached2) == (1, True)
+    assert timing2["median_s"] == 0.25 and timing2["times_s"] == [0.25]
+    np.testing.assert_array_equal(ref2.rgb, ref.rgb)
+    assert warm.stats.hits == 1 and warm.stats.rendered == 0
+    # the plain get of the same pass still serves the (timed) entry
+    assert warm.get(scene, LIGHT0)[1] is True
+    # --retime measures again and replaces the timing
+    _, timing3, cached3 = warm.get_timed(scene, LIGHT0, measure, retime=True)
+    assert (measure.calls, cached3, timing3["median_s"]) == (2, False, 0.5)
+    again = c.ReferenceCache(root=tmp_path / "cache", render=renderer)
+    assert again.get_timed(scene, LIGHT0, measure)[1]["median_s"] == 0.5
+    assert measure.calls == 2
+    assert again.verify() == []
+
+
+def test_a_source_without_timings_measures_every_time(write_scene) -> None:  # type: ignore[no-untyped-def]
+    from validate.reference.sources import DirectReferences, timed_reference
+
+    scene = write_scene()
+    measure = FakeMeasurement(FakeRenderer(), scene)
+    for n in (1, 2):
+        _, timing, cached = timed_reference(DirectReferences(), scene, LIGHT0, measure)
+        assert (measure.calls, cached, timing["median_s"]) == (n, False, 0.25 * n)

@@ -449,3 +449,44 @@ def test_converged_reference_at_a_multiple_of_the_resolution_and_its_floor(
     target = result.analysis["targets"]["all"]["interior"]
     assert not target["reached"] and target["below_reference_floor"]
     assert [r["kind"] for r in result.references].count("floor") == 1
+
+
+def test_a_warm_convergence_sweep_renders_nothing(tmp_path: Path, gl_context, mitsuba_variant,
+                                                  monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Warm runs touch no reference renderer: the timed passes of a convergence sweep come from
+    the cache with the timing measured when they were rendered; --retime measures again."""
+    from validate.reference import sources
+    from validate.reference.cache import ReferenceCache
+    from validate.reference.mitsuba import adapter
+
+    path = _write(tmp_path, AO)
+    spec = _spec(path, [("reference.spp", [1, 4], [])], target="ambient_occlusion",
+                 converged={"reference.spp": 64, "reference.seed": 1})
+    cold_cache = ReferenceCache.open(tmp_path / "cache")
+    cold = sweeps.run_sweep(spec, references=cold_cache)
+    assert cold_cache.stats.rendered > 0
+
+    calls: list[str] = []
+    real = adapter.render_pass
+
+    def spy(scene, spec, **kw):  # type: ignore[no-untyped-def]
+        calls.append(spec.name)
+        return real(scene, spec, **kw)
+
+    monkeypatch.setattr(adapter, "render_pass", spy)
+    monkeypatch.setattr(sources, "render_pass", spy)
+    warm_cache = ReferenceCache.open(tmp_path / "cache")
+    warm = sweeps.run_sweep(spec, references=warm_cache)
+    assert calls == [] and warm_cache.stats.rendered == 0
+    assert [p.measured_s for p in warm.points] == [p.measured_s for p in cold.points]
+    assert all(p.measured_s is not None and p.measured_s > 0 for p in warm.points)
+    for a, b in zip(warm.points, cold.points, strict=True):
+        assert a.metrics["interior"].to_dict() == b.metrics["interior"].to_dict()
+    assert sum(e["kind"] == "timed ambient_occlusion" and e["cached"] for e in warm.references) == 2
+
+    retimed_cache = ReferenceCache.open(tmp_path / "cache")
+    sweeps.run_sweep(spec, references=retimed_cache, retime=True)
+    # one JIT warm-up at 1 spp, then each point's timed renders; the converged reference and the
+    # coverage pass still come from the cache
+    assert calls and set(calls) == {"ambient_occlusion"}
+    assert retimed_cache.stats.rendered == 2

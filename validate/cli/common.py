@@ -137,6 +137,13 @@ def cache_options(p: argparse.ArgumentParser, no_cache: bool = True) -> None:
                        help="render every reference, neither reading nor writing the cache")
 
 
+def retime_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--retime", action="store_true",
+                   help="measure again the reference passes whose render time a sweep reports "
+                        "(the ambient-occlusion convergence sweep); otherwise the timing "
+                        "cached with the reference is read back and nothing is rendered")
+
+
 def baseline_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baseline", default=None, metavar="FILE",
                    help="baseline file (default: baseline.json in the scenes' folder)")

@@ -19,6 +19,7 @@ from validate.cli.common import (
     make_console,
     print_regression,
     references_for,
+    retime_option,
     variant_options,
 )
 from validate.errors import ValidateError
@@ -142,7 +143,8 @@ def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ig
     for spec in specs:
         progress.update(task, description=f"sweep {esc(spec.name):<30}")
         try:
-            r = sweeps.run_sweep(spec, variant=args.variant, references=references)
+            r = sweeps.run_sweep(spec, variant=args.variant, references=references,
+                                 retime=args.retime)
             out.append(r)
             if not args.quiet:
                 progress.console.print(f"[green]swept[/] {esc(spec.name):<36} "
@@ -185,6 +187,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes (ambient occlusion)")
     cache_options(p)
+    retime_option(p)
     baseline_options(p)
     p.add_argument("--no-baseline", action="store_true",
                    help="do not compare with the baseline")

@@ -14,6 +14,7 @@ from validate.cli.common import (
     make_console,
     progress_bar,
     references_for,
+    retime_option,
     variant_options,
 )
 
@@ -49,7 +50,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     with progress_bar(console, args.quiet) as progress:
         task = progress.add_task(f"sweep {esc(spec.name)}", total=total)
         result = sweeps.run_sweep(spec, variant=args.variant, references=references_for(args),
-                                  progress=lambda n, _total, _p: progress.update(task, completed=n))
+                                  progress=lambda n, _total, _p: progress.update(task, completed=n),
+                                  retime=args.retime)
         progress.update(task, completed=total)
     entry = sweep_outputs.write_sweep(result, args.out)
     if not args.quiet:
@@ -119,5 +121,6 @@ def add_parser(sub: Any) -> None:
                    help=f"writes DIR/sweeps/NAME/ (default: {DEFAULT_SWEEP_OUT})")
     variant_options(p)
     cache_options(p)
+    retime_option(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress or tables")
     p.set_defaults(func=cmd_sweep, axes=None)

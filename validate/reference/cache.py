@@ -31,6 +31,13 @@ Safety:
 
 Entry layout: MAGIC | SHA-256 of the rest (32 bytes) | header length (uint32 LE) | header JSON |
 payload (``numpy.savez``: rgb, and variance / noise_sample for stochastic passes).
+
+Timed passes (``get_timed``): a sweep that measures the reference's own cost (the
+ambient-occlusion convergence sweep) times the pass once, when it renders it, and stores the
+measurement in the entry's header (``timing``: ``median_s``, ``times_s``, ``measured``); a warm
+run reads image and timing back and renders nothing. ``retime=True`` (``validate run
+--retime``) measures again and rewrites the entry. An entry written by ``get`` has no timing: the
+first timed request renders and times the pass once and adds it.
 """
 
 from __future__ import annotations
@@ -204,7 +211,8 @@ class CorruptEntry(Exception):
     """An entry exists but fails its checks (internal: the cache re-renders it)."""
 
 
-def encode_entry(key: CacheKey, ref: ReferenceImage) -> bytes:
+def encode_entry(key: CacheKey, ref: ReferenceImage,
+                 timing: dict[str, Any] | None = None) -> bytes:
     arrays = {"rgb": ref.rgb}
     if ref.variance is not None:
         arrays["variance"] = ref.variance
@@ -224,6 +232,7 @@ def encode_entry(key: CacheKey, ref: ReferenceImage) -> bytes:
         "stochastic": ref.stochastic,
         "meta": ref.meta,
         "payload_bytes": len(payload),
+        **({"timing": timing} if timing is not None else {}),
     }, sort_keys=True, default=str).encode()
     body = struct.pack("<I", len(header)) + header + payload
     return MAGIC + hashlib.sha256(body).digest() + body
@@ -292,6 +301,8 @@ class CacheStats:
 
 
 Renderer = Callable[..., ReferenceImage]
+# A timed render: (the pass's image, its timing: ``median_s`` and the ``times_s`` it is of).
+Measurement = Callable[[], tuple[ReferenceImage, dict[str, Any]]]
 
 
 @dataclass
@@ -368,7 +379,48 @@ class ReferenceCache:
         self.stats.rendered += 1
         return ref, False
 
+    def get_timed(self, scene: Scene, spec: PassSpec, measure: Measurement, *,
+                  spp: int | None = None, retime: bool = False
+                  ) -> tuple[ReferenceImage, dict[str, Any], bool]:
+        """(image, timing, cached) of a pass whose render time is itself measured (see the
+        module docstring). ``measure`` renders and times the pass; it runs only when the entry
+        has no timing yet, under ``update`` (once per process), or with ``retime``."""
+        from filelock import FileLock
+
+        key = self.key(scene, spec, spp)
+        path = self.path(key.digest)
+        fresh = (not self.update and not retime) or key.digest in self._refreshed
+        if fresh:
+            hit = self._read_timed(path, key.digest, scene, spec)
+            if hit is not None:
+                self.stats.hits += 1
+                return (*hit, True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        start = time.perf_counter()
+        with FileLock(str(path) + ".lock"):
+            self.stats.waited_s += time.perf_counter() - start
+            if fresh:
+                hit = self._read_timed(path, key.digest, scene, spec)
+                if hit is not None:
+                    self.stats.hits += 1
+                    return (*hit, True)
+            self._remove_stale_temporaries(path)
+            ref, timing = measure()
+            timing = {**timing, "measured": time.time()}
+            ref.meta["cache_key"] = key.digest
+            write_entry_atomic(path, encode_entry(key, ref, timing))
+        self._refreshed.add(key.digest)
+        self.stats.rendered += 1
+        return ref, timing, False
+
     # -- helpers ---------------------------------------------------------------------
+    def _read_timed(self, path: Path, digest: str, scene: Scene, spec: PassSpec
+                    ) -> tuple[ReferenceImage, dict[str, Any]] | None:
+        header = self._read_header(path, digest, scene, spec)
+        if header is None or not isinstance(header[0].get("timing"), dict):
+            return None
+        return header[1], dict(header[0]["timing"])
+
     def _render(self, scene: Scene, spec: PassSpec, spp: int | None) -> ReferenceImage:
         if self.render is not None:
             return self.render(scene, spec, variant=self.variant, spp=spp)
@@ -378,12 +430,17 @@ class ReferenceCache:
 
     def _read(self, path: Path, digest: str, scene: Scene, spec: PassSpec
               ) -> ReferenceImage | None:
+        entry = self._read_header(path, digest, scene, spec)
+        return None if entry is None else entry[1]
+
+    def _read_header(self, path: Path, digest: str, scene: Scene, spec: PassSpec
+                     ) -> tuple[dict[str, Any], ReferenceImage] | None:
         try:
             data = path.read_bytes()
         except FileNotFoundError:
             return None
         try:
-            _header, ref = decode_entry(data, digest)
+            header, ref = decode_entry(data, digest)
         except CorruptEntry as err:
             if path not in self._reported:
                 self._reported.add(path)
@@ -394,7 +451,7 @@ class ReferenceCache:
                 log.warning(msg)
             return None
         ref.meta["cache_key"] = digest
-        return ref
+        return header, ref
 
     @staticmethod
     def _remove_stale_temporaries(path: Path) -> None:

@@ -37,6 +37,19 @@ class DirectReferences:
         return render_pass(scene, spec, variant=self.variant, spp=spp), False
 
 
+def timed_reference(source: Any, scene: Scene, spec: PassSpec,
+                    measure: Callable[[], tuple[ReferenceImage, dict[str, Any]]], *,
+                    retime: bool = False) -> tuple[ReferenceImage, dict[str, Any], bool]:
+    """(image, timing, cached) of a pass whose render time is measured (``measure`` renders and
+    times it): from a source that keeps timings with its passes (``ReferenceCache.get_timed``),
+    else measured now."""
+    get_timed = getattr(source, "get_timed", None)
+    if get_timed is not None:
+        return get_timed(scene, spec, measure, retime=retime)  # type: ignore[no-any-return]
+    ref, timing = measure()
+    return ref, timing, False
+
+
 @dataclass
 class ModelSum:
     """A scene's model passes and their sum.

@@ -28,6 +28,7 @@ Outputs (``validate.sweeps.outputs``): DIR/sweeps/<name>/sweep.json, sweep.csv a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 from typing import Any
@@ -39,7 +40,7 @@ from validate.errors import ComparisonError, SweepError
 from validate.judge import metrics as m
 from validate.judge.masks import agreed_interior
 from validate.memory import PeakMemory
-from validate.reference.sources import DirectReferences, model_sum
+from validate.reference.sources import DirectReferences, model_sum, timed_reference
 from validate.scene.model import Scene
 from validate.scene.passes import PassSpec, deviation_passes
 from validate.sweeps.analysis import analyse
@@ -147,10 +148,12 @@ def _raster_fields(image: Any) -> dict[str, Any]:
 
 
 def run_sweep(spec: SweepSpec, *, variant: str | None = None, references: Any = None,
-              progress: Callable[[int, int, Point], None] | None = None) -> SweepResult:
-    """Render and measure every point of ``spec`` (see the module docstring)."""
+              progress: Callable[[int, int, Point], None] | None = None,
+              retime: bool = False) -> SweepResult:
+    """Render and measure every point of ``spec`` (see the module docstring). A pass whose own
+    render time is measured (``target`` a stochastic pass) is timed once and the timing kept
+    with the reference where ``references`` is a cache; ``retime`` measures it again."""
     import rt_shading
-    from validate.reference.mitsuba.adapter import render_pass
 
     start = time.perf_counter()
     grid = points(spec)  # every scene validated before anything renders
@@ -159,7 +162,16 @@ def run_sweep(spec: SweepSpec, *, variant: str | None = None, references: Any = 
     results: list[PointResult] = []
     raster_meta: dict[str, Any] = {}
     reference_meta: dict[str, Any] = {}
-    warmed = False
+    warmed: set[str] = set()
+
+    def warm_then_time(scene: Scene, pass_spec: PassSpec) -> tuple[Any, dict[str, Any]]:
+        from validate.reference.mitsuba.adapter import render_pass
+
+        if pass_spec.name not in warmed:  # JIT-compile the pass's kernels outside the timing
+            render_pass(scene, pass_spec, variant=variant, spp=1)
+            warmed.add(pass_spec.name)
+        return _timed_pass(scene, pass_spec, variant)
+
     for n, point in enumerate(grid):
         if progress:
             progress(n, len(grid), point)
@@ -176,10 +188,13 @@ def run_sweep(spec: SweepSpec, *, variant: str | None = None, references: Any = 
             else:
                 image = rt_shading.render(point.scene)  # the interior mask
                 pass_spec = _stochastic_pass(point.scene, spec.target)
-                if not warmed:  # JIT-compile the pass's kernels outside the measurement
-                    render_pass(point.scene, pass_spec, variant=variant, spp=1)
-                    warmed = True
-                measured, measured_s = _timed_pass(point.scene, pass_spec, variant)
+                measured, timing, timing_cached = timed_reference(
+                    refs.source, point.scene, pass_spec,
+                    functools.partial(warm_then_time, point.scene, pass_spec), retime=retime)
+                measured_s = float(timing["median_s"])
+                refs.log.append({"kind": f"timed {pass_spec.name}", "time_s": measured_s,
+                                 "cached": timing_cached, "spp": measured.spp,
+                                 "seed": measured.seed})
                 ref, ref_s, reused, meta = refs.stochastic(point.reference_scene, pass_spec)
                 ref_spp = point.reference_scene.reference.spp
                 test, measured_spp = measured.rgb, measured.spp
@@ -225,17 +240,18 @@ PASS_REPEAT_S = 0.3  # repeat a measured pass while its renders took less than t
 PASS_REPEATS = 5
 
 
-def _timed_pass(scene: Scene, spec: PassSpec, variant: str | None) -> tuple[Any, float]:
-    """(the pass's image, the median of its render times). Cheap renders are repeated (up to
-    ``PASS_REPEATS`` while their total is under ``PASS_REPEAT_S``) so a scheduling hiccup of the
-    machine does not become the point's cost; the seed is the same, so is the image."""
+def _timed_pass(scene: Scene, spec: PassSpec, variant: str | None) -> tuple[Any, dict[str, Any]]:
+    """(the pass's image, its timing: ``median_s``, the median of its render times, and those
+    ``times_s``). Cheap renders are repeated (up to ``PASS_REPEATS`` while their total is under
+    ``PASS_REPEAT_S``) so a scheduling hiccup of the machine does not become the point's cost;
+    the seed is the same, so is the image."""
     from validate.reference.mitsuba.adapter import render_pass
 
     first = render_pass(scene, spec, variant=variant)
     times = [first.time_s]
     while len(times) < PASS_REPEATS and sum(times) < PASS_REPEAT_S:
         times.append(render_pass(scene, spec, variant=variant).time_s)
-    return first, float(np.median(times))
+    return first, {"median_s": float(np.median(times)), "times_s": times}
 
 
 def downsample_to(image: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
