@@ -94,23 +94,32 @@ class CubeFaces:
 
     faces: np.ndarray
     source: str  # "latlong" (converted from the map) or "faces" (as given / resampled)
-    build_ms: float
+    build_ms: float  # converting, or reading the converted faces back from disk
+    from_disk: bool = False  # read from the cube-face cache (rt_shading.cubecache)
 
 
 @functools.lru_cache(maxsize=4)
 def _cube_faces_cached(key: tuple[object, ...], env: Environment) -> CubeFaces:
+    from rt_shading import cubecache
+
     start = time.perf_counter()
     given = environments.environment_faces(env)
+    files = (env.map,) if env.map is not None else tuple(env.faces or ())
     if given is None:
-        faces = cube_faces_from_latlong(environments.environment_latlong(env), env.cube_size)
+        faces, from_disk = cubecache.load_or_build(
+            files, env.cube_size, "latlong",  # type: ignore[arg-type]
+            lambda: cube_faces_from_latlong(environments.environment_latlong(env),
+                                            env.cube_size))
         source = "latlong"
     elif given.shape[1] == env.cube_size:
-        faces, source = given, "faces"
+        faces, source, from_disk = given, "faces", False
     else:
-        faces, source = cube_faces_resampled(given, env.cube_size), "faces"
+        faces, from_disk = cubecache.load_or_build(files, env.cube_size, "faces",  # type: ignore[arg-type]
+                                           lambda: cube_faces_resampled(given, env.cube_size))
+        source = "faces"
     faces = np.ascontiguousarray(faces, np.float32)
     faces.flags.writeable = False
-    return CubeFaces(faces, source, (time.perf_counter() - start) * 1e3)
+    return CubeFaces(faces, source, (time.perf_counter() - start) * 1e3, from_disk)
 
 
 def _env_files_key(env: Environment) -> tuple[object, ...]:

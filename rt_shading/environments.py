@@ -63,6 +63,7 @@ def prepare(scene: Scene, lookup: EnvironmentLookup = "cube") -> GpuEnvironment 
             "cube_size": env.cube_size,
             "cube_source": cube.source,
             "cube_build_ms": cube.build_ms,
+            "cube_from_disk": cube.from_disk,
             "mipmaps": env.mipmaps,
             "environment_texture_bytes": cubemaps.texture_bytes(env.cube_size,
                                                                 mipmaps=env.mipmaps),

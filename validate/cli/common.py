@@ -61,12 +61,17 @@ def load_all(paths: Sequence[str]) -> list:  # type: ignore[type-arg]
 
 
 def references_for(args: argparse.Namespace, update: bool = False):  # type: ignore[no-untyped-def]
-    """The reference cache (or, with --no-cache, direct renders)."""
+    """The reference cache (or, with --no-cache, direct renders); the raster's cube-face cache
+    (``rt_shading.cubecache``) follows the same folder and the same --no-cache."""
+    from rt_shading import cubecache
     from validate.reference.sources import DirectReferences
 
     if getattr(args, "no_cache", False):
+        cubecache.configure(None)
         return DirectReferences(args.variant)
-    from validate.reference.cache import ReferenceCache
+    from validate.reference.cache import ReferenceCache, cache_root
+
+    cubecache.configure(cache_root(args.cache_dir))  # the raster's cube faces beside them
 
     return ReferenceCache.open(args.cache_dir, variant=args.variant, update=update)
 
