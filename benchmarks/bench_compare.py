@@ -67,7 +67,8 @@ def main() -> None:
             results = ic.compare_images(a, b)
             for name, seconds in results.timings_s.items():
                 per_metric.setdefault(name, []).append(seconds)
-        clis: dict[str, list[float]] = {"--json": [], "--json --no-hdr-flip": []}
+        clis: dict[str, list[float]] = {"--json": [], "--json --flip --no-hdr-flip": [],
+                                        "--json --flip": []}
         for _ in range(args.repeats):
             for flags, times in clis.items():
                 start = time.perf_counter()

@@ -55,7 +55,27 @@ def run(*args: object) -> int:
 def test_exit_0_pass(files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
     assert run(files["ref"], files["same"]) == 0
     out = capsys.readouterr().out
-    assert "PASS (exit 0)" in out and "FLIP (HDR)" in out
+    assert "PASS (exit 0)" in out and "FLIP (HDR)" in out and "not requested (--flip)" in out
+
+
+def test_flip_only_when_asked_and_the_other_metrics_unchanged(
+        files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    def doc(*extra: str) -> dict:  # type: ignore[type-arg]
+        assert run(files["ref"], files["small"], "--json", *extra) == 2
+        return json.loads(capsys.readouterr().out)
+
+    plain, flipped = doc(), doc("--flip")
+    assert plain["metrics"]["flip_ldr"] is None and plain["metrics"]["flip_hdr"] is None
+    assert plain["not_computed"]["flip_ldr"] == plain["not_computed"]["flip_hdr"] == \
+        "not requested"
+    assert flipped["metrics"]["flip_ldr"] is not None and flipped["metrics"]["flip_hdr"] is not None
+    for key, value in plain["metrics"].items():
+        if not key.startswith("flip"):
+            assert flipped["metrics"][key] == value, key
+    for key in ("verdict", "exit_code", "pixels_failing", "pixels_warning", "reasons"):
+        assert flipped[key] == plain[key], key
+    # a FLIP heatmap asks for FLIP; --flip and --no-flip exclude each other
+    assert run(files["ref"], files["small"], "--flip", "--no-flip") == 4
 
 
 def test_exit_1_warn(files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
@@ -122,7 +142,7 @@ def test_json_is_strict_and_complete(files: dict[str, Path],
             raise AssertionError(f"non-standard JSON constant {name}")
         return json.loads(text, parse_constant=refuse)
 
-    assert run(files["ref"], files["same"], "--json") == 0
+    assert run(files["ref"], files["same"], "--json", "--flip") == 0
     doc = strict(capsys.readouterr().out)
     assert doc["verdict"] == "pass" and doc["exit_code"] == 0
     assert doc["metrics"]["psnr"] is None and doc["metrics"]["psnr_nonfinite"] == "+Infinity"
@@ -134,7 +154,7 @@ def test_json_is_strict_and_complete(files: dict[str, Path],
     doc = strict(capsys.readouterr().out)
     assert doc["metrics"]["max_abs"]["value"] == pytest.approx(0.25)
     assert doc["pixels_failing"] == 128
-    assert run(files["ref"], files["big"], "--json", "--no-hdr-flip") == 2
+    assert run(files["ref"], files["big"], "--json", "--flip", "--no-hdr-flip") == 2
     doc = strict(capsys.readouterr().out)
     assert doc["metrics"]["flip_hdr"] is None and doc["metrics"]["flip_ldr"] is not None
     assert doc["not_computed"]["flip_hdr"] == "not requested"

@@ -50,9 +50,14 @@ def _print_comparison(result: ImageComparison, code: int) -> None:
     rows.append(("mean abs error", _fmt_value(result.mean_abs)))
     rows.append(("mean luminance difference (%)", _fmt_value(result.mean_luminance_diff_pct)))
     rows.append(("SSIM (sRGB display)", _fmt_value(result.ssim.mean if result.ssim else None)))
-    rows.append(("FLIP (LDR)", _fmt_value(result.flip_ldr.mean if result.flip_ldr else None)))
+    def flip_row(fl: Any, key: str) -> str:
+        if fl is None and result.notes.get(key) == "not requested":
+            return "not requested (--flip)"
+        return _fmt_value(fl.mean if fl else None)
+
+    rows.append(("FLIP (LDR)", flip_row(result.flip_ldr, "flip_ldr")))
     if result.reference.hdr or result.test.hdr:
-        rows.append(("FLIP (HDR)", _fmt_value(result.flip_hdr.mean if result.flip_hdr else None)))
+        rows.append(("FLIP (HDR)", flip_row(result.flip_hdr, "flip_hdr")))
     if mt.nonfinite:
         rows.append(("non-finite values", f"reference {mt.nonfinite_reference}, test "
                                           f"{mt.nonfinite_test}"))
@@ -101,7 +106,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             reference, test, mask=mask,
             mask_source=f"mask image {args.mask}" if args.mask else None,
             use_stored_mask=not args.no_mask, thresholds=thresholds, flip_ppd=args.ppd,
-            with_flip=not args.no_flip, with_hdr_flip=not args.no_hdr_flip)
+            with_flip=_wants_flip(args), with_hdr_flip=not args.no_hdr_flip)
     except ImageMismatchError as err:
         return refuse(COMPARE_EXIT_MISMATCH, str(err))
     except ImageError as err:
@@ -125,6 +130,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if args.heatmap:
             console.print(f"wrote {esc(args.heatmap)} ({args.heatmap_metric} error)")
     return code
+
+
+def _wants_flip(args: argparse.Namespace) -> bool:
+    """FLIP runs only when asked for (``--flip``, or a FLIP heatmap): it costs more than every
+    other metric together, and no threshold reads it (the verdict is the same without it)."""
+    return (args.flip or args.heatmap_metric == "flip") and not args.no_flip
 
 
 def _nonneg_float(text: str) -> float:
@@ -168,7 +179,8 @@ def add_parser(sub: Any) -> None:
         "compare", help="compare two images (EXR or PNG): metrics, idiff-like thresholds",
         description="Compare TEST against REFERENCE (EXR linear or PNG sRGB, any combination): "
                     "RMSE, PSNR, rel_mae, max_rel, relMSE, max abs error, mean luminance "
-                    "difference, SSIM, FLIP (LDR; HDR when an input is EXR). A pixel fails "
+                    "difference, SSIM; with --flip also FLIP (LDR; HDR when an input is EXR). "
+                    "A pixel fails "
                     "when a channel is over --fail absolutely AND over --fail-relative "
                     "relatively (DESIGN.md's relative error). Exit status: 0 pass, 1 warn, "
                     "2 fail, 3 size or channel mismatch, 4 unreadable input or bad arguments.")
@@ -211,10 +223,18 @@ def add_parser(sub: Any) -> None:
     g.add_argument("--ppd", type=_positive_float, default=None, metavar="PPD",
                    help="FLIP's pixels per degree of visual angle (default 67: 0.7 m from a "
                         "0.7 m wide 4K monitor)")
-    g.add_argument("--no-flip", action="store_true", help="skip FLIP (LDR and HDR)")
+    f = g.add_mutually_exclusive_group()
+    f.add_argument("--flip", action="store_true",
+                   help="also compute FLIP: LDR-FLIP of the display encodings and, when an input "
+                        "is EXR, HDR-FLIP (not by default: no threshold reads it, and it costs "
+                        "more than the other metrics together; --heatmap-metric flip implies it)")
+    f.add_argument("--no-flip", action="store_true",
+                   help="skip FLIP (LDR and HDR), even for --heatmap-metric flip (the default "
+                        "without --flip)")
     g.add_argument("--no-hdr-flip", action="store_true",
-                   help="skip HDR-FLIP, the slowest metric: one LDR-FLIP per exposure stop, and a "
-                        "black background widens the exposure range to ~25 stops")
+                   help="with --flip, skip HDR-FLIP, the slowest metric: one LDR-FLIP per "
+                        "exposure stop, and a black background widens the exposure range to ~25 "
+                        "stops")
     p.set_defaults(func=cmd_compare)
 
 
