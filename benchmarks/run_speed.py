@@ -1,0 +1,116 @@
+"""Issue 14's acceptance numbers: wall time of cold and warm `validate run` (min / median / max
+over N runs each), what a warm run rendered (it must render no reference), and the run folder's
+size, split into view data, EXRs, PNGs and the rest.
+
+Each run is a fresh process (`python -m validate.cli run ...`), so its time includes Python,
+Mitsuba and GL start-up: what a user waits for. A cold run starts with an empty reference cache
+(references and cube faces) and an empty variant-probe cache ($VALIDATE_CACHE_DIR points at the
+same fresh folder); the warm run after it reuses that folder. Cold and warm runs alternate, so
+both see the same machine load. Quote the medians, measured on a quiet machine in one sitting;
+run the baseline commit the same way in the same sitting for "before" (the machine is shared
+and absolute times vary with other load).
+
+    .venv/bin/python benchmarks/run_speed.py [-n 3] [--frames 10] [--no-sweeps] [--no-baseline]
+                                              [--shard K/N]
+                                              [SCENES...]
+
+Nothing here is asserted by a test: speed is measured, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run(scenes: list[str], cache: Path, out: Path, extra: list[str]) -> tuple[float, dict]:  # type: ignore[type-arg]
+    cmd = [sys.executable, "-m", "validate.cli", "run", *scenes, "--cache-dir", str(cache),
+           "--out", str(out), "-q", *extra]
+    env = {**os.environ, "VALIDATE_CACHE_DIR": str(cache)}
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False, env=env)
+    wall = time.perf_counter() - start
+    if proc.returncode not in (0, 1, 3):
+        raise SystemExit(f"validate run failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return wall, json.loads((out / "results.json").read_text())
+
+
+def folder_size(folder: Path) -> dict[str, int]:
+    """Bytes under ``folder`` by kind: view data (view.js), EXRs, PNGs, everything else."""
+    sizes = {"view data": 0, "EXR": 0, "PNG": 0, "other": 0}
+    for p in folder.rglob("*"):
+        if not p.is_file():
+            continue
+        kind = ("view data" if p.name == "view.js" else "EXR" if p.suffix == ".exr"
+                else "PNG" if p.suffix == ".png" else "other")
+        sizes[kind] += p.stat().st_size
+    return sizes
+
+
+def _stats(name: str, values: list[float]) -> str:
+    return (f"{name:<24} min {min(values):8.2f} s   median {statistics.median(values):8.2f} s   "
+            f"max {max(values):8.2f} s   (n = {len(values)})")
+
+
+def _rendered(data: dict) -> tuple[int, int]:  # type: ignore[type-arg]
+    cache = data.get("cache") or {}
+    return int(cache.get("rendered", 0)), int(cache.get("hits", 0))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scenes", nargs="*", default=[str(ROOT / "reference_scenes")])
+    parser.add_argument("-n", "--runs", type=int, default=3, help="cold and warm runs each")
+    parser.add_argument("--frames", type=int, default=10, help="timed raster frames per scene")
+    parser.add_argument("--no-sweeps", action="store_true", help="pass --no-sweeps to the runs")
+    parser.add_argument("--no-baseline", action="store_true",
+                        help="pass --no-baseline to the runs (e.g. while the baseline is of an "
+                             "older format)")
+    parser.add_argument("--shard", default=None, metavar="K/N", help="time one shard only")
+    args = parser.parse_args()
+    extra = ["--frames", str(args.frames)]
+    if args.no_sweeps:
+        extra.append("--no-sweeps")
+    if args.no_baseline:
+        extra.append("--no-baseline")
+    if args.shard:
+        extra += ["--shard", args.shard]
+    cold, warm = [], []
+    warm_rendered: list[int] = []
+    with tempfile.TemporaryDirectory(prefix="run-speed-") as tmp:
+        last_out = None
+        for i in range(args.runs):
+            cache = Path(tmp) / f"cache{i}"
+            t_cold, d_cold = _run(args.scenes, cache, Path(tmp) / f"cold{i}", extra)
+            last_out = Path(tmp) / f"warm{i}"
+            t_warm, d_warm = _run(args.scenes, cache, last_out, extra)
+            cold.append(t_cold)
+            warm.append(t_warm)
+            warm_rendered.append(_rendered(d_warm)[0])
+            print(f"run {i + 1}/{args.runs}: cold {t_cold:.2f} s ({_rendered(d_cold)[0]} "
+                  f"references rendered), warm {t_warm:.2f} s ({_rendered(d_warm)[0]} rendered, "
+                  f"{_rendered(d_warm)[1]} cache hits)", flush=True)
+        assert last_out is not None
+        sizes = folder_size(last_out)
+        scenes = len(d_warm["scenes"])
+    print()
+    print(f"validate run over {scenes} scenes ({' '.join(extra)}), {sys.executable}")
+    print(_stats("cold (empty caches)", cold))
+    print(_stats("warm", warm))
+    print(f"{'warm runs rendered':<24} {warm_rendered} reference passes (issue 14: must be 0)")
+    total = sum(sizes.values())
+    print(f"{'run folder':<24} {total / 1e6:.1f} MB: "
+          + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in sizes.items()))
+
+
+if __name__ == "__main__":
+    main()
