@@ -263,3 +263,35 @@ def test_sweeps_listed_in_results_json(tmp_path: Path) -> None:
     # listed once: the folder scan skips a sweep results.json already lists
     assert section.count("<h3>sphere_shading") == 1
     assert '<td data-value="flat">flat</td>' in section
+
+
+def test_the_worker_pool_writes_the_same_folder(run: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The viewer data and the page written by several threads are byte for byte those one
+    thread writes (each scene writes its own files; results come back in order)."""
+    from validate.report import workers
+
+    def written() -> dict[str, bytes]:
+        report.write_report(run)
+        return {p.relative_to(run).as_posix(): p.read_bytes()
+                for p in sorted(run.rglob("*")) if p.is_file() and p.suffix in (".js", ".html")}
+
+    monkeypatch.setattr(workers, "WRITE_WORKERS", 1)
+    one = written()
+    monkeypatch.setattr(workers, "WRITE_WORKERS", 4)
+    four = written()
+    assert sum(k.endswith("view.js") for k in one) >= 2
+    assert one == four
+
+
+def test_in_pool_keeps_the_order_and_raises() -> None:
+    from validate.report import workers
+
+    assert workers.in_pool(lambda x: x * x, list(range(20))) == [x * x for x in range(20)]
+
+    def boom(x: int) -> int:
+        if x == 7:
+            raise ValueError("item 7")
+        return x
+
+    with pytest.raises(ValueError, match="item 7"):
+        workers.in_pool(boom, list(range(20)))

@@ -36,6 +36,7 @@ from validate.errors import ImageError, ReportError
 from validate.judge import falsecolor
 from validate.report.formatting import _fmt, _metric, _scalar_items, _sortval
 from validate.report.sweeps import sweep_views
+from validate.report.workers import in_pool
 from validate.scene import imageio
 
 ERROR_LOG10_RANGE = falsecolor.ERROR_LOG10_RANGE  # colour scale of the error maps
@@ -257,11 +258,17 @@ def write_report(folder: str | Path) -> Path:
                                                       str(scenes[i].get("name", ""))))
     views: dict[int, dict[str, Any] | None] = {}
     problems: dict[int, str] = {}
-    for i in order:
+
+    def view(i: int) -> tuple[dict[str, Any] | None, str]:
         try:
-            views[i] = write_view_data(folder, scenes[i], f"v{i + 1}")
+            return write_view_data(folder, scenes[i], f"v{i + 1}"), ""
         except ImageError as err:
-            views[i], problems[i] = None, f"the interactive viewer is unavailable: {err}"
+            return None, f"the interactive viewer is unavailable: {err}"
+
+    for i, (v, problem) in zip(order, in_pool(view, order), strict=True):  # threads
+        views[i] = v
+        if problem:
+            problems[i] = problem
     page = {
         "data": data,
         "summary": data.get("summary") or {},

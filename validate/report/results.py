@@ -28,6 +28,7 @@ from validate.devices import package_versions
 from validate.jsonio import dumps, json_safe
 from validate.judge import baselines
 from validate.judge import tolerances as compare
+from validate.report.workers import in_pool
 from validate.runner import RunSettings, SceneResult, run_verdict
 from validate.scene import imageio
 
@@ -217,11 +218,12 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
     try:
         os.chmod(staging, imageio.default_mode(directory=True))
         taken: set[str] = set()
-        entries = []
-        for r in results:
-            folder = staging / "scenes" / _safe_dirname(r.scene.name, taken)
-            images, flip = write_scene_files(folder, r)
-            entries.append(scene_entry(r, images, flip))
+        folders = [staging / "scenes" / _safe_dirname(r.scene.name, taken) for r in results]
+        # every scene's EXRs, PNGs and FLIP map in a worker pool (each scene its own folder)
+        written = in_pool(lambda fr: write_scene_files(*fr), list(zip(folders, results,
+                                                                     strict=True)))
+        entries = [scene_entry(r, images, flip)
+                   for r, (images, flip) in zip(results, written, strict=True)]
         sweep_entries = _write_sweeps(staging, sweeps)
         data = {
             "schema": SCHEMA_VERSION,
