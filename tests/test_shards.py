@@ -174,6 +174,40 @@ def test_merge_refuses_an_incomplete_or_doubled_set(runs, capsys) -> None:  # ty
     assert not list(root.glob(".bad.*"))  # no staging left behind
 
 
+def test_merge_renames_image_folders_two_shards_share(tmp_path: Path) -> None:
+    """Synthetic shards (no rendering) whose scenes both live in scenes/s0: the merged folder
+    keeps both, each entry pointing at its own copy, and the summary is recomputed."""
+    from tests import runfolder
+    from validate.jsonio import dumps
+    from validate.report.merge import merge_runs
+
+    alpha, beta = runfolder.default_scenes()[:2]  # alpha fails, beta passes
+    folders = []
+    for k, scene in enumerate((beta, alpha), start=1):  # shard 1 holds "beta": any order
+        folder = runfolder.make_run(tmp_path / f"shard{k}", [scene])
+        data = _results(folder)
+        data["shard"] = {"index": k, "count": 2, "scenes": ["alpha", "beta"], "sweeps": [],
+                         "baseline": None}
+        (folder / "results.json").write_text(dumps(data))
+        folders.append(folder)
+    out = tmp_path / "merged"
+    merged = json.loads(merge_runs(folders, out).read_text())
+    assert [e["name"] for e in merged["scenes"]] == ["alpha", "beta"]
+    dirs = {e["name"]: {Path(p).parts[1] for p in e["images"].values()}
+            for e in merged["scenes"]}
+    assert dirs["alpha"] != dirs["beta"] and all(len(d) == 1 for d in dirs.values())
+    for e, k in zip(merged["scenes"], (2, 1), strict=True):
+        for rel in e["images"].values():
+            rel_in_shard = Path(*Path(rel).parts[:1], "s0", *Path(rel).parts[2:])
+            assert (out / rel).read_bytes() == (tmp_path / f"shard{k}" / rel_in_shard
+                                                ).read_bytes()
+    assert merged["summary"]["verdict"] == "fail" and merged["summary"]["failed"] == 1
+    assert merged["summary"]["passed"] == 1 and merged["summary"]["exit_code"] == 1
+    assert "regression" not in merged  # the shards ran without a baseline
+    assert (out / "index.html").is_file()
+    assert len(list(out.glob("scenes/*/view.js"))) == 2
+
+
 def test_run_rejects_a_bad_shard_before_rendering(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "out"
     assert _run("run", str(REFERENCE_SCENES / SCENES[0]), "--shard", "3/2",
