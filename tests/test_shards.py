@@ -165,6 +165,13 @@ def test_merge_refuses_an_incomplete_or_doubled_set(runs, capsys) -> None:  # ty
     assert "shard.count" in err and "missing 2/2" in err
     assert _run("merge", str(root / "shard1"), str(root / "shard1"), "--out", str(out)) == 2
     assert "shard 1/2 is also" in capsys.readouterr().err.replace("\n", "")
+    other = root / "other_code"
+    shutil.copytree(root / "shard2", other)
+    data = _results(other)
+    data["shard"]["code"] = "0" * 64
+    (other / "results.json").write_text(json.dumps(data))
+    assert _run("merge", str(root / "shard1"), str(other), "--out", str(out)) == 2
+    assert "another version of the code" in capsys.readouterr().err.replace("\n", "")
     assert _run("merge", str(root / "whole"), "--out", str(out)) == 2
     assert "only the folders of `validate run --shard K/N`" in capsys.readouterr().err.replace(
         "\n", "")

@@ -55,7 +55,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenes = [scenes[i] for i in shard.select(all_scenes)]
         sweep_specs = [sweep_specs[i] for i in shard.select(all_sweeps)]
         shard_record = {"index": shard.index, "count": shard.count, "scenes": all_scenes,
-                        "sweeps": all_sweeps, "baseline": None}
+                        "sweeps": all_sweeps, "baseline": None, "code": baselines.code_digest()}
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp)
     references = references_for(args)

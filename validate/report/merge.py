@@ -1,9 +1,10 @@
 """``validate merge``: the run folders of ``validate run --shard K/N`` put back into one.
 
 Each shard's results.json carries a ``shard`` record (``index``, ``count``, the whole run's
-``scenes`` and ``sweeps`` in run order, the ``baseline`` it compared against, or null). Merging
-checks that the folders are the N distinct shards of one run (same count, same scene and sweep
-lists, every shard present once, each scene and sweep delivered by exactly one), then writes a
+``scenes`` and ``sweeps`` in run order, the ``baseline`` it compared against, or null, and the
+``code`` digest, ``validate.judge.baselines.code_digest``). Merging checks that the folders are
+the N distinct shards of one run (same count, same scene and sweep lists, the same code, every
+shard present once, each scene and sweep delivered by exactly one), then writes a
 run folder as ``validate run`` would have written it without ``--shard``:
 
 - ``scenes``: the shards' entries in the whole run's order, their image folders copied
@@ -75,10 +76,11 @@ def _check_shards(folders: Sequence[Path], runs: Sequence[dict[str, Any]]) -> No
     seen: dict[int, Path] = {}
     for folder, data in zip(folders, runs, strict=True):
         shard, path = data[SHARD_KEY], folder / "results.json"
-        for key in ("count", "scenes", "sweeps"):
-            if shard[key] != first[key]:
+        for key in ("count", "scenes", "sweeps", "code"):
+            if shard.get(key) != first.get(key):
                 raise ShardError(f"{path}: {SHARD_KEY}.{key}: differs from "
-                                 f"{folders[0] / 'results.json'}'s: not shards of one run")
+                                 f"{folders[0] / 'results.json'}'s: not shards of one run"
+                                 + (" (another version of the code)" if key == "code" else ""))
         if shard["index"] in seen:
             raise ShardError(f"{path}: {SHARD_KEY}.index: shard {shard['index']}/{count} is "
                              f"also {seen[shard['index']] / 'results.json'}")
