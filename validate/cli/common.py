@@ -96,12 +96,17 @@ def print_scene_errors(console, errors: Sequence[SceneError]) -> None:  # type: 
 
 
 def references_for(args: argparse.Namespace, update: bool = False):  # type: ignore[no-untyped-def]
-    """The reference cache (or, with --no-cache, direct renders)."""
+    """The reference cache (or, with --no-cache, direct renders); the raster's cube-face cache
+    (``rt_shading.cubecache``) follows the same folder and the same --no-cache."""
+    from rt_shading import cubecache
     from validate.reference.sources import DirectReferences
 
     if getattr(args, "no_cache", False):
+        cubecache.configure(None)
         return DirectReferences(args.variant)
-    from validate.reference.cache import ReferenceCache
+    from validate.reference.cache import ReferenceCache, cache_root
+
+    cubecache.configure(cache_root(args.cache_dir))  # the raster's cube faces beside them
 
     return ReferenceCache.open(args.cache_dir, variant=args.variant, update=update)
 
@@ -170,6 +175,13 @@ def cache_options(p: argparse.ArgumentParser, no_cache: bool = True) -> None:
     if no_cache:
         p.add_argument("--no-cache", action="store_true",
                        help="render every reference, neither reading nor writing the cache")
+
+
+def retime_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--retime", action="store_true",
+                   help="measure again the reference passes whose render time a sweep reports "
+                        "(the ambient-occlusion convergence sweep); otherwise the timing "
+                        "cached with the reference is read back and nothing is rendered")
 
 
 def baseline_options(p: argparse.ArgumentParser) -> None:

@@ -21,6 +21,7 @@ from validate.cli.common import (
     print_regression,
     print_scene_errors,
     references_for,
+    retime_option,
     variant_options,
 )
 from validate.errors import ValidateError
@@ -59,6 +60,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise SweepError(spec.file, "name", f"{spec.name!r} is also the name of "
                                                 f"{sweep_names[spec.name]}")
         sweep_names[spec.name] = spec.file
+    shard_record = None
+    whole_run = scenes  # the baseline's default folder is the whole run's, whatever the shard
+    if args.shard:
+        from validate.shards import parse_shard
+
+        shard = parse_shard(args.shard)
+        all_scenes = [s.name for s in scenes]
+        all_sweeps = [s.name for s in sweep_specs]
+        scenes = [scenes[i] for i in shard.select(all_scenes)]
+        sweep_specs = [sweep_specs[i] for i in shard.select(all_sweeps)]
+        shard_record = {"index": shard.index, "count": shard.count, "scenes": all_scenes,
+                        "sweeps": all_sweeps, "baseline": None, "code": baselines.code_digest()}
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp)
     references = references_for(args)
@@ -91,7 +104,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                                  for e in scene_errors]
     regressed = 0
     if not args.no_baseline:
-        path_b = baseline_path(args, scenes)
+        path_b = baseline_path(args, whole_run)
+        if shard_record is not None:
+            shard_record["baseline"] = {"path": _portable(path_b), "strict": bool(args.strict)}
         regression = baselines.compare(baselines.load(path_b), path_b,
                                        {r.scene.name: baselines.record(r) for r in out},
                                        strict=args.strict)
@@ -99,6 +114,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         regressed = regression["summary"]["regressed"]
         if not args.quiet:
             print_regression(console, regression)
+    if shard_record is not None:
+        extra["shard"] = shard_record
     cache = cache_summary(references)
     if cache is not None:
         extra["cache"] = cache
@@ -122,6 +139,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     return code
 
 
+def _portable(path: Path) -> str:
+    """``path`` relative to the working directory when it lies below it (the shards of a CI
+    matrix run in checkouts at different places; ``validate merge`` runs in another)."""
+    try:
+        return Path(path).resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ignore[no-untyped-def, type-arg]
                 references) -> list:  # type: ignore[type-arg]
     """Run ``validate run``'s sweeps (their converged references through the run's reference
@@ -137,7 +163,8 @@ def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ig
     for spec in specs:
         progress.update(task, description=f"sweep {esc(spec.name):<30}")
         try:
-            r = sweeps.run_sweep(spec, variant=args.variant, references=references)
+            r = sweeps.run_sweep(spec, variant=args.variant, references=references,
+                                 retime=args.retime)
             out.append(r)
             if not args.quiet:
                 progress.console.print(f"[green]swept[/] {esc(spec.name):<36} "
@@ -181,6 +208,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes (ambient occlusion)")
     cache_options(p)
+    retime_option(p)
     baseline_options(p)
     p.add_argument("--no-baseline", action="store_true",
                    help="do not compare with the baseline")
@@ -194,5 +222,9 @@ def add_parser(sub: Any) -> None:
                         "before rendering anything")
     p.add_argument("--no-sweeps", action="store_true",
                    help="skip the default sweeps (DIR/sweeps/*.toml of each scene folder)")
+    p.add_argument("--shard", default=None, metavar="K/N",
+                   help="run only shard K of N: the scenes and the sweeps, sorted by name, "
+                        "dealt round-robin (`validate merge` puts the N run folders back "
+                        "together; docs/ci.md)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_run)
