@@ -87,6 +87,8 @@ class RasterImage:
     saturated  : (H, W) bool, some sample's radiance exceeded the framebuffer's largest finite
                  value (65504 for f16, float32 max) and was clamped to it (flag 4), or had a
                  NaN replaced by 0 (flag 8, counted in meta["nan_replaced_samples"]: a bug)
+    flagged    : (H, W) bool, some sample is near a discontinuity of the model (flag 1), whatever
+                 the pixel's coverage (silhouette pixels included)
     """
 
     rgb: np.ndarray
@@ -99,6 +101,7 @@ class RasterImage:
     timing: RasterTiming
     meta: dict[str, object]
     saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    flagged: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
 
 
 # -- GPU resources -----------------------------------------------------------------------
@@ -434,4 +437,5 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         timing=timing,
         meta=meta,
         saturated=cov.saturated,
+        flagged=cov.near_discontinuity,
     )

@@ -15,9 +15,10 @@ import numpy as np
 
 from rt_shading.passes import raster_options_for
 from validate.errors import ValidateError
+from validate.judge import bounds
 from validate.judge import metrics as m
 from validate.judge import tolerances as compare
-from validate.judge.masks import agreed_interior, background_mask, erode, pass_mask
+from validate.judge.masks import background_mask, coverage_masks, erode, pass_mask
 from validate.judge.noise import NoiseCheck
 from validate.reference.mitsuba.adapter import ReferenceImage
 from validate.reference.sources import DirectReferences, ReferenceSource, model_sum
@@ -79,6 +80,18 @@ class SceneResult:
     reference_meta: dict[str, Any] = field(default_factory=dict)
     error: str = ""
     noise: NoiseCheck | None = None  # full frame, when a model pass is stochastic
+    judged: bounds.JudgedFraction | None = None  # judged share of the covered pixels
+    edges: bounds.EdgeCheck | None = None  # the edge pixels against their sub-pixel bound
+
+    @property
+    def bound_use(self) -> bounds.BoundUse | None:
+        return bounds.bound_use(self.scene, self.tolerance, self.metrics, self.max_rel_excess)
+
+    @property
+    def judgement(self) -> bounds.SceneJudgement:
+        """pass, warn or fail, and why (``validate.judge.bounds.scene_verdict``)."""
+        return bounds.scene_verdict(self.scene, self.verdict, self.bound_use, self.metrics,
+                                    self.max_rel_excess, self.judged)
 
     @property
     def passed(self) -> bool:
@@ -147,7 +160,8 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     full = rt_shading.render(scene, rt_shading.RenderOptions(
         timing_frames=settings.timing_frames, warmup_frames=settings.warmup_frames))
     result.raster = full
-    interior = agreed_interior(scene, full, references, result.mask_counts)
+    masks = coverage_masks(scene, full, references, result.mask_counts)
+    interior = masks.interior
     result.interior = interior
     nan_replaced = full.meta.get("nan_replaced_samples", 0)
     nan_replaced = nan_replaced if isinstance(nan_replaced, int) else 0
@@ -193,7 +207,15 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     if not stochastic:
         compare.check_metrics("interior", result.metrics, result.tolerance, result.verdict,
                               result.max_rel_excess)
+        _judge_edges(scene, full.rgb, reference, masks, displacement, result)
     else:
+        # a stochastic reference samples the pixel area, not the k x k grid: no sub-pixel bound
+        result.mask_counts["edges_stochastic_reference"] = result.mask_counts["judged_edges"]
+        result.mask_counts["judged_edges"] = 0
+    result.judged = bounds.judged_fraction(scene, result.mask_counts)
+    if not result.judged.ok:
+        result.verdict.fail(result.judged.reason())
+    if stochastic:
         # A noisy sum of passes: the noise-aware verdict replaces the fixed thresholds. The
         # passes share a seed, so their errors may be correlated: the standard deviation of
         # the sum is bounded by the sum of the standard deviations (Cauchy-Schwarz).
@@ -252,6 +274,20 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             elif dev.status == "too_noisy":
                 result.verdict.undecided(dev.reason)
     result.reference_s = ref_time
+
+
+def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: Any,
+                 displacement: float, result: SceneResult) -> None:
+    """Judge the edge pixels against the coverage-weighted reference: what is left beyond
+    their sub-pixel bound (``validate.judge.bounds.edge_budget``) must be within max_rel."""
+    budget = (bounds.edge_budget(scene, test, reference, masks.disagreeing, displacement)
+              + compare.framebuffer_budget(scene, reference))
+    result.edges = bounds.check_edges(test, reference, masks.edges, masks.interior, budget)
+    tol = result.tolerance
+    if tol is not None and result.edges.pixels and not result.edges.max_rel_excess <= tol.max_rel:
+        result.verdict.fail(
+            f"edges: {result.edges.pixels} edge pixels, max_rel {result.edges.max_rel_excess:.3g} "
+            f"beyond the sub-pixel bound > {tol.max_rel:.3g} at pixel {result.edges.pixel}")
 
 
 def run_scenes(scenes: Sequence[Scene], settings: RunSettings | None = None,

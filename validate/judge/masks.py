@@ -7,6 +7,7 @@ the reference's coverage pass); the other helpers derive the per-pass masks from
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -65,24 +66,68 @@ def erode(mask: np.ndarray) -> np.ndarray:
     return erode_with(mask, False)
 
 
-def agreed_interior(scene: Scene, raster: Any, references: Any,
-                    counts: dict[str, int]) -> np.ndarray:
-    """Pixels whose k x k samples hit the same object, on the same side, in BOTH renderers (and
-    none of which is near a discontinuity of the model in the raster). Where a sample lies on
-    an edge to within round-off, rasterization and ray casting may disagree about it (coverage
-    at a silhouette; a ray slipping through the crack between two triangles and hitting the
-    far side): such a pixel is an edge pixel, measured with the silhouettes."""
+@dataclass(frozen=True)
+class CoverageMasks:
+    """Which pixels of a frame are judged, and how (all (H, W), row 0 = top).
+
+    interior    : bool, judged against the scene's bounds beyond the float32 budget
+    edges       : bool, covered but not interior and no sample flagged or clamped (silhouettes,
+                  mixed objects, coverage disagreements): judged with the sub-pixel bound
+                  (``validate.judge.tolerances.edge_budget``)
+    disagreeing : float64 in [0, 1], the share of the pixel's k x k samples whose object or side
+                  differs between the two renderers
+    """
+
+    interior: np.ndarray
+    edges: np.ndarray
+    disagreeing: np.ndarray
+
+
+# Keys of the mask counts that are not reasons to leave a covered pixel unjudged (every other
+# key, e.g. "near_discontinuity", "saturated", is one: ``judged_fraction`` counts them all)
+NOT_EXCLUSIONS = frozenset({"interior", "covered", "judged_edges", "silhouette",
+                            "coverage_disagreement", "mixed_coverage"})
+
+
+def coverage_masks(scene: Scene, raster: Any, references: Any,
+                   counts: dict[str, int]) -> CoverageMasks:
+    """The interior both renderers agree on (``agreed_interior``) and the edge pixels judged
+    beside it; ``counts`` receives the pixel counts by reason (a pixel may have several)."""
     k = scene.render.ssaa
     h, w = scene.render.height, scene.render.width
     cov, _ = references.get(scene, COVERAGE)
     mitsuba_ids = np.rint(cov.rgb[..., 0]).astype(np.int32)
     mitsuba_back = cov.rgb[..., 1] > 0.5
     same = (mitsuba_ids == raster.object_ids) & (mitsuba_back == raster.back_side)
-    agree = same.reshape(h, k, w, k).all(axis=(1, 3))
+    disagreeing = 1.0 - same.reshape(h, k, w, k).mean(axis=(1, 3))
+    agree = disagreeing == 0.0
     interior = raster.interior & agree
+    covered = ~np.asarray(raster.background, bool)
+    flagged = np.asarray(getattr(raster, "flagged", np.zeros((0, 0), bool)), bool)
+    if flagged.shape != interior.shape:  # a raster image without per-pixel flags
+        flagged = np.asarray(raster.discontinuity, bool)
+    saturated = np.asarray(getattr(raster, "saturated", np.zeros((0, 0), bool)), bool)
+    if saturated.shape != interior.shape:
+        saturated = np.zeros_like(interior)
+    edges = covered & ~interior & ~flagged & ~saturated
+    counts["covered"] = int(covered.sum())
     counts["interior"] = int(interior.sum())
+    counts["judged_edges"] = int(edges.sum())
     counts["coverage_disagreement"] = int((~agree).sum())
-    counts["near_discontinuity"] = int(raster.discontinuity.sum())
-    counts["silhouette"] = int((~interior & ~raster.background).sum())
-    counts["saturated"] = int(np.count_nonzero(getattr(raster, "saturated", False)))
-    return interior
+    counts["mixed_coverage"] = int((covered & ~np.asarray(raster.discontinuity, bool)
+                                    & ~np.asarray(raster.interior, bool)).sum())
+    counts["near_discontinuity"] = int((covered & flagged).sum())
+    counts["silhouette"] = int((~interior & covered).sum())
+    counts["saturated"] = int(np.count_nonzero(saturated))
+    return CoverageMasks(interior, edges, disagreeing)
+
+
+def agreed_interior(scene: Scene, raster: Any, references: Any,
+                    counts: dict[str, int]) -> np.ndarray:
+    """Pixels whose k x k samples hit the same object, on the same side, in BOTH renderers (and
+    none of which is near a discontinuity of the model in the raster). Where a sample lies on
+    an edge to within round-off, rasterization and ray casting may disagree about it (coverage
+    at a silhouette; a ray slipping through the crack between two triangles and hitting the
+    far side): such a pixel is an edge pixel, judged with the sub-pixel bound
+    (``coverage_masks``)."""
+    return coverage_masks(scene, raster, references, counts).interior

@@ -16,7 +16,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-TAU = 1e-3
+from validate.scene.classes import TAU
+
+__all__ = ["TAU", "Metrics", "compute", "relative_error"]
 
 
 @dataclass(frozen=True)

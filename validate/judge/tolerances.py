@@ -26,13 +26,17 @@ import numpy as np
 from validate.judge import metrics as m
 from validate.judge import noise
 from validate.scene import lights
-from validate.scene.lights import EPS32, LIGHT_TYPES, SpotLight
+from validate.scene.classes import (  # noqa: F401  (re-exported: the judge's vocabulary)
+    EXACT_MAX_REL,
+    EXACT_REL_MAE,
+    F16_REL,
+    approximations,
+    exact_bounds,
+)
+from validate.scene.lights import EPS32, SpotLight
 from validate.scene.model import Scene
 
-EXACT_REL_MAE = 2e-5
-EXACT_MAX_REL = 1e-4
 PRESENT_THRESHOLD = 1e-2  # a deviation is visible where it exceeds 1 % (relative)
-F16_REL = 2.0**-10  # one half-float ulp relative to a normal value: the most rounding loses
 F16_SUBNORMAL = 2.0**-24  # spacing of half-float subnormals (values below 2^-14)
 
 
@@ -48,40 +52,6 @@ class Tolerance:
                 "source": self.source}
 
 
-def approximations(scene: Scene) -> list[str]:
-    """Why a scene is not an exact-equivalence scene (empty list: it is exact)."""
-    out: list[str] = []
-    for obj in scene.objects:
-        mat = scene.material_of(obj)
-        if obj.shading != "phong":
-            out.append(f"{obj.key} uses {obj.shading} shading")
-        if obj.shape == "sphere" and obj.reference_geometry == "analytic":
-            out.append(f"{obj.key} is compared against Mitsuba's analytic sphere")
-        has_maps = any(p is not None for p in (mat.diffuse_map, mat.normal_map, mat.bump_map))
-        if has_maps and (
-            mat.texture_mode != "exact" or mat.texture_filter not in ("nearest", "bilinear")
-        ):
-            out.append(f"{mat.key} uses the {mat.texture_mode}/{mat.texture_filter} texture path")
-        if mat.normal_map is not None and mat.tangent_frame != "mitsuba":
-            out.append(f"{mat.key} uses per-vertex tangents, not Mitsuba's per-triangle frame")
-        if mat.bump_map is not None and mat.bump_derivative != "exact":
-            out.append(f"{mat.key} uses finite-difference bump gradients")
-    if scene.reference.supersample > 1:
-        out.append("the reference is supersampled (the pixel's box integral, not the raster's "
-                   "sample grid)")
-    env = scene.environment
-    if env is not None:
-        # (kr without an environment reflects nothing: no term, nothing approximate)
-        if env.faces is None:
-            out.append(f"{env.key}: the raster resamples the lat-long map to a cube map of "
-                       f"{env.cube_size}^2 texels per face")
-        else:
-            out.append(f"{env.key}: Mitsuba sees the six faces resampled to a lat-long map")
-        if env.mipmaps:
-            out.append(f"{env.key}: mipmapped cube-map lookups (Mitsuba's envmap has no mipmaps)")
-    return out
-
-
 def spot_floor(light: SpotLight, tau: float = m.TAU) -> float:
     """max_rel that float32 round-off in cos(theta) can cause on this spot's ramp
     (``validate.scene.lights.spot_floor``)."""
@@ -92,21 +62,8 @@ def default_tolerance(scene: Scene) -> Tolerance | None:
     """The suite's bound for an exact scene; None when the scene is an approximation."""
     if approximations(scene):
         return None
-    n = scene.max_shininess
-    max_rel = EXACT_MAX_REL * max(1.0, n / 100.0)
-    why = f"exact scene: float32 round-off; max_rel 1e-4 * max(1, shininess {n:g} / 100)"
-    floors = [(floor(light, m.TAU), LIGHT_TYPES[light.type].floor_why) for light in scene.lights
-              if (floor := LIGHT_TYPES[light.type].precision_floor) is not None]
-    worst = max(floors, default=None)
-    if worst is not None and worst[0] > max_rel:
-        max_rel = worst[0]
-        why += f"; raised to {max_rel:.2g} by {worst[1]}"
-    rel_mae = EXACT_REL_MAE
-    if scene.render.framebuffer == "f16":
-        rel_mae += F16_REL
-        why += ("; f16 framebuffer: rel_mae + 2^-10 (one half-float ulp), max_rel judged beyond "
-                "each pixel's half-float rounding")
-    return Tolerance(rel_mae, max_rel, why, "default")
+    bounds = exact_bounds(scene)
+    return Tolerance(bounds.rel_mae, bounds.max_rel, bounds.why, "default")
 
 
 def _stated(base: Tolerance | None, rel_mae: float | None, max_rel: float | None,

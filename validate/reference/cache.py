@@ -74,7 +74,8 @@ REFERENCE_CODE = (
     "validate.scene",  # the model, the pass and light registries, shapes, assets, environments
 )
 # Modules the adapter imports that cannot change an image (exception types, provenance).
-NOT_REFERENCE_CODE = ("validate.errors", "validate.devices")
+NOT_REFERENCE_CODE = ("validate.errors", "validate.devices",
+                      "validate.scene.classes")  # (classes: how a scene is judged)
 
 # Scene fields that describe or judge a scene but do not change any pass.
 _NOT_RENDERED = {

@@ -12,6 +12,7 @@ sweeps/<name>/ (docs/architecture.md).
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import os
 import platform
@@ -99,6 +100,20 @@ def scene_entry(r: SceneResult, images: dict[str, str],
         "noise": r.noise.to_dict() if r.noise is not None else None,
         "baseline_record": baselines.record(r),
     }
+    judgement = r.judgement
+    use = r.bound_use
+    entry.update({
+        # the three-way verdict (pass, warn, fail; validate.judge.bounds) and why
+        "verdict": judgement.verdict,
+        "verdict_why": judgement.why,
+        "class": judgement.scene_class,
+        "judged_fraction": r.judged.to_dict() if r.judged is not None else None,
+        "edges": r.edges.to_dict() if r.edges is not None else None,
+        "bound_use": use.to_dict() if use is not None else None,
+        "bound_basis": {"derivation": s.expect.derivation or None,
+                        "measured": (dataclasses.asdict(s.expect.measured)
+                                     if s.expect.measured is not None else None)},
+    })
     if r.raster is not None:
         t = r.raster.timing
         entry["raster"] = {

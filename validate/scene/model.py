@@ -149,6 +149,19 @@ class Environment:
 
 
 @dataclass(frozen=True)
+class Measurement:
+    """A bound's measured basis (``[expect.measured]``): the error it was set from, when and
+    where (provenance: device, command, commit). Bounds with no model of their error carry one;
+    the report shows it beside the current error."""
+
+    key: str
+    rel_mae: float | None
+    max_rel: float | None
+    date: str  # ISO date, YYYY-MM-DD
+    provenance: str
+
+
+@dataclass(frozen=True)
 class Expectation:
     """Per-scene acceptance: bounds on the interior error and the expected deviations.
 
@@ -171,6 +184,12 @@ class Expectation:
     parallax: DeviationExpectation = "absent"
     background_rel_mae: float | None = None  # None: rel_mae applies to the background too
     background_max_rel: float | None = None
+    # the stated bounds' basis: ``derivation`` (a model of the error, required where an exact
+    # scene raises its bounds), ``measured`` (the measurement they were set from)
+    derivation: str = ""
+    measured: Measurement | None = None
+    judged_fraction: float | None = None  # the judged-pixel floor (None: the class default)
+    judged_fraction_why: str = ""  # required with judged_fraction
 
 
 @dataclass(frozen=True)
