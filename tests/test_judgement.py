@@ -1,0 +1,180 @@
+"""The verdict cannot quietly shrink (issue 13): the judged-fraction floor, the edge pixels'
+sub-pixel bound, the loader's rules on stated bounds, bound use and the three verdicts."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+import rt_shading
+from validate.judge import bounds
+from validate.judge import metrics as m
+from validate.judge.tolerances import Tolerance, Verdict
+from validate.runner import RunSettings, run_scene
+from validate.scene.classes import JUDGED_FLOORS, scene_class
+from validate.scene.errors import SceneError
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
+
+from .conftest import REFERENCE_SCENES
+
+EXACT = RunSettings(timing_frames=0, deviations=False)
+
+PLANE = """
+[render]
+width = 48
+height = 32
+[camera]
+position = [0.0, 2.0, 2.0]
+target = [0.0, 0.0, 0.0]
+fov = 50.0
+[[lights]]
+type = "point"
+position = [0.3, 1.0, 0.4]
+intensity = 2.0
+[materials.m]
+kd = [0.6, 0.4, 0.2]
+[[objects]]
+shape = "plane"
+material = "m"
+"""
+
+
+def _small(name: str) -> Scene:
+    scene = load_scene(REFERENCE_SCENES / f"{name}.toml")
+    return dataclasses.replace(scene, render=dataclasses.replace(scene.render, width=64,
+                                                                 height=48))
+
+
+def _flag_every_third_pixel(render: Callable[..., rt_shading.RasterImage]
+                            ) -> Callable[..., rt_shading.RasterImage]:
+    """The injected bug: the raster flags every third pixel as near a discontinuity."""
+    def buggy(scene, options=None):  # type: ignore[no-untyped-def]
+        img = render(scene, options)
+        h, w = img.interior.shape
+        third = (np.arange(h * w).reshape(h, w) % 3) == 0
+        covered = ~img.background
+        return dataclasses.replace(
+            img, interior=img.interior & ~third, flagged=img.flagged | (third & covered),
+            discontinuity=img.discontinuity | (third & covered & img.interior))
+    return buggy
+
+
+def test_a_bug_flagging_every_third_pixel_fails_the_floor(gl_context, mitsuba_variant,
+                                                           monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    scene = _small("point_plane_red")
+    assert scene_class(scene) == "exact"
+    honest = run_scene(scene, EXACT)
+    assert honest.passed, honest.verdict.reasons
+    assert honest.judged is not None and honest.judged.value >= JUDGED_FLOORS["exact"]
+    monkeypatch.setattr(rt_shading, "render", _flag_every_third_pixel(rt_shading.render))
+    buggy = run_scene(scene, EXACT)
+    assert buggy.judged is not None
+    # the metrics over what is left are as good as before: only the floor can catch this bug
+    assert buggy.metrics is not None and buggy.metrics.rel_mae <= 2e-5
+    assert buggy.judged.value == pytest.approx(2 / 3, abs=0.02), buggy.judged
+    assert not buggy.passed and buggy.judgement.verdict == "fail"
+    reason = " ".join(buggy.verdict.reasons)
+    assert "judged fraction" in reason and "near_discontinuity" in reason, reason
+    assert buggy.judged.excluded["near_discontinuity"] >= buggy.judged.covered // 3 - 1
+
+
+def test_the_excluded_pixels_are_counted_by_every_reason_the_masks_hold() -> None:
+    counts = {"covered": 100, "interior": 70, "judged_edges": 10, "near_discontinuity": 15,
+              "saturated": 0, "intersection": 5, "silhouette": 30,
+              "coverage_disagreement": 3, "mixed_coverage": 12}
+    scene = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
+    jf = bounds.judged_fraction(scene, counts)
+    assert jf.value == pytest.approx(0.8) and jf.judged == 80
+    # a reason added later (issue 17's "intersection") is counted without being named here
+    assert jf.excluded == {"near_discontinuity": 15, "saturated": 0, "intersection": 5}
+    assert not jf.ok and "near_discontinuity 15" in jf.reason()
+
+
+def _edge_images() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A lit square (value 1) on black, its edge pixels at half coverage (value 0.5)."""
+    ref = np.zeros((8, 8, 3))
+    ref[2:6, 2:6] = 1.0
+    edges = np.zeros((8, 8), bool)
+    edges[1, 1:7] = edges[6, 1:7] = edges[1:7, 1] = edges[1:7, 6] = True
+    ref[edges] = 0.5
+    interior = np.zeros((8, 8), bool)
+    interior[2:6, 2:6] = True
+    return ref, edges, interior, np.zeros((8, 8))
+
+
+def test_edge_pixels_fail_beyond_their_sub_pixel_bound() -> None:
+    scene = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
+    ref, edges, interior, agree = _edge_images()
+    displacement = 1e-4  # px: the order of sample_displacement_px for these scenes
+    budget = bounds.edge_budget(scene, ref, ref, agree, displacement)
+    assert bounds.check_edges(ref, ref, edges, interior, budget).max_rel_excess == 0.0
+    # 1 % off on one edge pixel whose samples all agree: beyond the bound (1e-4 x contrast)
+    test = ref.copy()
+    test[1, 3] *= 1.01
+    budget = bounds.edge_budget(scene, test, ref, agree, displacement)
+    check = bounds.check_edges(test, ref, edges, interior, budget)
+    assert check.max_rel_excess == pytest.approx(0.01, rel=0.05) and check.pixel == (3, 1)
+    # the same pixel with one of its four samples on the other surface in one renderer: a
+    # quarter of the contrast (1) is allowed, so 0.25 off passes and 0.3 off does not
+    quarter = agree.copy()
+    quarter[1, 3] = 0.25
+    for delta, ok in ((0.25, True), (0.3, False)):
+        test = ref.copy()
+        test[1, 3] += delta
+        budget = bounds.edge_budget(scene, test, ref, quarter, displacement)
+        excess = bounds.check_edges(test, ref, edges, interior, budget).max_rel_excess
+        assert (excess <= 1e-4) == ok, (delta, excess)
+
+
+def _metrics(rel_mae: float, max_rel: float) -> m.Metrics:
+    return m.Metrics(100, rel_mae, max_rel, None, None, 0.0, 100.0, 1.0, 0, 0)
+
+
+def test_three_verdicts(make_scene) -> None:  # type: ignore[no-untyped-def]
+    exact = make_scene(PLANE)
+    tol = Tolerance(2e-5, 1e-4, "exact", "default")
+    for rel_mae, expected in ((1e-6, "pass"), (1.7e-5, "warn")):
+        use = bounds.bound_use(exact, tol, _metrics(rel_mae, 1e-6), None)
+        j = bounds.scene_verdict(exact, Verdict(), use, _metrics(rel_mae, 1e-6), None, None)
+        assert j.verdict == expected, j
+    failed = Verdict()
+    failed.fail("interior: rel_mae 1 > 2e-5")
+    assert bounds.scene_verdict(exact, failed, None, None, None, None).verdict == "fail"
+    noisy = Verdict()
+    noisy.undecided("too noisy")
+    assert bounds.scene_verdict(exact, noisy, None, None, None, None).verdict == "fail"
+    approx = load_scene(REFERENCE_SCENES / "env_mirror_sphere.toml")
+    stated = Tolerance(0.01, 3.4, "scene", "scene")
+    use = bounds.bound_use(approx, stated, _metrics(1e-3, 0.1), None)
+    j = bounds.scene_verdict(approx, Verdict(), use, _metrics(1e-3, 0.1), None, None)
+    assert j.verdict == "warn" and "relaxed bounds" in j.why
+    # 10x and 34x the current error: both stated bounds are loose
+    assert use is not None and len(use.loose) == 2
+
+
+def test_an_exact_scene_raising_its_bounds_needs_a_derivation(make_scene) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(SceneError, match=r"expect\.derivation: an exact scene raises"):
+        make_scene(PLANE + "[expect]\nmax_rel = 1e-3\n")
+    scene = make_scene(PLANE + '[expect]\nmax_rel = 1e-3\nderivation = "4 u / (n.l)"\n')
+    assert scene.expect.max_rel == 1e-3
+    # lowering a bound needs nothing; an approximation states its bounds by measurement
+    make_scene(PLANE + "[expect]\nmax_rel = 1e-5\n")
+
+
+def test_a_floor_needs_its_why_and_a_measurement_its_provenance(make_scene) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(SceneError, match=r"expect\.judged_fraction_why: must say why"):
+        make_scene(PLANE + "[expect]\njudged_fraction = 0.5\n")
+    with pytest.raises(SceneError, match=r"expect\.measured\.date: must be an ISO date"):
+        make_scene(PLANE + '[expect.measured]\nrel_mae = 1e-3\ndate = "last week"\n'
+                   'provenance = "llvmpipe"\n')
+    with pytest.raises(SceneError, match=r"expect\.measured\.provenance"):
+        make_scene(PLANE + '[expect.measured]\nrel_mae = 1e-3\ndate = "2026-12-13"\n')
+    scene = make_scene(PLANE + '[expect]\njudged_fraction = 0.5\njudged_fraction_why = "x"\n'
+                       '[expect.measured]\nmax_rel = 2.0\ndate = "2026-12-13"\n'
+                       'provenance = "llvmpipe, validate run"\n')
+    assert scene.expect.measured is not None and scene.expect.measured.max_rel == 2.0
+    assert scene.expect.judged_fraction == 0.5
