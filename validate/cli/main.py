@@ -17,7 +17,17 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from validate.cli import baseline, compare, refs, render, report_page, run, scenes, sweep
+from validate.cli import (
+    baseline,
+    compare,
+    refs,
+    render,
+    report_page,
+    run,
+    scenes,
+    selfcheck,
+    sweep,
+)
 from validate.cli.common import (
     EXIT_ERROR,
     UsageError,
@@ -29,7 +39,7 @@ from validate.cli.compare import COMPARE_EXIT_UNREADABLE
 from validate.errors import ValidateError
 
 # The commands in the order ``validate --help`` lists them; each module adds its sub-parser.
-COMMANDS = (run, refs, baseline, sweep, render, compare, report_page, scenes)
+COMMANDS = (run, refs, baseline, sweep, render, compare, report_page, scenes, selfcheck)
 
 
 def build_parser() -> argparse.ArgumentParser:
