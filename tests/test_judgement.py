@@ -178,3 +178,24 @@ def test_a_floor_needs_its_why_and_a_measurement_its_provenance(make_scene) -> N
                        'provenance = "llvmpipe, validate run"\n')
     assert scene.expect.measured is not None and scene.expect.measured.max_rel == 2.0
     assert scene.expect.judged_fraction == 0.5
+
+
+def test_the_overview_shows_class_bound_use_and_why(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from .runfolder import Synthetic, make_run
+
+    warn = {"verdict": "warn", "class": "approximation",
+            "verdict_why": "passes only under the approximation's relaxed bounds",
+            "bound_use": {"rel_mae": 0.67, "max_rel": 0.2, "use": 0.67, "source": "scene",
+                          "basis": "measured", "loose": ["max_rel bound 3.4 is 5 x the error"]},
+            "judged_fraction": {"value": 0.97}}
+    scenes = [Synthetic("approx", lambda r: r, True, extra=warn),
+              Synthetic("plain", lambda r: r, True)]
+    html = (make_run(tmp_path / "run", scenes) / "index.html").read_text()
+    row = html[html.index(">approx</a>"):]
+    row = row[:row.index("</tr>")]
+    assert 'class="warn"' in row and ">approximation<" in row
+    assert 'aria-label="67 % of the bound"' in row and 'width="40.2"' in row  # 0.67 of 60 px
+    assert "loose" in row and "relaxed bounds" in row and "97.0%" in row
+    plain = html[html.index(">plain</a>"):]
+    plain = plain[:plain.index("</tr>")]
+    assert 'class="pass"' in plain and "usebar" not in plain  # an old results.json: no bar
