@@ -199,3 +199,36 @@ def test_the_overview_shows_class_bound_use_and_why(tmp_path) -> None:  # type: 
     plain = html[html.index(">plain</a>"):]
     plain = plain[:plain.index("</tr>")]
     assert 'class="pass"' in plain and "usebar" not in plain  # an old results.json: no bar
+
+
+def _step_sky(height: int = 33, width: int = 64) -> np.ndarray:
+    """A lat-long map with a smooth gradient, a sharp horizon step and a bright spot."""
+    v = np.linspace(0.0, 1.0, height)[:, None, None]
+    u = (np.arange(width) + 0.5)[None, :, None] / width
+    sky = 0.2 + 0.5 * v + 0.1 * np.sin(2 * np.pi * u) * np.ones((1, 1, 3))
+    sky = np.where(v > 0.5, sky * 0.1, sky)
+    sky[8:10, 20:22] = 5.0
+    return sky.astype(np.float32)
+
+
+def test_the_cube_map_model_bounds_the_resampling_error_and_a_wrong_cube_breaks_it() -> None:
+    from rt_shading.cubemaps import cube_faces_from_latlong
+    from validate.judge.models import cube_oscillation
+    from validate.scene import environments
+
+    latlong = _step_sky()
+    size = 16
+    faces = cube_faces_from_latlong(latlong, size)
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    exact = environments.sample_latlong(latlong, d)
+    bound = cube_oscillation(latlong, size, d)
+    error = np.abs(environments.sample_cube(faces, d) - exact)
+    # within the model everywhere (float32 faces: a few ulp of the value beside it)
+    assert np.all(error <= bound + 1e-6 * np.abs(exact) + 1e-7), float((error - bound).max())
+    assert float(error.sum() / bound.sum()) < 1.0
+    # a cube built one texel off (an indexing bug) leaves the model somewhere
+    shifted = np.roll(faces, 1, axis=2)
+    wrong = np.abs(environments.sample_cube(shifted, d) - exact)
+    assert np.any(wrong > bound + 1e-6 * np.abs(exact) + 1e-7)

@@ -82,6 +82,7 @@ class SceneResult:
     noise: NoiseCheck | None = None  # full frame, when a model pass is stochastic
     judged: bounds.JudgedFraction | None = None  # judged share of the covered pixels
     edges: bounds.EdgeCheck | None = None  # the edge pixels against their sub-pixel bound
+    model: dict[str, Any] | None = None  # the approximation's error model and its check
 
     @property
     def bound_use(self) -> bounds.BoundUse | None:
@@ -208,6 +209,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         compare.check_metrics("interior", result.metrics, result.tolerance, result.verdict,
                               result.max_rel_excess)
         _judge_edges(scene, full.rgb, reference, masks, displacement, result)
+        _judge_model(scene, full, reference, interior, budget, displacement, result)
     else:
         # a stochastic reference samples the pixel area, not the k x k grid: no sub-pixel bound
         result.mask_counts["edges_stochastic_reference"] = result.mask_counts["judged_edges"]
@@ -288,6 +290,41 @@ def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: A
         result.verdict.fail(
             f"edges: {result.edges.pixels} edge pixels, max_rel {result.edges.max_rel_excess:.3g} "
             f"beyond the sub-pixel bound > {tol.max_rel:.3g} at pixel {result.edges.pixel}")
+
+
+def _judge_model(scene: Scene, full: Any, reference: np.ndarray, interior: np.ndarray,
+                 budget: np.ndarray, displacement: float, result: SceneResult) -> None:
+    """Where the scene's approximation has an error model (``validate.judge.models``), every
+    interior and background pixel must lie within the model's bound plus its float32 budget,
+    to the exact scenes' max_rel: a per-pixel check beside the scene's stated bounds."""
+    from validate.judge.models import error_model
+    from validate.scene.classes import exact_bounds
+
+    model = error_model(scene)
+    if model is None:
+        return
+    limit = exact_bounds(scene).max_rel
+    record: dict[str, Any] = {"name": model.name, "why": model.why, "max_rel": limit}
+    _, peak = m.relative_error(full.rgb, reference, interior)
+    denominator = np.maximum(np.abs(reference.astype(np.float64)), m.TAU * peak)
+    regions = [("interior", interior, budget)]
+    bg = background_mask(full)
+    if bg.any():
+        regions.append(("background", bg, compare.float32_budget(scene, reference, bg,
+                                                                   displacement)))
+    for name, mask, base in regions:
+        excess, pixel = compare.excess_error(full.rgb, reference, mask, base + model.bound)
+        err = np.abs(full.rgb.astype(np.float64) - reference)
+        record[name] = {
+            "max_rel_excess": excess, "pixel": list(pixel) if pixel else None,
+            # the model's mean relative bound, and the share of it the error uses
+            "rel_mae_bound": float((model.bound / denominator)[mask].mean()),
+            "use": float(err[mask].sum() / max(float((model.bound + base)[mask].sum()), 1e-300)),
+        }
+        if not excess <= limit:
+            result.verdict.fail(f"{name}: max_rel {excess:.3g} beyond the {model.name} model's "
+                                f"bound > {limit:.3g} at pixel {pixel} ({model.why})")
+    result.model = record
 
 
 def run_scenes(scenes: Sequence[Scene], settings: RunSettings | None = None,

@@ -109,6 +109,7 @@ def scene_entry(r: SceneResult, images: dict[str, str],
         "class": judgement.scene_class,
         "judged_fraction": r.judged.to_dict() if r.judged is not None else None,
         "edges": r.edges.to_dict() if r.edges is not None else None,
+        "error_model": r.model,
         "bound_use": use.to_dict() if use is not None else None,
         "bound_basis": {"derivation": s.expect.derivation or None,
                         "measured": (dataclasses.asdict(s.expect.measured)
