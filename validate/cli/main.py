@@ -2,7 +2,10 @@
 
 Exit codes of ``run``: 0 every scene passed and nothing regressed against the baseline; 1 some
 scene failed or regressed; 2 bad input or an error; 3 no scene failed or regressed, but some
-stochastic reference was too noisy to decide (raise its ``[reference] spp``).
+stochastic reference was too noisy to decide (raise its ``[reference] spp``). A scene whose
+``verdict`` is "warn" (a quality warning: within its bound but close to it, or passing only
+under an approximation's relaxed bounds) passes: it does not change the exit status.
+``selfcheck`` exits 0 when every closed-form case is within its bound, 1 otherwise.
 ``baseline`` (without ``--update``) exits 1 when a scene regressed; ``refs --verify`` exits 1
 when a cache entry is corrupt.
 Exit codes of ``compare`` (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel mismatch,
