@@ -374,20 +374,24 @@ def test_extreme_scale_is_exact(gl_context, mitsuba_variant, thin: float) -> Non
     # Squashed to 1e-3 the disc and the slab are exact scenes. At 1e-6 their two faces are
     # closer than the 24-bit depth buffer resolves (about z^2 / (near 2^24) = 5e-5 m here): which
     # face a raster sample keeps is decided by round-off (z-fighting), while Mitsuba's ray hits
-    # the near one. Those pixels disagree on coverage and are edges; the rest is still exact.
+    # the near one. Those pixels disagree on coverage and cannot be judged; the rest is still
+    # exact, but so little is left that the judged-fraction floor fails the scene.
     scene = _load("hard_extreme_scale")
     disc, slab = scene.objects
     scene = dataclasses.replace(scene, objects=(
         dataclasses.replace(disc, scale=(1.0, thin, 1.0)),
         dataclasses.replace(slab, scale=(thin, 1.0, 1.0))))
     result = run_scene(scene, EXACT)
-    assert result.passed, result.verdict.reasons
     assert np.all(np.isfinite(result.raster.rgb))
     counts = result.mask_counts
     if thin >= 1e-3:
+        assert result.passed, result.verdict.reasons
         assert counts["coverage_disagreement"] == 0 and counts["interior"] > 1500
     else:
         assert counts["coverage_disagreement"] > 100 and counts["interior"] > 300
+        assert len(result.verdict.reasons) == 1, result.verdict.reasons
+        assert "judged fraction" in result.verdict.reasons[0]
+        assert "coverage_disagreement" in result.verdict.reasons[0]
 
 
 # -- f16 framebuffer -------------------------------------------------------------------------

@@ -83,18 +83,19 @@ def test_a_bug_flagging_every_third_pixel_fails_the_floor(gl_context, mitsuba_va
 
 
 def test_the_excluded_pixels_are_counted_by_every_reason_the_masks_hold() -> None:
-    counts = {"covered": 100, "interior": 70, "judged_edges": 10, "near_discontinuity": 15,
+    counts = {"covered": 100, "interior": 70, "judged_edges": 10, "near_discontinuity": 12,
               "saturated": 0, "intersection": 5, "silhouette": 30,
               "coverage_disagreement": 3, "mixed_coverage": 12}
     scene = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
     jf = bounds.judged_fraction(scene, counts)
     assert jf.value == pytest.approx(0.8) and jf.judged == 80
     # a reason added later (issue 17's "intersection") is counted without being named here
-    assert jf.excluded == {"near_discontinuity": 15, "saturated": 0, "intersection": 5}
-    assert not jf.ok and "near_discontinuity 15" in jf.reason()
+    assert jf.excluded == {"near_discontinuity": 12, "saturated": 0, "intersection": 5,
+                           "coverage_disagreement": 3}
+    assert not jf.ok and "near_discontinuity 12" in jf.reason()
 
 
-def _edge_images() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _edge_images() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A lit square (value 1) on black, its edge pixels at half coverage (value 0.5)."""
     ref = np.zeros((8, 8, 3))
     ref[2:6, 2:6] = 1.0
@@ -103,31 +104,24 @@ def _edge_images() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     ref[edges] = 0.5
     interior = np.zeros((8, 8), bool)
     interior[2:6, 2:6] = True
-    return ref, edges, interior, np.zeros((8, 8))
+    return ref, edges, interior
 
 
 def test_edge_pixels_fail_beyond_their_sub_pixel_bound() -> None:
     scene = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
-    ref, edges, interior, agree = _edge_images()
+    ref, edges, interior = _edge_images()
     displacement = 1e-4  # px: the order of sample_displacement_px for these scenes
-    budget = bounds.edge_budget(scene, ref, ref, agree, displacement)
+    budget = bounds.edge_budget(scene, ref, displacement)
     assert bounds.check_edges(ref, ref, edges, interior, budget).max_rel_excess == 0.0
-    # 1 % off on one edge pixel whose samples all agree: beyond the bound (1e-4 x contrast)
+    # within the sample displacement times the edge contrast (0.5 per pixel): passes
+    test = ref.copy()
+    test[1, 3] += 0.5 * 0.5 * displacement
+    assert bounds.check_edges(test, ref, edges, interior, budget).max_rel_excess == 0.0
+    # 1 % off on one edge pixel: far beyond the bound (1e-4 x contrast)
     test = ref.copy()
     test[1, 3] *= 1.01
-    budget = bounds.edge_budget(scene, test, ref, agree, displacement)
     check = bounds.check_edges(test, ref, edges, interior, budget)
     assert check.max_rel_excess == pytest.approx(0.01, rel=0.05) and check.pixel == (3, 1)
-    # the same pixel with one of its four samples on the other surface in one renderer: a
-    # quarter of the contrast (1) is allowed, so 0.25 off passes and 0.3 off does not
-    quarter = agree.copy()
-    quarter[1, 3] = 0.25
-    for delta, ok in ((0.25, True), (0.3, False)):
-        test = ref.copy()
-        test[1, 3] += delta
-        budget = bounds.edge_budget(scene, test, ref, quarter, displacement)
-        excess = bounds.check_edges(test, ref, edges, interior, budget).max_rel_excess
-        assert (excess <= 1e-4) == ok, (delta, excess)
 
 
 def _metrics(rel_mae: float, max_rel: float) -> m.Metrics:

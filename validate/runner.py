@@ -282,7 +282,7 @@ def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: A
                  displacement: float, result: SceneResult) -> None:
     """Judge the edge pixels against the coverage-weighted reference: what is left beyond
     their sub-pixel bound (``validate.judge.bounds.edge_budget``) must be within max_rel."""
-    budget = (bounds.edge_budget(scene, test, reference, masks.disagreeing, displacement)
+    budget = (bounds.edge_budget(scene, reference, displacement)
               + compare.framebuffer_budget(scene, reference))
     result.edges = bounds.check_edges(test, reference, masks.edges, masks.interior, budget)
     tol = result.tolerance

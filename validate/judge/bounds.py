@@ -3,8 +3,8 @@
 - ``judged_fraction``: the judged share of the covered pixels (interior + edge pixels), the
   excluded pixels counted by reason (``validate.judge.masks``), against the scene's floor
   (``validate.scene.classes.judged_floor``): below it the scene fails, naming the reasons.
-- ``edge_budget``: the sub-pixel bound of an edge pixel (silhouettes, mixed objects, coverage
-  disagreements), which is judged against the coverage-weighted reference instead of dropped.
+- ``edge_budget``: the sub-pixel bound of an edge pixel (silhouettes, mixed objects), judged
+  against the reference's coverage-weighted average of the same samples instead of dropped.
 - ``bound_use``: the judged error over the bound, per metric; a stated bound more than
   ``LOOSE`` times the current error is reported as loose.
 - ``scene_verdict``: pass, warn (a quality warning: within the bound but over ``WARN_USE`` of
@@ -73,31 +73,24 @@ def judged_fraction(scene: Scene, counts: dict[str, int]) -> JudgedFraction:
 
 
 # -- the edge pixels' sub-pixel bound --------------------------------------------------------
-def edge_budget(scene: Scene, test: np.ndarray, reference: np.ndarray, disagreeing: np.ndarray,
-                displacement_px: float) -> np.ndarray:
-    """(H, W, 3) float64 absolute bound of |test - reference| at an edge pixel.
+def edge_budget(scene: Scene, reference: np.ndarray, displacement_px: float) -> np.ndarray:
+    """(H, W, 3) float64 absolute bound of |test - reference| at an edge pixel whose k x k
+    samples hit the same objects, on the same sides, in both renderers (mixed objects, or an
+    object and the background).
 
-    Both images are box averages of the same k x k samples. A sample both renderers see on the
-    same surface differs by its shading point's displacement (``displacement_px``) times the
-    image gradient; across an edge the gradient between pixels is the edge contrast, larger
-    than the surface's own, so the full gradient bounds it. A sample whose object or side
-    differs (share ``disagreeing`` of the pixel) can differ by the contrast of the two surfaces:
-    radiance is non-negative, so by at most the larger of the two, which is bounded by the
-    largest pixel of either image in the 3 x 3 neighbourhood (the surfaces' radiance varies
-    little over one pixel, the assumption the float32 budget makes too; samples near a cut of
-    the model, where it would not, are flagged and not judged).
+    Both images are box averages of the same samples. Each sample differs by its shading
+    point's displacement (``displacement_px``) times the image gradient; across an edge the
+    gradient between pixels is the edge contrast, larger than the surface's own, so the full
+    gradient (not only the interior's) bounds it.
+
+    A pixel where some sample's object or side differs is not judged: its error is the
+    contrast of two surfaces at that sample, and pixel values do not bound one sample's
+    radiance (measured: hard_extreme_scale squashed to 1e-6, a sample 5 % brighter than every
+    pixel around it, on the face the raster's depth test lost). It is counted under
+    ``coverage_disagreement`` and so limited by the judged-fraction floor.
     """
     everywhere = np.ones(reference.shape[:2], bool)
-    shift = float32_budget(scene, reference, everywhere, displacement_px)
-    both = np.maximum(np.nan_to_num(np.asarray(test, np.float64), posinf=0.0),
-                      np.nan_to_num(np.asarray(reference, np.float64), posinf=0.0))
-    h, w = both.shape[:2]
-    padded = np.pad(both, ((1, 1), (1, 1), (0, 0)), mode="edge")
-    largest = np.zeros_like(both)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            largest = np.maximum(largest, padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w])
-    return shift + disagreeing[..., None] * largest
+    return float32_budget(scene, reference, everywhere, displacement_px)
 
 
 @dataclass(frozen=True)

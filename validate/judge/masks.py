@@ -71,9 +71,9 @@ class CoverageMasks:
     """Which pixels of a frame are judged, and how (all (H, W), row 0 = top).
 
     interior    : bool, judged against the scene's bounds beyond the float32 budget
-    edges       : bool, covered but not interior and no sample flagged or clamped (silhouettes,
-                  mixed objects, coverage disagreements): judged with the sub-pixel bound
-                  (``validate.judge.tolerances.edge_budget``)
+    edges       : bool, covered but not interior, no sample flagged or clamped, every sample on
+                  the same object and side in both renderers (silhouettes, mixed objects):
+                  judged with the sub-pixel bound (``validate.judge.bounds.edge_budget``)
     disagreeing : float64 in [0, 1], the share of the pixel's k x k samples whose object or side
                   differs between the two renderers
     """
@@ -86,7 +86,7 @@ class CoverageMasks:
 # Keys of the mask counts that are not reasons to leave a covered pixel unjudged (every other
 # key, e.g. "near_discontinuity", "saturated", is one: ``judged_fraction`` counts them all)
 NOT_EXCLUSIONS = frozenset({"interior", "covered", "judged_edges", "silhouette",
-                            "coverage_disagreement", "mixed_coverage"})
+                            "mixed_coverage"})
 
 
 def coverage_masks(scene: Scene, raster: Any, references: Any,
@@ -102,18 +102,20 @@ def coverage_masks(scene: Scene, raster: Any, references: Any,
     disagreeing = 1.0 - same.reshape(h, k, w, k).mean(axis=(1, 3))
     agree = disagreeing == 0.0
     interior = raster.interior & agree
-    covered = ~np.asarray(raster.background, bool)
+    # covered: some sample hits an object in either renderer
+    covered = ~np.asarray(raster.background, bool) | (mitsuba_ids > 0).reshape(
+        h, k, w, k).any(axis=(1, 3))
     flagged = np.asarray(getattr(raster, "flagged", np.zeros((0, 0), bool)), bool)
     if flagged.shape != interior.shape:  # a raster image without per-pixel flags
         flagged = np.asarray(raster.discontinuity, bool)
     saturated = np.asarray(getattr(raster, "saturated", np.zeros((0, 0), bool)), bool)
     if saturated.shape != interior.shape:
         saturated = np.zeros_like(interior)
-    edges = covered & ~interior & ~flagged & ~saturated
+    edges = covered & ~interior & ~flagged & ~saturated & agree
     counts["covered"] = int(covered.sum())
     counts["interior"] = int(interior.sum())
     counts["judged_edges"] = int(edges.sum())
-    counts["coverage_disagreement"] = int((~agree).sum())
+    counts["coverage_disagreement"] = int((covered & ~agree).sum())
     counts["mixed_coverage"] = int((covered & ~np.asarray(raster.discontinuity, bool)
                                     & ~np.asarray(raster.interior, bool)).sum())
     counts["near_discontinuity"] = int((covered & flagged).sum())
