@@ -156,8 +156,8 @@ def bound_use(scene: Scene, tol: Tolerance | None, metrics: m.Metrics | None,
     if tol.source == "scene":
         for name, use, stated in (("rel_mae", use_mae, e.rel_mae), ("max_rel", use_max, e.max_rel)):
             if stated is not None and use * LOOSE < 1.0:
-                loose.append(f"{name} bound {stated:g} is {1.0 / max(use, 1e-300):.3g} x the "
-                             "current error")
+                loose.append(f"{name} bound {stated:g} is {1.0 / use:.3g} x the current error"
+                             if use > 0 else f"{name} bound {stated:g}: the judged error is 0")
     return BoundUse(use_mae, use_max, tol.source, basis, loose)
 
 
