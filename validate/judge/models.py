@@ -52,17 +52,21 @@ def cube_oscillation(latlong: np.ndarray, size: int, d: np.ndarray) -> np.ndarra
     over the footprints of the 2 x 2 cube texels (faces of ``size``^2) around unit directions
     ``d`` (n, 3), plus the slack for extremes between the grid points."""
     face, s, t = environments.face_st_from_direction(d)
-    i0 = np.floor(s * size - 0.5)  # the cell's lower texel: footprints i0 .. i0 + 2 (in 1/size)
-    j0 = np.floor(t * size - 0.5)
+    i0 = np.floor(s * size - 0.5).astype(np.int64)  # the cell's lower texel: footprints
+    j0 = np.floor(t * size - 0.5).astype(np.int64)  # i0 .. i0 + 2 (in units of 1/size)
+    # one oscillation per cube cell (samples share cells wherever the map is magnified)
+    key = (face * (size + 2) + (i0 + 1)) * (size + 2) + (j0 + 1)
+    cells, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    cf, ci, cj = face[first], i0[first], j0[first]
     steps = np.linspace(0.0, 2.0, GRID)
-    gs = ((i0[:, None] + steps[None, :]) / size)  # (n, GRID)
-    gt = ((j0[:, None] + steps[None, :]) / size)
+    gs = (ci[:, None] + steps[None, :]) / size  # (cells, GRID)
+    gt = (cj[:, None] + steps[None, :]) / size
     ss = np.repeat(gs, GRID, axis=1).ravel()
     tt = np.tile(gt, (1, GRID)).ravel()
-    ff = np.repeat(face, GRID * GRID)
+    ff = np.repeat(cf, GRID * GRID)
     values = environments.sample_latlong(latlong, environments.direction_from_face_st(ff, ss, tt))
-    values = values.reshape(len(d), GRID * GRID, -1)
-    osc = values.max(axis=1) - values.min(axis=1)
+    values = values.reshape(len(cells), GRID * GRID, -1)
+    osc = (values.max(axis=1) - values.min(axis=1))[inverse.reshape(-1)]
     # half a grid step's angle (<= 2 / size per texel at the face centre), in lat-long texels
     height, width = latlong.shape[:2]
     half_step = 0.5 * (2.0 / size) * (2.0 / (GRID - 1))
