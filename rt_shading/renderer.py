@@ -92,6 +92,8 @@ class RasterImage:
     saturated  : (H, W) bool, some sample's radiance exceeded the framebuffer's largest finite
                  value (65504 for f16, float32 max) and was clamped to it (flag 4), or had a
                  NaN replaced by 0 (flag 8, counted in meta["nan_replaced_samples"]: a bug)
+    flagged    : (H, W) bool, some sample is near a discontinuity of the model (flag 1), whatever
+                 the pixel's coverage (silhouette pixels included)
     """
 
     rgb: np.ndarray
@@ -105,6 +107,7 @@ class RasterImage:
     meta: dict[str, object]
     saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
     intersection: np.ndarray | None = None  # (H, W) bool, with options.surface_layers
+    flagged: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
 
 
 # -- GPU resources -----------------------------------------------------------------------
@@ -452,4 +455,5 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         meta=meta,
         saturated=cov.saturated,
         intersection=intersection,
+        flagged=cov.near_discontinuity,
     )

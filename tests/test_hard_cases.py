@@ -403,7 +403,8 @@ def test_extreme_scale_is_exact(gl_context, mitsuba_variant, thin: float) -> Non
     # Squashed to 1e-3 the disc and the slab are exact scenes. At 1e-6 their two faces are
     # closer than the 24-bit depth buffer resolves (about z^2 / (near 2^24) = 5e-5 m here): which
     # face a raster sample keeps is decided by round-off (z-fighting), while Mitsuba's ray hits
-    # the near one. Those pixels are edges: no pixel of the two objects is left to judge.
+    # the near one. Those pixels are edges (coverage disagreement, or two surfaces within the
+    # depth budget): no pixel is left to judge, and the judged-fraction floor fails the scene.
     scene = _load("hard_extreme_scale")
     disc, slab = scene.objects
     scene = dataclasses.replace(scene, objects=(
@@ -422,7 +423,8 @@ def test_extreme_scale_is_exact(gl_context, mitsuba_variant, thin: float) -> Non
         # front one), so nothing is left to judge, and the verdict says so.
         assert counts["coverage_disagreement"] > 100 and counts["intersection"] > 300
         assert counts["interior"] == 0
-        assert result.verdict.reasons == ["interior: no interior pixels to compare"]
+        assert not result.passed
+        assert any("judged fraction" in r for r in result.verdict.reasons), result.verdict.reasons
 
 
 # -- f16 framebuffer -------------------------------------------------------------------------

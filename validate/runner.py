@@ -15,9 +15,10 @@ import numpy as np
 
 from rt_shading.passes import raster_options_for
 from validate.errors import ValidateError
+from validate.judge import bounds
 from validate.judge import metrics as m
 from validate.judge import tolerances as compare
-from validate.judge.masks import agreed_interior, background_mask, erode, pass_mask
+from validate.judge.masks import background_mask, coverage_masks, erode, pass_mask
 from validate.judge.noise import NoiseCheck
 from validate.reference.mitsuba.adapter import ReferenceImage
 from validate.reference.sources import DirectReferences, ReferenceSource, model_sum
@@ -79,6 +80,19 @@ class SceneResult:
     reference_meta: dict[str, Any] = field(default_factory=dict)
     error: str = ""
     noise: NoiseCheck | None = None  # full frame, when a model pass is stochastic
+    judged: bounds.JudgedFraction | None = None  # judged share of the covered pixels
+    edges: bounds.EdgeCheck | None = None  # the edge pixels against their sub-pixel bound
+    model: dict[str, Any] | None = None  # the approximation's error model and its check
+
+    @property
+    def bound_use(self) -> bounds.BoundUse | None:
+        return bounds.bound_use(self.scene, self.tolerance, self.metrics, self.max_rel_excess)
+
+    @property
+    def judgement(self) -> bounds.SceneJudgement:
+        """pass, warn or fail, and why (``validate.judge.bounds.scene_verdict``)."""
+        return bounds.scene_verdict(self.scene, self.verdict, self.bound_use, self.metrics,
+                                    self.max_rel_excess, self.judged)
 
     @property
     def passed(self) -> bool:
@@ -148,7 +162,8 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         timing_frames=settings.timing_frames, warmup_frames=settings.warmup_frames,
         surface_layers=True))
     result.raster = full
-    interior = agreed_interior(scene, full, references, result.mask_counts)
+    masks = coverage_masks(scene, full, references, result.mask_counts)
+    interior = masks.interior
     result.interior = interior
     nan_replaced = full.meta.get("nan_replaced_samples", 0)
     nan_replaced = nan_replaced if isinstance(nan_replaced, int) else 0
@@ -194,7 +209,16 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     if not stochastic:
         compare.check_metrics("interior", result.metrics, result.tolerance, result.verdict,
                               result.max_rel_excess)
+        _judge_edges(scene, full.rgb, reference, masks, displacement, result)
+        _judge_model(scene, full, reference, interior, budget, displacement, result)
     else:
+        # a stochastic reference samples the pixel area, not the k x k grid: no sub-pixel bound
+        result.mask_counts["edges_stochastic_reference"] = result.mask_counts["judged_edges"]
+        result.mask_counts["judged_edges"] = 0
+    result.judged = bounds.judged_fraction(scene, result.mask_counts)
+    if not result.judged.ok:
+        result.verdict.fail(result.judged.reason())
+    if stochastic:
         # A noisy sum of passes: the noise-aware verdict replaces the fixed thresholds. The
         # passes share a seed, so their errors may be correlated: the standard deviation of
         # the sum is bounded by the sum of the standard deviations (Cauchy-Schwarz).
@@ -253,6 +277,55 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             elif dev.status == "too_noisy":
                 result.verdict.undecided(dev.reason)
     result.reference_s = ref_time
+
+
+def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: Any,
+                 displacement: float, result: SceneResult) -> None:
+    """Judge the edge pixels against the coverage-weighted reference: what is left beyond
+    their sub-pixel bound (``validate.judge.bounds.edge_budget``) must be within max_rel."""
+    budget = (bounds.edge_budget(scene, reference, displacement)
+              + compare.framebuffer_budget(scene, reference))
+    result.edges = bounds.check_edges(test, reference, masks.edges, masks.interior, budget)
+    tol = result.tolerance
+    if tol is not None and result.edges.pixels and not result.edges.max_rel_excess <= tol.max_rel:
+        result.verdict.fail(
+            f"edges: {result.edges.pixels} edge pixels, max_rel {result.edges.max_rel_excess:.3g} "
+            f"beyond the sub-pixel bound > {tol.max_rel:.3g} at pixel {result.edges.pixel}")
+
+
+def _judge_model(scene: Scene, full: Any, reference: np.ndarray, interior: np.ndarray,
+                 budget: np.ndarray, displacement: float, result: SceneResult) -> None:
+    """Where the scene's approximation has an error model (``validate.judge.models``), every
+    interior and background pixel must lie within the model's bound plus its float32 budget,
+    to the exact scenes' max_rel: a per-pixel check beside the scene's stated bounds."""
+    from validate.judge.models import error_model
+    from validate.scene.classes import exact_bounds
+
+    model = error_model(scene)
+    if model is None:
+        return
+    limit = exact_bounds(scene).max_rel
+    record: dict[str, Any] = {"name": model.name, "why": model.why, "max_rel": limit}
+    _, peak = m.relative_error(full.rgb, reference, interior)
+    denominator = np.maximum(np.abs(reference.astype(np.float64)), m.TAU * peak)
+    regions = [("interior", interior, budget)]
+    bg = background_mask(full)
+    if bg.any():
+        regions.append(("background", bg, compare.float32_budget(scene, reference, bg,
+                                                                   displacement)))
+    for name, mask, base in regions:
+        excess, pixel = compare.excess_error(full.rgb, reference, mask, base + model.bound)
+        err = np.abs(full.rgb.astype(np.float64) - reference)
+        record[name] = {
+            "max_rel_excess": excess, "pixel": list(pixel) if pixel else None,
+            # the model's mean relative bound, and the share of it the error uses
+            "rel_mae_bound": float((model.bound / denominator)[mask].mean()),
+            "use": float(err[mask].sum() / max(float((model.bound + base)[mask].sum()), 1e-300)),
+        }
+        if not excess <= limit:
+            result.verdict.fail(f"{name}: max_rel {excess:.3g} beyond the {model.name} model's "
+                                f"bound > {limit:.3g} at pixel {pixel} ({model.why})")
+    result.model = record
 
 
 def run_scenes(scenes: Sequence[Scene], settings: RunSettings | None = None,

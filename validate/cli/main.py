@@ -2,7 +2,10 @@
 
 Exit codes of ``run``: 0 every scene passed and nothing regressed against the baseline; 1 some
 scene failed or regressed; 2 bad input or an error; 3 no scene failed or regressed, but some
-stochastic reference was too noisy to decide (raise its ``[reference] spp``).
+stochastic reference was too noisy to decide (raise its ``[reference] spp``). A scene whose
+``verdict`` is "warn" (a quality warning: within its bound but close to it, or passing only
+under an approximation's relaxed bounds) passes: it does not change the exit status.
+``selfcheck`` exits 0 when every closed-form case is within its bound, 1 otherwise.
 ``baseline`` (without ``--update``) exits 1 when a scene regressed; ``refs --verify`` exits 1
 when a cache entry is corrupt. ``merge`` exits as the merged run would have (``run``'s codes), or
 2 when its folders are not the shards of one run.
@@ -27,6 +30,7 @@ from validate.cli import (
     report_page,
     run,
     scenes,
+    selfcheck,
     sweep,
 )
 from validate.cli.common import (
@@ -40,7 +44,7 @@ from validate.cli.compare import COMPARE_EXIT_UNREADABLE
 from validate.errors import ValidateError
 
 # The commands in the order ``validate --help`` lists them; each module adds its sub-parser.
-COMMANDS = (run, merge, refs, baseline, sweep, render, compare, report_page, scenes)
+COMMANDS = (run, merge, refs, baseline, sweep, render, compare, report_page, scenes, selfcheck)
 
 
 def version() -> str:

@@ -1,0 +1,228 @@
+"""The verdict cannot quietly shrink (issue 13): the judged-fraction floor, the edge pixels'
+sub-pixel bound, the loader's rules on stated bounds, bound use and the three verdicts."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+import rt_shading
+from validate.judge import bounds
+from validate.judge import metrics as m
+from validate.judge.tolerances import Tolerance, Verdict
+from validate.runner import RunSettings, run_scene
+from validate.scene.classes import JUDGED_FLOORS, scene_class
+from validate.scene.errors import SceneError
+from validate.scene.loader import load_scene
+from validate.scene.model import Scene
+
+from .conftest import REFERENCE_SCENES
+
+EXACT = RunSettings(timing_frames=0, deviations=False)
+
+PLANE = """
+[render]
+width = 48
+height = 32
+[camera]
+position = [0.0, 2.0, 2.0]
+target = [0.0, 0.0, 0.0]
+fov = 50.0
+[[lights]]
+type = "point"
+position = [0.3, 1.0, 0.4]
+intensity = 2.0
+[materials.m]
+kd = [0.6, 0.4, 0.2]
+[[objects]]
+shape = "plane"
+material = "m"
+"""
+
+
+def _small(name: str) -> Scene:
+    scene = load_scene(REFERENCE_SCENES / f"{name}.toml")
+    return dataclasses.replace(scene, render=dataclasses.replace(scene.render, width=64,
+                                                                 height=48))
+
+
+def _flag_every_third_pixel(render: Callable[..., rt_shading.RasterImage]
+                            ) -> Callable[..., rt_shading.RasterImage]:
+    """The injected bug: the raster flags every third pixel as near a discontinuity."""
+    def buggy(scene, options=None):  # type: ignore[no-untyped-def]
+        img = render(scene, options)
+        h, w = img.interior.shape
+        third = (np.arange(h * w).reshape(h, w) % 3) == 0
+        covered = ~img.background
+        return dataclasses.replace(
+            img, interior=img.interior & ~third, flagged=img.flagged | (third & covered),
+            discontinuity=img.discontinuity | (third & covered & img.interior))
+    return buggy
+
+
+def test_a_bug_flagging_every_third_pixel_fails_the_floor(gl_context, mitsuba_variant,
+                                                           monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    scene = _small("point_plane_red")
+    assert scene_class(scene) == "exact"
+    honest = run_scene(scene, EXACT)
+    assert honest.passed, honest.verdict.reasons
+    assert honest.judged is not None and honest.judged.value >= JUDGED_FLOORS["exact"]
+    monkeypatch.setattr(rt_shading, "render", _flag_every_third_pixel(rt_shading.render))
+    buggy = run_scene(scene, EXACT)
+    assert buggy.judged is not None
+    # the metrics over what is left are as good as before: only the floor can catch this bug
+    assert buggy.metrics is not None and buggy.metrics.rel_mae <= 2e-5
+    assert buggy.judged.value == pytest.approx(2 / 3, abs=0.02), buggy.judged
+    assert not buggy.passed and buggy.judgement.verdict == "fail"
+    reason = " ".join(buggy.verdict.reasons)
+    assert "judged fraction" in reason and "near_discontinuity" in reason, reason
+    assert buggy.judged.excluded["near_discontinuity"] >= buggy.judged.covered // 3 - 1
+
+
+def test_the_excluded_pixels_are_counted_by_every_reason_the_masks_hold() -> None:
+    counts = {"covered": 100, "interior": 70, "judged_edges": 10, "near_discontinuity": 12,
+              "saturated": 0, "intersection": 5, "silhouette": 30,
+              "coverage_disagreement": 3, "mixed_coverage": 12}
+    scene = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
+    jf = bounds.judged_fraction(scene, counts)
+    assert jf.value == pytest.approx(0.8) and jf.judged == 80
+    # a reason added later (issue 17's "intersection") is counted without being named here
+    assert jf.excluded == {"near_discontinuity": 12, "saturated": 0, "intersection": 5,
+                           "coverage_disagreement": 3}
+    assert not jf.ok and "near_discontinuity 12" in jf.reason()
+
+
+def _edge_images() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A lit square (value 1) on black, its edge pixels at half coverage (value 0.5)."""
+    ref = np.zeros((8, 8, 3))
+    ref[2:6, 2:6] = 1.0
+    edges = np.zeros((8, 8), bool)
+    edges[1, 1:7] = edges[6, 1:7] = edges[1:7, 1] = edges[1:7, 6] = True
+    ref[edges] = 0.5
+    interior = np.zeros((8, 8), bool)
+    interior[2:6, 2:6] = True
+    return ref, edges, interior
+
+
+def test_edge_pixels_fail_beyond_their_sub_pixel_bound() -> None:
+    scene = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
+    ref, edges, interior = _edge_images()
+    displacement = 1e-4  # px: the order of sample_displacement_px for these scenes
+    budget = bounds.edge_budget(scene, ref, displacement)
+    assert bounds.check_edges(ref, ref, edges, interior, budget).max_rel_excess == 0.0
+    # within the sample displacement times the edge contrast (0.5 per pixel): passes
+    test = ref.copy()
+    test[1, 3] += 0.5 * 0.5 * displacement
+    assert bounds.check_edges(test, ref, edges, interior, budget).max_rel_excess == 0.0
+    # 1 % off on one edge pixel: far beyond the bound (1e-4 x contrast)
+    test = ref.copy()
+    test[1, 3] *= 1.01
+    check = bounds.check_edges(test, ref, edges, interior, budget)
+    assert check.max_rel_excess == pytest.approx(0.01, rel=0.05) and check.pixel == (3, 1)
+
+
+def _metrics(rel_mae: float, max_rel: float) -> m.Metrics:
+    return m.Metrics(100, rel_mae, max_rel, None, None, 0.0, 100.0, 1.0, 0, 0)
+
+
+def test_three_verdicts(make_scene) -> None:  # type: ignore[no-untyped-def]
+    exact = make_scene(PLANE)
+    tol = Tolerance(2e-5, 1e-4, "exact", "default")
+    for rel_mae, expected in ((1e-6, "pass"), (1.7e-5, "warn")):
+        use = bounds.bound_use(exact, tol, _metrics(rel_mae, 1e-6), None)
+        j = bounds.scene_verdict(exact, Verdict(), use, _metrics(rel_mae, 1e-6), None, None)
+        assert j.verdict == expected, j
+    failed = Verdict()
+    failed.fail("interior: rel_mae 1 > 2e-5")
+    assert bounds.scene_verdict(exact, failed, None, None, None, None).verdict == "fail"
+    noisy = Verdict()
+    noisy.undecided("too noisy")
+    assert bounds.scene_verdict(exact, noisy, None, None, None, None).verdict == "fail"
+    approx = load_scene(REFERENCE_SCENES / "env_mirror_sphere.toml")
+    stated = Tolerance(0.01, 3.4, "scene", "scene")
+    use = bounds.bound_use(approx, stated, _metrics(1e-3, 0.1), None)
+    j = bounds.scene_verdict(approx, Verdict(), use, _metrics(1e-3, 0.1), None, None)
+    assert j.verdict == "warn" and "relaxed bounds" in j.why
+    # 10x and 34x the current error: both stated bounds are loose
+    assert use is not None and len(use.loose) == 2
+
+
+def test_an_exact_scene_raising_its_bounds_needs_a_derivation(make_scene) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(SceneError, match=r"expect\.derivation: an exact scene raises"):
+        make_scene(PLANE + "[expect]\nmax_rel = 1e-3\n")
+    scene = make_scene(PLANE + '[expect]\nmax_rel = 1e-3\nderivation = "4 u / (n.l)"\n')
+    assert scene.expect.max_rel == 1e-3
+    # lowering a bound needs nothing; an approximation states its bounds by measurement
+    make_scene(PLANE + "[expect]\nmax_rel = 1e-5\n")
+
+
+def test_a_floor_needs_its_why_and_a_measurement_its_provenance(make_scene) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(SceneError, match=r"expect\.judged_fraction_why: must say why"):
+        make_scene(PLANE + "[expect]\njudged_fraction = 0.5\n")
+    with pytest.raises(SceneError, match=r"expect\.measured\.date: must be an ISO date"):
+        make_scene(PLANE + '[expect.measured]\nrel_mae = 1e-3\ndate = "last week"\n'
+                   'provenance = "llvmpipe"\n')
+    with pytest.raises(SceneError, match=r"expect\.measured\.provenance"):
+        make_scene(PLANE + '[expect.measured]\nrel_mae = 1e-3\ndate = "2026-12-13"\n')
+    scene = make_scene(PLANE + '[expect]\njudged_fraction = 0.5\njudged_fraction_why = "x"\n'
+                       '[expect.measured]\nmax_rel = 2.0\ndate = "2026-12-13"\n'
+                       'provenance = "llvmpipe, validate run"\n')
+    assert scene.expect.measured is not None and scene.expect.measured.max_rel == 2.0
+    assert scene.expect.judged_fraction == 0.5
+
+
+def test_the_overview_shows_class_bound_use_and_why(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from .runfolder import Synthetic, make_run
+
+    warn = {"verdict": "warn", "class": "approximation",
+            "verdict_why": "passes only under the approximation's relaxed bounds",
+            "bound_use": {"rel_mae": 0.67, "max_rel": 0.2, "use": 0.67, "source": "scene",
+                          "basis": "measured", "loose": ["max_rel bound 3.4 is 5 x the error"]},
+            "judged_fraction": {"value": 0.97}}
+    scenes = [Synthetic("approx", lambda r: r, True, extra=warn),
+              Synthetic("plain", lambda r: r, True)]
+    html = (make_run(tmp_path / "run", scenes) / "index.html").read_text()
+    row = html[html.index(">approx</a>"):]
+    row = row[:row.index("</tr>")]
+    assert 'class="warn"' in row and ">approximation<" in row
+    assert 'aria-label="67 % of the bound"' in row and 'width="40.2"' in row  # 0.67 of 60 px
+    assert "loose" in row and "relaxed bounds" in row and "97.0%" in row
+    plain = html[html.index(">plain</a>"):]
+    plain = plain[:plain.index("</tr>")]
+    assert 'class="pass"' in plain and "usebar" not in plain  # an old results.json: no bar
+
+
+def _step_sky(height: int = 33, width: int = 64) -> np.ndarray:
+    """A lat-long map with a smooth gradient, a sharp horizon step and a bright spot."""
+    v = np.linspace(0.0, 1.0, height)[:, None, None]
+    u = (np.arange(width) + 0.5)[None, :, None] / width
+    sky = 0.2 + 0.5 * v + 0.1 * np.sin(2 * np.pi * u) * np.ones((1, 1, 3))
+    sky = np.where(v > 0.5, sky * 0.1, sky)
+    sky[8:10, 20:22] = 5.0
+    return sky.astype(np.float32)
+
+
+def test_the_cube_map_model_bounds_the_resampling_error_and_a_wrong_cube_breaks_it() -> None:
+    from rt_shading.cubemaps import cube_faces_from_latlong
+    from validate.judge.models import cube_oscillation
+    from validate.scene import environments
+
+    latlong = _step_sky()
+    size = 16
+    faces = cube_faces_from_latlong(latlong, size)
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    exact = environments.sample_latlong(latlong, d)
+    bound = cube_oscillation(latlong, size, d)
+    error = np.abs(environments.sample_cube(faces, d) - exact)
+    # within the model everywhere (float32 faces: a few ulp of the value beside it)
+    assert np.all(error <= bound + 1e-6 * np.abs(exact) + 1e-7), float((error - bound).max())
+    assert float(error.sum() / bound.sum()) < 1.0
+    # a cube built one texel off (an indexing bug) leaves the model somewhere
+    shifted = np.roll(faces, 1, axis=2)
+    wrong = np.abs(environments.sample_cube(shifted, d) - exact)
+    assert np.any(wrong > bound + 1e-6 * np.abs(exact) + 1e-7)
