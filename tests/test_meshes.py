@@ -84,7 +84,7 @@ def _write(tmp_path: Path, name: str, content: str | bytes) -> Path:
 
 @pytest.mark.parametrize("name, content, triangles", ACCEPTED, ids=[c[0] for c in ACCEPTED])
 def test_obj_accepted(tmp_path: Path, name: str, content: str | bytes, triangles: int) -> None:
-    d = meshes.load(_write(tmp_path, name, content))
+    d = shapes.read_mesh(_write(tmp_path, name, content))
     assert d.indices.shape == (triangles, 3)
     np.testing.assert_allclose(np.linalg.norm(d.normals, axis=1), 1.0, atol=1e-12)
     assert _winding_agrees(d)
@@ -94,14 +94,14 @@ def test_obj_accepted(tmp_path: Path, name: str, content: str | bytes, triangles
 @pytest.mark.parametrize("name, content, message", REFUSED, ids=[c[0] for c in REFUSED])
 def test_obj_refused(tmp_path: Path, name: str, content: str | bytes, message: str) -> None:
     with pytest.raises(meshes.MeshError) as err:
-        meshes.load(_write(tmp_path, name, content))
+        shapes.read_mesh(_write(tmp_path, name, content))
     assert message in str(err.value)
     print(f"{name}: refused: {err.value}")
 
 
 def test_concave_polygon_is_ear_clipped(tmp_path: Path) -> None:
     # A fan from corner 0 would cover area outside the polygon; ear clipping keeps the area.
-    d = meshes.load(_write(tmp_path, "c.obj", ACCEPTED[5][1]))
+    d = shapes.read_mesh(_write(tmp_path, "c.obj", ACCEPTED[5][1]))
     shoelace = 0.5 * abs(sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(
         [(0, 0), (2, 0), (2, 2), (1, 0.5), (0, 2)],
         [(2, 0), (2, 2), (1, 0.5), (0, 2), (0, 0)], strict=True)))
@@ -109,9 +109,9 @@ def test_concave_polygon_is_ear_clipped(tmp_path: Path) -> None:
 
 
 def test_ignored_statements_are_counted(tmp_path: Path) -> None:
-    d = meshes.load(_write(tmp_path, "m.obj", ACCEPTED[6][1]))
+    d = shapes.read_mesh(_write(tmp_path, "m.obj", ACCEPTED[6][1]))
     assert d.info.ignored == {"lines": 2, "points": 1}
-    d = meshes.load(_write(tmp_path, "n.obj", ACCEPTED[7][1]))
+    d = shapes.read_mesh(_write(tmp_path, "n.obj", ACCEPTED[7][1]))
     assert d.info.ignored == {"usemtl": 2, "mtllib": 2}
 
 
@@ -120,9 +120,9 @@ def test_normals_smooth_in_groups_flat_outside(tmp_path: Path) -> None:
     # z = 0 (normal +Z by its winding) and (1 3 4) in x = 0 (normal +X); in one smoothing group
     # their shared corners get the area-weighted mean, outside any group each keeps its own.
     text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n"
-    smooth = meshes.load(_write(tmp_path, "s.obj", "s 1\n" + text + "f 1 2 3\nf 1 3 4\n"))
-    flat = meshes.load(_write(tmp_path, "f.obj", "s off\n" + text + "f 1 2 3\nf 1 3 4\n"))
-    mixed = meshes.load(_write(tmp_path, "m.obj", text + "s 1\nf 1 2 3\ns 2\nf 1 3 4\n"))
+    smooth = shapes.read_mesh(_write(tmp_path, "s.obj", "s 1\n" + text + "f 1 2 3\nf 1 3 4\n"))
+    flat = shapes.read_mesh(_write(tmp_path, "f.obj", "s off\n" + text + "f 1 2 3\nf 1 3 4\n"))
+    mixed = shapes.read_mesh(_write(tmp_path, "m.obj", text + "s 1\nf 1 2 3\ns 2\nf 1 3 4\n"))
     n1, n2 = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
     mean = (n1 + n2) / np.linalg.norm(n1 + n2)
     origin = np.all(smooth.positions == 0, axis=1)
@@ -138,7 +138,7 @@ def test_normals_smooth_in_groups_flat_outside(tmp_path: Path) -> None:
 
 
 def test_file_normals_are_kept_and_obj_v_flipped(tmp_path: Path) -> None:
-    d = meshes.load(_write(tmp_path, "q.obj", QUAD + "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+    d = shapes.read_mesh(_write(tmp_path, "q.obj", QUAD + "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
                            "vn 0 0 5\nf 1/1/1 2/2/1 3/3/1 4/4/1\n"))
     np.testing.assert_array_equal(d.normals, np.tile([0.0, 0.0, 1.0], (4, 1)))
     np.testing.assert_array_equal(d.uvs[:, 1], 1.0 - d.positions[:, 1])  # v flipped
@@ -170,7 +170,7 @@ def test_ply_with_normals_and_uvs(tmp_path: Path) -> None:
     extra = "property float nx\nproperty float ny\nproperty float nz\nproperty float s\n" \
             "property float t\n"
     rows = "0 0 0 0 0 1 0 0\n1 0 0 0 0 1 1 0\n1 1 0 0 0 1 1 1\n0 1 0 0 0 1 0 1\n"
-    d = meshes.load(_write(tmp_path, "q.ply", PLY.format(extra=extra, rows=rows)))
+    d = shapes.read_mesh(_write(tmp_path, "q.ply", PLY.format(extra=extra, rows=rows)))
     assert d.indices.shape == (2, 3) and _area(d) == pytest.approx(1.0)
     np.testing.assert_array_equal(d.normals, np.tile([0.0, 0.0, 1.0], (4, 1)))
     np.testing.assert_allclose(d.uvs[:, 1], 1.0 - d.positions[:, 1])  # t = 0 at the bottom
@@ -179,7 +179,7 @@ def test_ply_with_normals_and_uvs(tmp_path: Path) -> None:
 
 def test_ply_positions_only_gets_smooth_normals(tmp_path: Path) -> None:
     rows = "0 0 0\n1 0 0\n1 1 0\n0 1 0\n"
-    d = meshes.load(_write(tmp_path, "p.ply", PLY.format(extra="", rows=rows)))
+    d = shapes.read_mesh(_write(tmp_path, "p.ply", PLY.format(extra="", rows=rows)))
     np.testing.assert_allclose(d.normals, np.tile([0.0, 0.0, 1.0], (4, 1)), atol=1e-15)
     assert d.info.normals == "computed" and d.info.uvs == "none"
 
@@ -212,7 +212,7 @@ def _gltf(uvs: bool, material: bool) -> dict:  # type: ignore[type-arg]
 
 @pytest.mark.parametrize("material", [False, True])
 def test_gltf_positions_normals_uvs_and_node_transform(tmp_path: Path, material: bool) -> None:
-    d = meshes.load(_write(tmp_path, "t.gltf", json.dumps(_gltf(True, material))))
+    d = shapes.read_mesh(_write(tmp_path, "t.gltf", json.dumps(_gltf(True, material))))
     np.testing.assert_allclose(d.positions, [[0, 0, 2], [2, 0, 2], [0, 2, 2]])
     np.testing.assert_allclose(d.normals, np.tile([0.0, 0.0, 1.0], (3, 1)), atol=1e-15)
     # glTF's (0, 0) is the top-left already: the uvs are the file's, unflipped
@@ -228,16 +228,16 @@ def test_glb_binary_container(tmp_path: Path) -> None:
     body = (struct.pack("<II", len(text), 0x4E4F534A) + text
             + struct.pack("<II", len(blob), 0x004E4942) + blob)
     data = struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body
-    d = meshes.load(_write(tmp_path, "t.glb", data))
+    d = shapes.read_mesh(_write(tmp_path, "t.glb", data))
     assert d.indices.shape == (1, 3) and d.info.uvs == "file"
     np.testing.assert_allclose(d.uvs, [[0.25, 0.0], [1.0, 0.0], [0.0, 0.75]])
 
 
 def test_broken_glb_and_unknown_suffix(tmp_path: Path) -> None:
     with pytest.raises(meshes.MeshError, match=r"t\.glb: cannot read GLB file"):
-        meshes.load(_write(tmp_path, "t.glb", b"not a glb at all"))
+        shapes.read_mesh(_write(tmp_path, "t.glb", b"not a glb at all"))
     with pytest.raises(meshes.MeshError, match=r"unsupported mesh type '\.fbx'"):
-        meshes.load(_write(tmp_path, "t.fbx", b"Kaydara FBX Binary"))
+        shapes.read_mesh(_write(tmp_path, "t.fbx", b"Kaydara FBX Binary"))
 
 
 def test_stl_facets_get_flat_normals(tmp_path: Path) -> None:
@@ -246,7 +246,7 @@ def test_stl_facets_get_flat_normals(tmp_path: Path) -> None:
     corners = [[(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 0, 0), (0, 1, 0), (0, 0, 1)]]
     text = "solid t\n" + "".join(facet.format("".join(
         f"   vertex {x} {y} {z}\n" for x, y, z in tri)) for tri in corners) + "endsolid t\n"
-    d = meshes.load(_write(tmp_path, "t.stl", text))
+    d = shapes.read_mesh(_write(tmp_path, "t.stl", text))
     assert d.indices.shape == (2, 3) and d.info.normals == "computed"
     np.testing.assert_allclose(d.normals[d.indices[0]], np.tile([0.0, 0.0, 1.0], (3, 1)))
     np.testing.assert_allclose(d.normals[d.indices[1]], np.tile([1.0, 0.0, 0.0], (3, 1)))
@@ -315,12 +315,12 @@ def test_real_model_meshes_regenerate_bit_for_bit() -> None:
 
 
 def test_real_models_are_what_the_scenes_claim() -> None:
-    vase = meshes.load(MESHES / "teapot_like_vase.obj")
+    vase = shapes.read_mesh(MESHES / "teapot_like_vase.obj")
     assert vase.info.uvs == "none" and vase.info.normals == "computed"
     assert "smooth in smoothing groups" in vase.info.normals_computed
     assert "flat per face" in vase.info.normals_computed
     assert vase.info.ignored["lines"] == 1 and _winding_agrees(vase)
-    figure = meshes.load(MESHES / "figure_interpenetrating.obj")
+    figure = shapes.read_mesh(MESHES / "figure_interpenetrating.obj")
     assert figure.info.uvs == "file" and figure.info.normals == "file"
     assert _winding_agrees(figure)
 
@@ -336,7 +336,7 @@ def test_gltf_and_obj_of_one_model_render_alike_and_pass(tmp_path: Path) -> None
     from validate.runner import RunSettings, run_scene
     from validate.scene.loader import load_scene
 
-    d = meshes.load(MESHES / "figure_interpenetrating.obj")
+    d = shapes.read_mesh(MESHES / "figure_interpenetrating.obj")
     uv = d.uvs.copy()
     uv[:, 1] = 1.0 - uv[:, 1]  # trimesh keeps OBJ's convention; its writer flips to glTF's
     mesh = trimesh.Trimesh(d.positions, d.indices, vertex_normals=d.normals, process=False,

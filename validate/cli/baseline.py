@@ -119,7 +119,11 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     others = [read_records(s)[0] for s in sources[1:]]
     if not others and args.spread_target != "none":
         files = [Path(r["file"]) for r in records.values()]
-        others = [read_records(_spread_run(args, files, console))[0]]
+        try:
+            others = [read_records(_spread_run(args, files, console))[0]]
+        except ValidateError as err:  # the reviewed records are still accepted, as they are
+            console.print(f"[yellow]warning:[/] no spread measured, the margins are the float32 "
+                          f"derivation's: {esc(err)}")
     if others:
         records = {name: baselines.with_spread(rec, [o[name] for o in others if name in o])
                    for name, rec in records.items()}

@@ -10,7 +10,7 @@ Why OBJ has its own parser (docs/meshes.md): the scene format promises errors na
 triangulated correctly (ear clipping, not a fan) and the counts of ignored statements go into
 the scene's provenance. Generic loaders (trimesh's included) report none of that; PLY and glTF
 are binary formats with a well-kept reader, so those go through trimesh
-(``validate.scene.trimesh_reader``).
+(``validate.scene.trimesh_reader``; ``validate.scene.shapes.read_mesh`` picks the reader).
 
 Conventions (DESIGN.md): uv (0, 0) is the top-left of the image. OBJ and PLY store v = 0 at the
 bottom and are flipped (v = 1 - v, as Mitsuba's obj plugin); glTF stores (0, 0) at the top-left
@@ -80,19 +80,6 @@ class MeshData:
     uvs: np.ndarray
     indices: np.ndarray
     info: MeshInfo
-
-
-def load(path: Path) -> MeshData:
-    """Read a mesh file by its suffix (``MESH_SUFFIXES``)."""
-    suffix = path.suffix.lower()
-    if suffix == ".obj":
-        return load_obj(path)
-    if suffix in (".ply", ".stl", ".glb", ".gltf"):
-        from validate.scene import trimesh_reader
-
-        return trimesh_reader.load(path)
-    raise MeshError(f"{path.name}: unsupported mesh type {suffix!r} "
-                    f"(use {', '.join(MESH_SUFFIXES)})")
 
 
 # -- text decoding ----------------------------------------------------------------------------

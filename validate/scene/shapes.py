@@ -172,13 +172,28 @@ def _orient(mesh: TriangleMesh) -> TriangleMesh:
 @functools.lru_cache(maxsize=16)
 def _load_mesh_cached(path: str, size: int, mtime: int) -> tuple[TriangleMesh, meshes.MeshInfo]:
     del size, mtime  # part of the cache key only
-    data = meshes.load(Path(path))
+    data = read_mesh(Path(path))
     return _mesh(data.positions, data.normals, data.uvs, data.indices), data.info
 
 
 def _mesh_key(path: str | os.PathLike[str]) -> tuple[str, int, int]:
     st = os.stat(path)
     return str(Path(path).resolve()), st.st_size, st.st_mtime_ns
+
+
+def read_mesh(path: Path) -> meshes.MeshData:
+    """Read a mesh file by its suffix (``meshes.MESH_SUFFIXES``): OBJ with the project's own
+    parser (``validate.scene.meshes``), PLY, STL and glTF through trimesh
+    (``validate.scene.trimesh_reader``)."""
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        return meshes.load_obj(path)
+    if suffix in (".ply", ".stl", ".glb", ".gltf"):
+        from validate.scene import trimesh_reader
+
+        return trimesh_reader.load(path)
+    raise meshes.MeshError(f"{path.name}: unsupported mesh type {suffix!r} "
+                           f"(use {', '.join(meshes.MESH_SUFFIXES)})")
 
 
 def load_mesh(path: str | os.PathLike[str]) -> TriangleMesh:
