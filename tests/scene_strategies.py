@@ -255,6 +255,14 @@ def documents(draw: st.DrawFn) -> dict[str, Any]:
     if light_list:
         doc["lights"] = light_list
     doc["objects"] = draw(st.lists(objects(names), min_size=1, max_size=3))
+    # Vertex-lit shading cannot use per-pixel maps or reflection (the loader refuses the
+    # combination with a clear error: tests/test_bad_input.py). Keep it in one document of ten,
+    # so that most generated scenes get past the loader and exercise the renderers.
+    for obj in doc["objects"]:
+        mat = doc["materials"][obj["material"]]
+        per_pixel = any(k in mat for k in ("normal_map", "bump_map", "kr"))
+        if per_pixel and obj.get("shading", "phong") != "phong" and draw(st.integers(0, 9)):
+            obj["shading"] = "phong"
     if draw(st.integers(0, 9)) == 0:
         doc["environment"] = {"map": "env.exr"}
     if draw(st.integers(0, 9)) == 0:

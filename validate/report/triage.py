@@ -68,7 +68,11 @@ def run_verdict(data: dict[str, Any]) -> str:
 def scene_class(scene: dict[str, Any]) -> str:
     """``exact`` (every term has an exact Mitsuba counterpart: judged by the float32 bound)
     or ``approximation`` (validate.judge.tolerances.approximations: the scene states its
-    bounds); ``-`` when results.json does not say."""
+    bounds): results.json's ``class`` where it has one, else its baseline record's ``exact``;
+    ``-`` when results.json does not say."""
+    stated = scene.get("class")
+    if stated in ("exact", "approximation"):
+        return str(stated)
     record = scene.get("baseline_record")
     if isinstance(record, dict) and isinstance(record.get("exact"), bool):
         return "exact" if record["exact"] else "approximation"
