@@ -11,7 +11,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import moderngl
@@ -23,6 +23,7 @@ from rt_shading.gpu_cache import ResourceCache, release_object
 from rt_shading.lights import LightUniforms, pack_lights
 from rt_shading.materials import material_maps, material_uniforms
 from rt_shading.programs import ProgramKey, programs
+from rt_shading.user_shaders import UserShader, draw_parts
 from validate.scene import shapes
 from validate.scene.model import Scene, SceneObject
 
@@ -34,8 +35,12 @@ class RenderOptions:
     lights:  indices into ``scene.lights`` of the delta lights to include (None: all of them)
     ambient: include the ambient term ka * La
     timing_frames: timed frames after ``warmup_frames`` untimed ones (0: render once, untimed)
-    shader:  "model" (DESIGN.md's model), "constant" (a trivial fill shader, for benchmarks) or
-             "uv" (the interpolated mesh uv in rg, for measuring interpolation precision)
+    shader:  "model" (DESIGN.md's model), "constant" (a trivial fill shader, for benchmarks),
+             "uv" (the interpolated mesh uv in rg, for measuring interpolation precision),
+             "position" / "normal" (each sample's world-space position in metres / unit
+             interpolated normal in rgb: the geometry validate.judge.diagnosis fits against)
+    user_shader: a user's shader (``rt_shading.user_shaders``, docs/own-shaders.md) in place of
+             the per-pixel model; coverage (ids, flags, interior) is the model program's
     subpixel_offset: shifts the sample grid by (dx, dy) output pixels (+x right, +y down),
              e.g. for temporal jitter; (0, 0) puts samples where Mitsuba's stratified grid is
     reflection: include the reflection-mapping term kr * env(reflect(-v, n)) (needs an environment)
@@ -49,11 +54,12 @@ class RenderOptions:
     ambient: bool = True
     timing_frames: int = 0
     warmup_frames: int = 2
-    shader: Literal["model", "constant", "uv"] = "model"
+    shader: Literal["model", "constant", "uv", "position", "normal"] = "model"
     subpixel_offset: tuple[float, float] = (0.0, 0.0)
     reflection: bool = True
     background: bool = True
     environment_lookup: Literal["cube", "latlong", "direction"] = "cube"
+    user_shader: UserShader | None = None
 
 
 @dataclass
@@ -222,7 +228,12 @@ def _object_draw(
     uniforms["coordinate_scale_world"] = coordinate_scale(mesh, world_from_object)
     uniforms["mirrored"] = bool(np.linalg.det(world_from_object[:3, :3]) < 0)
     bound: list[tuple[str, moderngl.Texture]] = []
-    if options.shader in ("constant", "uv"):
+    if options.user_shader is not None and options.shader == "model":
+        program, vao, nbytes, extra, bound = draw_parts(
+            ctx, scene, obj, options.user_shader, lights, options.reflection, env)
+        uniforms.update(extra)
+        return _Draw(program, vao, uniforms, bound, ProgramKey(fragment="user"), nbytes)
+    if options.shader in ("constant", "uv", "position", "normal"):
         key = ProgramKey(fragment=f"{options.shader}.frag")
     else:
         maps = material_maps(material)
@@ -399,6 +410,8 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         background.release()
     t0 = time.perf_counter()
     radiance, info = _read_back(fbo, width * k, height * k, dtype)
+    if options.user_shader is not None and options.shader == "model":
+        info = np.zeros_like(info)  # a user program writes radiance only: its coverage follows
     timing.readback_ms = (time.perf_counter() - t0) * 1e3
     rgb, cov = _downsample(radiance, info, k)
     interior = cov.same_object & ~cov.near_discontinuity & ~cov.saturated
@@ -423,6 +436,8 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     })
     if env is not None:
         meta.update(env.meta)
+    if options.user_shader is not None and options.shader == "model":
+        return _with_model_coverage(scene, options, rgb, timing, meta)
     return RasterImage(
         rgb=rgb,
         object_ids=cov.ids,
@@ -435,3 +450,15 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         meta=meta,
         saturated=cov.saturated,
     )
+
+
+def _with_model_coverage(scene: Scene, options: RenderOptions, rgb: np.ndarray,
+                         timing: RasterTiming, meta: dict[str, object]) -> RasterImage:
+    """A user shader's frame with the coverage of the model program over the same geometry:
+    object ids, back sides and the flags of the model's discontinuities (a user program writes
+    radiance only). Non-finite radiance of the user's is kept as it is (the comparison counts
+    it and fails the scene)."""
+    model = render(scene, replace(options, user_shader=None, timing_frames=0))
+    meta = {**meta, "user_shader": options.user_shader.fragment_path if options.user_shader
+            else None, "coverage": "rt_shading model program"}
+    return replace(model, rgb=rgb, timing=timing, meta=meta)

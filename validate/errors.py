@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from validate.scene.errors import AssetError, ImageError, SceneError, SweepError, ValidateError
 
-__all__ = ["AssetError", "ComparisonError", "ImageError", "ImageMismatchError", "MitsubaError",
+__all__ = ["AssetError", "ComparisonError", "ExternalRendererError", "ImageError", "ImageMismatchError", "MitsubaError",
            "ReportError", "SceneError", "SweepError", "ValidateError"]
 
 
@@ -25,6 +25,11 @@ class ComparisonError(ValidateError):
 
 class ImageMismatchError(ComparisonError):
     """Two images (or an image and its mask) differ in size or in their colour channels."""
+
+
+class ExternalRendererError(ValidateError):
+    """An external renderer command (``--renderer-cmd``) crashed, timed out, wrote nothing or
+    wrote an unusable image; the message names the pass and the command."""
 
 
 class ReportError(ValidateError):

@@ -13,14 +13,15 @@ from typing import Any
 
 import numpy as np
 
-from rt_shading.passes import raster_options_for
-from validate.errors import ValidateError
+from rt_shading.user_shaders import UserShaderError
+from validate.errors import ExternalRendererError, ValidateError
 from validate.judge import metrics as m
 from validate.judge import tolerances as compare
 from validate.judge.masks import agreed_interior, background_mask, erode, pass_mask
 from validate.judge.noise import NoiseCheck
 from validate.reference.mitsuba.adapter import ReferenceImage
 from validate.reference.sources import DirectReferences, ReferenceSource, model_sum
+from validate.renderers import BuiltinRaster, NotApplicableError, TestRenderer
 from validate.scene.model import Scene
 from validate.scene.passes import COVERAGE, PassSpec, deviation_passes, model_passes
 
@@ -34,6 +35,11 @@ class RunSettings:
     warmup_frames: int = 3
     reference_spp: int | None = None  # override scene.reference.spp for stochastic passes
     deviations: bool = True  # render the shadowed / occluded passes
+    renderer: Any = None  # the renderer under test (validate.renderers; None: BuiltinRaster)
+    diagnose: bool = True  # fit the failing passes' error (validate.judge.diagnosis)
+
+    def test_renderer(self) -> TestRenderer:
+        return self.renderer if self.renderer is not None else BuiltinRaster()
 
 
 @dataclass
@@ -79,15 +85,18 @@ class SceneResult:
     reference_meta: dict[str, Any] = field(default_factory=dict)
     error: str = ""
     noise: NoiseCheck | None = None  # full frame, when a model pass is stochastic
+    not_applicable: str = ""  # why the renderer under test cannot be judged on this scene
+    diagnosis: list[dict[str, Any]] = field(default_factory=list)  # most likely first
 
     @property
     def passed(self) -> bool:
-        return self.verdict.passed
+        return self.verdict.passed and not self.not_applicable
 
     @property
     def status(self) -> str:
-        """"pass", "fail" or "too_noisy" (a stochastic reference could not decide)."""
-        return self.verdict.status
+        """"pass", "fail", "too_noisy" (a stochastic reference could not decide) or
+        "not_applicable" (the renderer under test lacks a feature the scene needs)."""
+        return "not_applicable" if self.not_applicable else self.verdict.status
 
     @property
     def cached(self) -> bool:
@@ -124,13 +133,26 @@ def guarded_baselines(scene: Scene) -> tuple[str, ...]:
 
 def run_scene(scene: Scene, settings: RunSettings | None = None,
               references: ReferenceSource | None = None) -> SceneResult:
-    """Render, compare and judge one scene. Errors inside become a failed result."""
+    """Render, compare and judge one scene. Errors inside become a failed result, except those
+    of the renderer under test itself (a user shader that does not compile, an external
+    command that fails): they end the run (``UserShaderError``, ``ExternalRendererError``)."""
     settings = settings or RunSettings()
     references = references or DirectReferences(settings.variant)
     tol = compare.scene_tolerance(scene)
     result = SceneResult(scene=scene, verdict=compare.Verdict(), tolerance=tol)
+    result.not_applicable = settings.test_renderer().not_applicable(scene)
+    if result.not_applicable:
+        return result
     try:
         _run(scene, settings, references, result)
+        if settings.diagnose and result.verdict.reasons and result.passes:
+            from validate.judge.diagnosis import diagnose
+
+            result.diagnosis = diagnose(scene, result.passes, result.interior)
+    except NotApplicableError as err:
+        result.not_applicable = str(err)
+    except (UserShaderError, ExternalRendererError):
+        raise
     except ValidateError as err:
         result.error = str(err)
         result.verdict.fail(f"error: {err}")
@@ -142,10 +164,8 @@ def run_scene(scene: Scene, settings: RunSettings | None = None,
 
 def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
          result: SceneResult) -> None:
-    import rt_shading
-
-    full = rt_shading.render(scene, rt_shading.RenderOptions(
-        timing_frames=settings.timing_frames, warmup_frames=settings.warmup_frames))
+    renderer = settings.test_renderer()
+    full = renderer.full_frame(scene, settings.timing_frames, settings.warmup_frames)
     result.raster = full
     interior = agreed_interior(scene, full, references, result.mask_counts)
     result.interior = interior
@@ -164,7 +184,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     stochastic: list[ReferenceImage] = []
     summed = model_sum(scene, references, lambda spec: reference_spp(spec, settings))
     for spec, ref, cached in summed.passes:
-        raster_pass = rt_shading.render(scene, raster_options_for(spec)).rgb
+        raster_pass = renderer.pass_image(scene, spec)
         check = None
         if ref.stochastic:
             # judged where the pixel area is one surface (see the deviations below)

@@ -147,3 +147,48 @@ def quiet_option(p: argparse.ArgumentParser, what: str = "no progress output") -
 def reference_spp_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes (ambient occlusion)")
+
+
+def renderer_options(p: argparse.ArgumentParser, command: bool = True) -> None:
+    """--shader / --vertex (a user's GLSL, docs/own-shaders.md) and, with ``command``,
+    --renderer-cmd (an external program per pass, docs/scene-json.md)."""
+    p.add_argument("--shader", default=None, metavar="FILE.frag",
+                   help="validate your own GLSL 3.30 fragment shader (docs/own-shaders.md) "
+                        "instead of rt_shading's built-in one")
+    p.add_argument("--vertex", default=None, metavar="FILE.vert",
+                   help="your own vertex shader (with --shader; default: the suite's)")
+    if command:
+        p.add_argument("--renderer-cmd", default=None, metavar="'CMD {scene} {out}'",
+                       help="validate an external renderer: called once per pass with the "
+                            "pass as JSON ({scene}, docs/scene-json.md); writes a linear EXR "
+                            "to {out}")
+        p.add_argument("--renderer-timeout", type=float, default=120.0, metavar="S",
+                       help="seconds one --renderer-cmd call may take (default 120)")
+
+
+def test_renderer_for(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """The renderer under test the options ask for (None: rt_shading's built-in programs).
+    A user shader is compiled once here, so that a shader with a syntax error stops the run
+    before anything is rendered."""
+    from validate.errors import ValidateError
+
+    shader, vertex = getattr(args, "shader", None), getattr(args, "vertex", None)
+    command = getattr(args, "renderer_cmd", None)
+    if vertex and not shader:
+        raise ValidateError("--vertex needs --shader (the fragment shader it feeds)")
+    if shader and command:
+        raise ValidateError("--shader and --renderer-cmd exclude each other")
+    if shader:
+        from rt_shading.user_shaders import check_compiles, load_user_shader
+        from validate.renderers import UserShaderRaster
+
+        user = load_user_shader(shader, vertex)
+        check_compiles(user)
+        return UserShaderRaster(shader=user)
+    if command:
+        from validate.external import command_line
+        from validate.renderers import ExternalCommand
+
+        command_line(command, Path("pass.json"), Path("out.exr"))  # placeholders and quoting
+        return ExternalCommand(command, args.renderer_timeout)
+    return None

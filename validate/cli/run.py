@@ -22,6 +22,8 @@ from validate.cli.common import (
     make_console,
     print_regression,
     references_for,
+    renderer_options,
+    test_renderer_for,
 )
 from validate.errors import ValidateError
 
@@ -35,6 +37,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate.runner import RunSettings, run_scene
 
     scenes = load_all(args.scenes or [DEFAULT_SCENES])
+    renderer = test_renderer_for(args)
     sweep_specs = ([] if args.no_sweeps else
                    [sweeps.load_sweep(f) for f in sweeps.discover(args.scenes or [DEFAULT_SCENES])])
     sweep_names: dict[str, str] = {}
@@ -46,7 +49,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                                                 f"{sweep_names[spec.name]}")
         sweep_names[spec.name] = spec.file
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
-                           reference_spp=args.reference_spp)
+                           reference_spp=args.reference_spp, renderer=renderer)
     references = references_for(args)
     console = make_console()
     out = []
@@ -60,8 +63,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             out.append(r)
             progress.advance(task)
             if not args.quiet:
-                status = {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]"}.get(
-                    r.status, "[yellow]too noisy[/]")
+                status = {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]",
+                          "not_applicable": "[blue]n/a[/]"}.get(r.status,
+                                                                "[yellow]too noisy[/]")
                 metric = (f"rel_mae {r.metrics.rel_mae:.2e} max_rel {r.metrics.max_rel:.2e}"
                           if r.metrics else r.error.splitlines()[0] if r.error else "")
                 raster_ms = r.raster.timing.median_ms if r.raster is not None else float("nan")
@@ -71,10 +75,18 @@ def cmd_run(args: argparse.Namespace) -> int:
                     progress.console.print(f"      [red]{esc(reason)}[/]")
                 for reason in r.verdict.too_noisy:
                     progress.console.print(f"      [yellow]{esc(reason)}[/]")
+                if r.not_applicable:
+                    progress.console.print(f"      [blue]not applicable: "
+                                           f"{esc(r.not_applicable)}[/]")
+                for finding in r.diagnosis[:3]:
+                    progress.console.print(f"      [magenta]diagnosis: {esc(finding['summary'])}[/]")
         sweep_out = _run_sweeps(sweep_specs, args, progress, references)
     extra: dict = {}  # type: ignore[type-arg]
     regressed = 0
-    if not args.no_baseline:
+    if renderer is not None:
+        # the baseline holds rt_shading's accepted metrics: it does not judge another renderer
+        extra["renderer"] = renderer.describe()
+    if not args.no_baseline and renderer is None:
         path_b = baseline_path(args, scenes)
         regression = baselines.compare(baselines.load(path_b), path_b,
                                        {r.scene.name: baselines.record(r) for r in out})
@@ -91,9 +103,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     path = results.write_run(args.out, out, settings, extra, sweeps=sweep_out)
     failed = sum(r.status == "fail" for r in out)
     noisy = sum(r.status == "too_noisy" for r in out)
+    inapplicable = sum(r.status == "not_applicable" for r in out)
     sweeps_failed = sum(isinstance(s, sweeps.SweepFailure) for s in sweep_out)
-    console.print(f"{len(out) - failed - noisy}/{len(out)} scenes passed"
+    console.print(f"{len(out) - failed - noisy - inapplicable}/{len(out)} scenes passed"
                   + (f", {noisy} too noisy to decide" if noisy else "")
+                  + (f", {inapplicable} not applicable" if inapplicable else "")
                   + (f", {regressed} regressed" if regressed else "")
                   + (f"; {len(sweep_out) - sweeps_failed}/{len(sweep_out)} sweeps ran"
                      if sweep_out else "")
@@ -149,6 +163,7 @@ def add_parser(sub: Any) -> None:
                    help="timed raster frames per scene; the median is reported (default 10)")
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes (ambient occlusion)")
+    renderer_options(p)
     cache_options(p)
     baseline_options(p)
     p.add_argument("--no-baseline", action="store_true",

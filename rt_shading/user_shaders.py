@@ -1,0 +1,209 @@
+"""A user's own GLSL 3.30 shader, run by the raster in place of its per-pixel program.
+
+The interface is docs/own-shaders.md: the suite's vertex stage (``shaders/user.vert``, or the
+user's own) hands the fragment stage world-space inputs (``v_position_world``,
+``v_normal_world``, ``v_uv``, ``v_tangent_world``, the per-triangle ``v_dp_du_world`` /
+``v_dp_dv_world``); the uniforms are the ones the built-in per-pixel shader reads
+(``shaders/lighting.glsl``: lights per type, the material, ``camera_position_world``, the
+samplers); ``#define``s say which terms the current pass includes (``DEFINE_NAMES``). The
+fragment stage writes linear radiance to location 0. Coverage (object ids, the flags of the
+model's discontinuities) is the built-in program's, drawn over the same geometry.
+
+``load_user_shader`` reads the files and the declared features (``#pragma rt_features ...``);
+``program`` compiles one pass's specialization, turning the driver's log into ``file:line``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import moderngl
+
+from rt_shading import environments, normalmaps, textures
+from rt_shading.errors import RtShadingError
+from rt_shading.lights import LightUniforms
+from rt_shading.materials import material_uniforms
+from rt_shading.programs import shader_source
+from validate.scene import features as scene_features
+from validate.scene import shapes
+from validate.scene.errors import ValidateError
+from validate.scene.model import Material, Scene, SceneObject
+
+_VERSION = re.compile(r"^\s*#\s*version\s+(\d+)(\s+core)?\s*$")
+_PRAGMA = re.compile(r"^\s*#\s*pragma\s+rt_features\b(.*)$", re.MULTILINE)
+# Mesa / most drivers: "0:12(5): error: ..."; NVIDIA: "0(12) : error ..."
+_LOG_LOCATION = re.compile(r"\b0:(\d+)\((\d+)\)|\b0\((\d+)\)")
+
+# The #defines a user program is compiled with (docs/own-shaders.md)
+DEFINE_NAMES = ("NUM_POINT", "NUM_SPOT", "NUM_DIRECTIONAL", "HAS_AMBIENT", "HAS_SPECULAR",
+                "MODEL_BLINN", "TWO_SIDED", "HAS_DIFFUSE_MAP", "HAS_NORMAL_MAP",
+                "HAS_BUMP_MAP", "HAS_REFLECTION")
+
+
+class UserShaderError(RtShadingError, ValidateError):
+    """A user's shader cannot be read, declares an unknown feature, or does not compile; the
+    message names the file and line (the driver's log rewritten to ``file:line:column``)."""
+
+
+@dataclass(frozen=True)
+class UserShader:
+    """A user's fragment shader (and optional vertex shader), read once."""
+
+    fragment_path: str
+    fragment_source: str
+    vertex_path: str | None = None
+    vertex_source: str | None = None
+    features: frozenset[str] = scene_features.DEFAULT_FEATURES
+
+    @property
+    def name(self) -> str:
+        return Path(self.fragment_path).name
+
+
+def _read(path: str | Path, what: str) -> str:
+    try:
+        return Path(path).read_text("utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise UserShaderError(f"{path}: cannot read the {what} shader: {err}") from None
+
+
+def load_user_shader(fragment: str | Path, vertex: str | Path | None = None) -> UserShader:
+    """Read a user's shader files and the features its ``#pragma rt_features`` lines declare
+    (without one: ``validate.scene.features.DEFAULT_FEATURES``)."""
+    frag = _read(fragment, "fragment")
+    vert = _read(vertex, "vertex") if vertex is not None else None
+    declared: set[str] = set()
+    found = False
+    for text, path in ((frag, fragment), (vert or "", vertex)):
+        for match in _PRAGMA.finditer(text):
+            found = True
+            declared.update(w for w in re.split(r"[\s,()]+", match.group(1)) if w)
+            try:
+                scene_features.check_features(declared)
+            except scene_features.UnknownFeatureError as err:
+                line = text[:match.start()].count("\n") + 1
+                raise UserShaderError(f"{path}:{line}: #pragma rt_features: {err}") from None
+    return UserShader(str(fragment), frag, str(vertex) if vertex is not None else None, vert,
+                      frozenset(declared) if found else scene_features.DEFAULT_FEATURES)
+
+
+def _prepare(source: str, path: str, defines: dict[str, int]) -> str:
+    """The text GL compiles: our #version and #defines, the interface's helper functions, then
+    the user's source with a #line so that the driver's line numbers are the file's."""
+    lines = source.split("\n")
+    first = next((i for i, line in enumerate(lines)
+                  if line.strip() and not line.strip().startswith("//")), None)
+    start = 0
+    if first is not None and lines[first].lstrip().startswith("#version"):
+        match = _VERSION.match(lines[first])
+        if match is None or match.group(1) != "330":
+            raise UserShaderError(f"{path}:{first + 1}: the interface is GLSL 3.30: write "
+                                  f"'#version 330 core' (or no #version line), got "
+                                  f"{lines[first].strip()!r}")
+        lines[first] = "// " + lines[first]  # comment it out: the line numbers stay
+    header = "#version 330 core\n" + "".join(f"#define {k} {v}\n"
+                                             for k, v in sorted(defines.items()))
+    return header + shader_source("user_interface.glsl") + f"\n#line {start + 1} 0\n" + \
+        "\n".join(lines)
+
+
+def _log_with_files(log: str, vertex_path: str, fragment_path: str) -> str:
+    """The driver's log with ``0:LINE(COL)`` rewritten to ``FILE:LINE:COL`` of the stage's file."""
+    out = []
+    path = fragment_path
+    for line in log.splitlines():
+        if line.strip().startswith("vertex_shader"):
+            path = vertex_path
+        elif line.strip().startswith("fragment_shader"):
+            path = fragment_path
+
+        def repl(m: re.Match[str], path: str = path) -> str:
+            return f"{path}:{m.group(1)}:{m.group(2)}" if m.group(1) else f"{path}:{m.group(3)}"
+
+        out.append(_LOG_LOCATION.sub(repl, line))
+    return "\n".join(line for line in out if line.strip() and not set(line.strip()) <= {"="})
+
+
+class UserPrograms:
+    """Compiled specializations of user shaders, per (shader, defines)."""
+
+    def __init__(self) -> None:
+        self._programs: dict[tuple[UserShader, tuple[tuple[str, int], ...]], moderngl.Program] = {}
+
+    def get(self, shader: UserShader, defines: dict[str, int]) -> moderngl.Program:
+        key = (shader, tuple(sorted(defines.items())))
+        program = self._programs.get(key)
+        if program is None:
+            from rt_shading.context import get_context
+
+            vertex_path = shader.vertex_path or "rt_shading/shaders/user.vert"
+            vertex = (_prepare(shader.vertex_source, vertex_path, defines)
+                      if shader.vertex_source is not None else
+                      "#version 330 core\n" + shader_source("user.vert"))
+            fragment = _prepare(shader.fragment_source, shader.fragment_path, defines)
+            try:
+                program = get_context().program(vertex_shader=vertex, fragment_shader=fragment)
+            except moderngl.Error as err:
+                active = ", ".join(f"{k}={v}" for k, v in sorted(defines.items()) if v)
+                raise UserShaderError(
+                    f"{shader.fragment_path}: the shader does not compile (defines: "
+                    f"{active or 'none'}):\n"
+                    + _log_with_files(str(err), vertex_path, shader.fragment_path)) from None
+            self._programs[key] = program
+        return program
+
+
+user_programs = UserPrograms()
+
+
+def check_compiles(shader: UserShader) -> None:
+    """Compile ``shader`` once with every term off (raises ``UserShaderError`` with the log)."""
+    user_programs.get(shader, {name: 0 for name in DEFINE_NAMES})
+
+
+def defines(scene: Scene, material: Material, lights: LightUniforms, reflects: bool
+            ) -> dict[str, int]:
+    """The #defines of one draw (DEFINE_NAMES): what this pass includes for this material."""
+    out = {name: count for name, count in lights.defines()}
+    out.update({
+        "HAS_AMBIENT": int(lights.has_ambient),
+        "HAS_SPECULAR": int(material.has_specular),
+        "MODEL_BLINN": int(material.model == "blinn-phong"),
+        "TWO_SIDED": int(material.two_sided),
+        "HAS_DIFFUSE_MAP": int(material.diffuse_map is not None),
+        "HAS_NORMAL_MAP": int(material.normal_map is not None),
+        "HAS_BUMP_MAP": int(material.bump_map is not None),
+        "HAS_REFLECTION": int(reflects),
+    })
+    return out
+
+
+def draw_parts(ctx: moderngl.Context, scene: Scene, obj: SceneObject, shader: UserShader,
+               lights: LightUniforms, reflection: bool,
+               env: environments.GpuEnvironment | None
+               ) -> tuple[moderngl.Program, moderngl.VertexArray, int, dict[str, object],
+                          list[tuple[str, moderngl.Texture]]]:
+    """(program, vertex array, its bytes, uniforms, samplers) of one object's user draw. The
+    mesh is the unindexed tangent mesh (every corner carries its triangle's dp_du, dp_dv)."""
+    material = scene.material_of(obj)
+    reflects = env is not None and reflection and material.has_reflection
+    program = user_programs.get(shader, defines(scene, material, lights, reflects))
+    uniforms: dict[str, object] = dict(material_uniforms(material))
+    uniforms.update(lights.values)
+    uniforms["uv_scale"] = obj.uv_scale
+    uniforms["bump_scale"] = float(material.bump_scale)
+    bound: list[tuple[str, moderngl.Texture]] = []
+    sampling = textures.Sampling.of(material)
+    for name, path, kind in (("diffuse_map", material.diffuse_map, "color"),
+                             ("normal_map", material.normal_map, "data"),
+                             ("bump_map", material.bump_map, "data")):
+        if path is not None:  # the GPU's sampler filters, with the material's filter and wrap
+            bound.append((name, textures.gpu_texture(path, kind, sampling)))  # type: ignore[arg-type]
+    if reflects and env is not None:
+        uniforms.update(env.uniforms)
+        uniforms["kr"] = material.kr
+        bound.append((env.sampler_name, env.texture))  # type: ignore[arg-type]
+    mesh = normalmaps.gpu_tangent_mesh(ctx, shapes.object_mesh(obj))
+    return program, mesh.vao(ctx, program), mesh.vbo.size, uniforms, bound

@@ -1,0 +1,92 @@
+"""An external renderer, called once per pass: ``--renderer-cmd 'CMD {scene} {out}'``.
+
+``run_pass`` writes the pass document (``validate.scene.documents``, docs/scene-json.md) to a
+temporary ``pass.json``, substitutes ``{scene}`` and ``{out}`` in the command (split like a
+shell line, run without a shell), and reads the linear EXR the program writes to ``{out}``.
+Exit status 3 means "this renderer does not support the scene" (its last line on stderr says
+why): the scene is then not applicable. Anything else that goes wrong (the program is missing,
+crashes, exits non-zero, runs past the timeout, writes nothing, writes something that is not an
+EXR of the film's size) is an ``ExternalRendererError`` naming the pass and the command.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from validate.errors import ExternalRendererError, ImageError
+from validate.scene import imageio
+from validate.scene.documents import pass_document
+from validate.scene.model import Scene
+from validate.scene.passes import PassSpec
+
+EXIT_NOT_SUPPORTED = 3
+
+
+class NotSupportedByCommand(Exception):
+    """The command exited with status 3: it does not support this scene."""
+
+
+def command_line(command: str, scene_json: Path, out: Path) -> list[str]:
+    """The argument vector: ``command`` split like a shell line, placeholders substituted."""
+    try:
+        words = shlex.split(command)
+    except ValueError as err:
+        raise ExternalRendererError(f"--renderer-cmd {command!r}: {err}") from None
+    if not words:
+        raise ExternalRendererError("--renderer-cmd is empty")
+    if not any("{out}" in w for w in words):
+        raise ExternalRendererError(f"--renderer-cmd {command!r}: has no {{out}} placeholder "
+                                    "(where the program writes its EXR)")
+    return [w.replace("{scene}", str(scene_json)).replace("{out}", str(out)) for w in words]
+
+
+def _tail(text: bytes, lines: int = 6) -> str:
+    out = text.decode("utf-8", "replace").strip().splitlines()
+    return "\n    ".join(out[-lines:])
+
+
+def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.0
+             ) -> np.ndarray:
+    """(H, W, 3) float32 linear radiance of pass ``spec`` from the external command."""
+    where = f"{scene.file}: pass {spec.name}: --renderer-cmd {command!r}"
+    with tempfile.TemporaryDirectory(prefix="rt-validate-pass-") as tmp:
+        scene_json = Path(tmp) / "pass.json"
+        out = Path(tmp) / "out.exr"
+        scene_json.write_text(json.dumps(pass_document(scene, spec)))
+        argv = command_line(command, scene_json, out)
+        try:
+            proc = subprocess.run(argv, capture_output=True, timeout=timeout_s, check=False)
+        except FileNotFoundError:
+            raise ExternalRendererError(f"{where}: program {argv[0]!r} not found") from None
+        except PermissionError:
+            raise ExternalRendererError(f"{where}: program {argv[0]!r} is not executable") \
+                from None
+        except subprocess.TimeoutExpired:
+            raise ExternalRendererError(f"{where}: timed out after {timeout_s:g} s") from None
+        if proc.returncode == EXIT_NOT_SUPPORTED:
+            reason = _tail(proc.stderr, 1) or "no reason given"
+            raise NotSupportedByCommand(f"{Path(argv[0]).name} does not support this scene "
+                                        f"(exit 3): {reason}")
+        if proc.returncode != 0:
+            how = (f"was killed by signal {-proc.returncode}" if proc.returncode < 0
+                   else f"exited with status {proc.returncode}")
+            raise ExternalRendererError(f"{where}: {how}; its stderr ends:\n    "
+                                        f"{_tail(proc.stderr) or '(empty)'}")
+        if not out.is_file() or out.stat().st_size == 0:
+            raise ExternalRendererError(f"{where}: exited 0 but wrote nothing to {{out}}")
+        try:
+            rgb = imageio.read_exr_rgb(out)
+        except (ImageError, OSError, ValueError) as err:
+            raise ExternalRendererError(f"{where}: wrote an unreadable image "
+                                        f"(not a linear RGB EXR): {err}") from None
+    want = (scene.render.height, scene.render.width, 3)
+    if rgb.shape != want:
+        raise ExternalRendererError(f"{where}: wrote an image of shape {rgb.shape}, the film "
+                                    f"is {want} (height, width, RGB)")
+    return np.asarray(rgb, np.float32)

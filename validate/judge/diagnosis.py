@@ -1,0 +1,3 @@
+"""Placeholder."""
+def diagnose(scene, passes, interior):
+    return []
