@@ -148,7 +148,8 @@ def run_scene(scene: Scene, settings: RunSettings | None = None,
         if settings.diagnose and result.verdict.reasons and result.passes:
             from validate.judge.diagnosis import diagnose
 
-            result.diagnosis = diagnose(scene, result.passes, result.interior)
+            result.diagnosis = diagnose(scene, result.passes, result.interior,
+                                        result.tolerance)
     except NotApplicableError as err:
         result.not_applicable = str(err)
     except (UserShaderError, ExternalRendererError):

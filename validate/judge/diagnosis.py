@@ -1,3 +1,511 @@
-"""Placeholder."""
-def diagnose(scene, passes, interior):
-    return []
+"""What a failing pass's error looks like, and the bug that likely made it (issue 12).
+
+``diagnose(scene, passes, interior, tolerance)`` looks at each failing model pass's image pair
+(the renderer under test against the reference) and fits the ratio test / reference, or the test
+image itself, against a list of models, each the signature of a classic shading bug:
+
+| finding | model fitted | the bug it points to |
+|---|---|---|
+| ``missing_inv_pi`` | log(T/R) = c, c = log(pi) | the diffuse term lacks 1/pi |
+| ``constant_factor`` | log(T/R) = c, c != 0 | a light or material scaled by exp(c) |
+| ``no_falloff`` | log(T/R) = a + p log r, p = 2 | no inverse-square falloff |
+| ``missing_cosine`` | log(T/R) = a + p log(n.l), p = -1 | n.l missing in the diffuse term |
+| ``missing_clamp`` | the error lies where n.l < 0 | max(n.l, 0) missing |
+| ``phong_blinn_swapped`` | T = D + b S(lobe', n') with the other lobe fitting best | Phong and Blinn swapped |
+| ``wrong_exponent`` | the same with n' != shininess | a wrong specular exponent |
+| ``spot_ramp`` | the error lies in the spot's transition; the effective ramp f_T = f T/R fitted by candidate ramps | the ramp |
+| ``silhouette_growth`` | log abs(log(T/R)) = a + p log(1/(n.v)), p > 0 | normal not renormalised, or not through the inverse transpose |
+| ``normal_not_inverse_transpose`` | T = the model shaded with normalize(M M^T n) | normals through M, not its inverse transpose |
+| ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
+
+The images decide: geometry per pixel (world position and interpolated normal, rendered by
+rt_shading's ``position`` / ``normal`` fill programs over the scene's meshes) and the scene's
+lights and materials give the models their variables; no shader source is read. A finding
+carries its fitted parameter(s), the residual of its fit and the residual of the no-bug model
+(``baseline_residual``), both as RMS over the pixels fitted (of log(T/R) for the ratio models,
+of T relative to the RMS of T for the image models). Findings are sorted by
+residual / baseline_residual, the most likely first; a model that explains less than half of
+the error (ratio above ``EXPLAINS``) is not reported.
+
+Arrays: images (H, W, 3) float32 linear radiance, row 0 = top; masks (H, W) bool.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from itertools import permutations, product
+from typing import Any
+
+import numpy as np
+
+from validate.scene.model import Scene
+
+# A model "explains" the error when its residual is at most this fraction of the no-bug one
+EXPLAINS = 0.5
+# Fitted exponents within this of the bug's signature value match it: the fits below run on
+# box-averaged pixels of float32 images, whose log-ratio noise is far below 0.01; 0.15 leaves
+# room for the pixel-averaged geometry (positions and normals are pixel means, the shading is
+# evaluated at the mean, a second-order error of the pixel footprint)
+EXPONENT_MATCH = 0.15
+# The share of the error inside a region for "the error lies there" findings
+REGION_SHARE = 0.85
+MIN_PIXELS = 32
+
+
+@dataclass
+class Finding:
+    bug: str  # a key of BUGS
+    pass_name: str
+    parameters: dict[str, float | str]
+    residual: float
+    baseline_residual: float
+    detail: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def score(self) -> float:
+        return self.residual / self.baseline_residual if self.baseline_residual > 0 else 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        pattern, likely = BUGS[self.bug]
+        params = ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
+                           for k, v in self.parameters.items())
+        return {
+            "bug": self.bug, "pass": self.pass_name, "looks_like": pattern,
+            "likely_bug": likely, "parameters": self.parameters,
+            "residual": self.residual, "baseline_residual": self.baseline_residual,
+            "score": self.score, "detail": self.detail,
+            "summary": f"{self.pass_name}: {pattern} ({params}; residual {self.residual:.3g} "
+                       f"vs {self.baseline_residual:.3g} without it): {likely}",
+        }
+
+
+# bug -> (what the error looks like, likely bug)
+BUGS: dict[str, tuple[str, str]] = {
+    "missing_inv_pi": ("ratio constant at pi", "missing 1/pi in the diffuse term"),
+    "constant_factor": ("ratio constant", "a light or material term scaled by a constant"),
+    "no_falloff": ("ratio proportional to r^2", "no inverse-square falloff"),
+    "missing_cosine": ("ratio proportional to 1/cos(theta)", "n.l missing"),
+    "missing_clamp": ("error only where n.l < 0", "missing clamp max(n.l, 0)"),
+    "phong_blinn_swapped": ("highlight displaced or the wrong size: the other lobe fits",
+                            "Phong and Blinn swapped"),
+    "wrong_exponent": ("highlight the wrong size", "a wrong specular exponent"),
+    "spot_ramp": ("spot edge too hard or too soft", "the spot ramp"),
+    "silhouette_growth": ("error growing towards silhouettes",
+                          "normal not renormalised after interpolation, or not taken through "
+                          "the inverse transpose"),
+    "normal_not_inverse_transpose": ("shading of a non-uniformly scaled object as if its "
+                                     "normals went through the object's matrix",
+                                     "normal not taken through the inverse transpose"),
+    "cube_map_convention": ("mirror image rotated or flipped",
+                            "cube-map face or axis convention"),
+}
+
+
+@dataclass
+class _Geometry:
+    position: np.ndarray  # (H, W, 3) float64 world metres
+    normal: np.ndarray  # (H, W, 3) float64 unit world
+    view: np.ndarray  # (H, W, 3) float64 unit, toward the camera
+    ids: np.ndarray  # (H, W) int, 0 background, i + 1 scene.objects[i]
+
+
+def _geometry(scene: Scene) -> _Geometry:
+    import rt_shading
+
+    def aov(shader: str) -> Any:
+        return rt_shading.render(scene, rt_shading.RenderOptions(
+            shader=shader, lights=(), ambient=False, reflection=False, background=False))  # type: ignore[arg-type]
+
+    pos = aov("position")
+    nrm = aov("normal").rgb.astype(np.float64)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-30)
+    p = pos.rgb.astype(np.float64)
+    v = np.asarray(scene.camera.position, np.float64) - p
+    v /= np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
+    k = scene.render.ssaa
+    return _Geometry(p, nrm, v, pos.object_ids[k // 2::k, k // 2::k])
+
+
+def _per_object(scene: Scene, ids: np.ndarray, value: Any) -> np.ndarray:
+    """(H, W, 3) float64: ``value(material)`` (a colour) of each pixel's object."""
+    out = np.zeros((*ids.shape, 3))
+    for obj in scene.objects:
+        out[ids == obj.index + 1] = np.asarray(value(scene.material_of(obj)), np.float64)
+    return out
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else 0.0
+
+
+def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """(slope, intercept, RMS residual) of y = a + p x."""
+    a = np.vstack([x, np.ones_like(x)]).T
+    (p, c), *_ = np.linalg.lstsq(a, y, rcond=None)
+    return float(p), float(c), _rms(y - (p * x + c))
+
+
+# -- the light of a delta pass ---------------------------------------------------------------
+@dataclass
+class _Light:
+    to_light: np.ndarray  # (H, W, 3) unit, toward the light
+    r: np.ndarray | None  # (H, W) distance, None for directional lights
+    e: np.ndarray  # (H, W, 3) irradiance at the point (falloff included)
+    e_unramped: np.ndarray  # the same without a spot's falloff
+    spot_theta: np.ndarray | None = None  # (H, W) radians from the spot axis
+    spot: Any = None
+
+
+def _light(scene: Scene, index: int, g: _Geometry) -> _Light:
+    from rt_shading.lights import spot_constants
+
+    light = scene.lights[index]
+    if light.type == "directional":
+        d = -np.asarray(light.direction, np.float64)
+        d /= np.linalg.norm(d)
+        e = np.broadcast_to(np.asarray(light.irradiance, np.float64), g.position.shape)
+        return _Light(np.broadcast_to(d, g.position.shape), None, e, e)
+    d = np.asarray(light.position, np.float64) - g.position
+    r = np.linalg.norm(d, axis=-1)
+    to_light = d / np.maximum(r, 1e-30)[..., None]
+    e0 = np.asarray(light.intensity, np.float64) / np.maximum(r * r, 1e-30)[..., None]
+    if light.type != "spot":
+        return _Light(to_light, r, e0, e0)
+    axis = np.subtract(light.target, light.position).astype(np.float64)
+    axis /= np.linalg.norm(axis)
+    theta = np.arccos(np.clip(-(to_light @ axis), -1.0, 1.0))
+    c = spot_constants(light)
+    f = np.clip((c["cutoff_rad"] - theta) * c["inv_transition_rad"], 0.0, 1.0)
+    return _Light(to_light, r, e0 * f[..., None], e0, theta, c)
+
+
+# -- the findings -----------------------------------------------------------------------------
+def _ratio_findings(name: str, lq: np.ndarray, light: _Light, cos: np.ndarray) -> list[Finding]:
+    out: list[Finding] = []
+    base = _rms(lq)
+    c = float(np.mean(lq))
+    res = _rms(lq - c)
+    if abs(math.exp(c) / math.pi - 1.0) < 0.02:
+        out.append(Finding("missing_inv_pi", name, {"ratio": math.exp(c), "expected": math.pi},
+                           res, base))
+    elif abs(c) > 0.01:
+        out.append(Finding("constant_factor", name, {"ratio": math.exp(c)}, res, base))
+    if light.r is not None and np.ptp(np.log(light.r)) > 0.05:
+        p, a, res_r = _linear_fit(np.log(light.r), lq)
+        if abs(p - 2.0) < EXPONENT_MATCH:
+            out.append(Finding("no_falloff", name, {"exponent_of_r": p, "expected": 2.0,
+                                                    "factor": math.exp(a)}, res_r, base))
+    ok = cos > 0.05
+    if ok.sum() >= MIN_PIXELS and np.ptp(np.log(cos[ok])) > 0.05:
+        p, a, res_c = _linear_fit(np.log(cos[ok]), lq[ok])
+        if abs(p + 1.0) < EXPONENT_MATCH:
+            out.append(Finding("missing_cosine", name, {"exponent_of_cos": p, "expected": -1.0,
+                                                        "factor": math.exp(a)},
+                               res_c, _rms(lq[ok])))
+    return out
+
+
+def _clamp_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
+                   cos: np.ndarray, diffuse_signed: np.ndarray) -> Finding | None:
+    below = interior & (cos < -0.02)
+    if below.sum() < MIN_PIXELS:
+        return None
+    err = np.abs(test - ref).sum(axis=-1)
+    total = float(err[interior].sum())
+    share = float(err[below].sum()) / total if total > 0 else 0.0
+    if share < REGION_SHARE:
+        return None
+    t, d = test[below].ravel(), diffuse_signed[below].ravel()
+    slope = float(t @ d / (d @ d)) if d @ d > 0 else 0.0
+    scale = _rms(t)
+    return Finding("missing_clamp", name, {"error_share_below_horizon": share,
+                                           "slope_against_signed_kd_E_cos_over_pi": slope},
+                   _rms(t - slope * d) / scale if scale > 0 else 0.0, 1.0,
+                   "the test is non-zero where the reference is black (n.l < 0)")
+
+
+def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                       g: _Geometry, light: _Light, cos: np.ndarray) -> list[Finding]:
+    mats = {scene.material_of(o).name: scene.material_of(o) for o in scene.objects
+            if (g.ids[mask] == o.index + 1).any()}
+    if len(mats) != 1:
+        return []  # one specular material in view: the fit has one exponent
+    m = next(iter(mats.values()))
+    if not m.has_specular or m.diffuse_map is not None or m.shininess <= 0:
+        return []
+    lit = cos > 0
+    e = light.e
+    diffuse = np.asarray(m.kd) / math.pi * e * np.maximum(cos, 0.0)[..., None]
+    rv = np.einsum("...i,...i", 2.0 * cos[..., None] * g.normal - light.to_light, g.view)
+    h = light.to_light + g.view
+    h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
+    nh = np.einsum("...i,...i", g.normal, h)
+    lobes = {"phong": np.maximum(rv, 0.0), "blinn-phong": np.maximum(nh, 0.0)}
+    spec_e = np.asarray(m.ks) * m.specular_norm * e
+    sel = mask & lit
+    t = test[sel]
+    scale = _rms(t)
+    if scale == 0 or sel.sum() < MIN_PIXELS:
+        return []
+
+    def fit(model: str, n: float) -> tuple[float, float]:
+        s = (spec_e * np.where(lit, lobes[model] ** n, 0.0)[..., None])[sel]
+        d = diffuse[sel]
+        ss = float((s * s).sum())
+        b = float(((t - d) * s).sum() / ss) if ss > 0 else 0.0
+        return _rms(t - d - b * s) / scale, b
+
+    declared, _ = fit(m.model, m.shininess)
+    best = (declared, m.model, m.shininess, 1.0)
+    for model in lobes:
+        for k in range(-16, 17):
+            n = m.shininess * 2.0 ** (k / 4)
+            res, b = fit(model, n)
+            if res < best[0]:
+                best = (res, model, n, b)
+    res, model, n, b = best
+    # refine the exponent between the grid's neighbours (golden-section search in log n)
+    lo, hi = math.log(n) - math.log(2.0) / 4, math.log(n) + math.log(2.0) / 4
+    for _ in range(20):
+        a1, a2 = hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo)
+        if fit(model, math.exp(a1))[0] < fit(model, math.exp(a2))[0]:
+            hi = a2
+        else:
+            lo = a1
+    refined = math.exp(0.5 * (lo + hi))
+    r2, b2 = fit(model, refined)
+    if r2 < res:
+        res, n, b = r2, refined, b2
+    if res > EXPLAINS * declared:
+        return []
+    params: dict[str, float | str] = {"lobe": model, "shininess": n, "scale": b,
+                                      "declared_lobe": m.model,
+                                      "declared_shininess": m.shininess}
+    if model != m.model:
+        return [Finding("phong_blinn_swapped", name, params, res, declared)]
+    return [Finding("wrong_exponent", name, params, res, declared)]
+
+
+def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                              g: _Geometry, light: _Light) -> Finding | None:
+    """Normals through world_from_object M instead of its inverse transpose: the object-space
+    normal is M^T n (up to length), so the bug's normal is normalize(M M^T n). Fitted where the
+    objects in view are non-uniformly scaled and have constant materials."""
+    from validate.scene import shapes
+
+    bent = np.array(g.normal)
+    found = False
+    for obj in scene.objects:
+        sel = g.ids == obj.index + 1
+        m = scene.material_of(obj)
+        if not (sel & mask).any():
+            continue
+        if m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None:
+            return None
+        linear = shapes.world_from_object(obj)[:3, :3]
+        sv = np.linalg.svd(linear, compute_uv=False)
+        if sv.max() / sv.min() < 1.05:
+            continue  # a uniform scale: the two transforms give the same normal
+        found = True
+        nb = g.normal[sel] @ (linear @ linear.T).T
+        bent[sel] = nb / np.maximum(np.linalg.norm(nb, axis=-1, keepdims=True), 1e-30)
+    if not found or mask.sum() < MIN_PIXELS:
+        return None
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    right = _rms(t - _pass_model(scene, g, light, g.normal)[mask]) / scale
+    wrong = _rms(t - _pass_model(scene, g, light, bent)[mask]) / scale
+    angle = np.degrees(np.arccos(np.clip(np.einsum("...i,...i", bent, g.normal)[mask], -1, 1)))
+    return Finding("normal_not_inverse_transpose", name,
+                   {"mean_normal_tilt_deg": float(angle.mean())}, wrong, right,
+                   "the test matches the model shaded with normalize(M M^T n)")
+
+
+def _pass_model(scene: Scene, g: _Geometry, light: _Light, normal: np.ndarray) -> np.ndarray:
+    """(H, W, 3) the model of one delta pass at the pixels' mean points with ``normal``
+    (constant materials; zero where n.v <= 0 or n.l <= 0)."""
+    out = np.zeros(g.position.shape)
+    cos = np.einsum("...i,...i", normal, light.to_light)
+    nv = np.einsum("...i,...i", normal, g.view)
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        sel = (g.ids == obj.index + 1) & (cos > 0) & (nv > 0)
+        n, to_light, v, e, c = normal[sel], light.to_light[sel], g.view[sel], light.e[sel], cos[sel]
+        value = np.asarray(m.kd) / math.pi * c[:, None]
+        if m.has_specular:
+            if m.model == "blinn-phong":
+                h = to_light + v
+                h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
+                x = np.maximum(np.einsum("...i,...i", n, h), 0.0)
+            else:
+                x = np.maximum(np.einsum("...i,...i", 2.0 * c[:, None] * n - to_light, v), 0.0)
+            lobe = np.ones_like(x) if m.shininess == 0 else x ** m.shininess
+            value = value + np.asarray(m.ks) * m.specular_norm * lobe[:, None]
+        out[sel] = value * e
+    return out
+
+
+_RAMPS = {
+    "linear in angle (Mitsuba's)": lambda th, c: np.clip((c["cutoff_rad"] - th)
+                                                         * c["inv_transition_rad"], 0, 1),
+    "linear in cos": lambda th, c: np.clip((np.cos(th) - c["cos_cutoff"])
+                                           / (c["cos_beam"] - c["cos_cutoff"]), 0, 1),
+    "smoothstep in cos": lambda th, c: _smoothstep((np.cos(th) - c["cos_cutoff"])
+                                                   / (c["cos_beam"] - c["cos_cutoff"])),
+    "hard edge at the cutoff": lambda th, c: (th < c["cutoff_rad"]).astype(np.float64),
+    "hard edge at the beam width": lambda th, c: (np.cos(th) >= c["cos_beam"]).astype(
+        np.float64),
+}
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _spot_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
+                  light: _Light) -> Finding | None:
+    c, th = light.spot, light.spot_theta
+    if c is None or th is None or c["cutoff_rad"] <= math.acos(min(c["cos_beam"], 1.0)):
+        return None
+    beam = math.acos(min(c["cos_beam"], 1.0))
+    zone = interior & (th > beam - 1e-3) & (th < c["cutoff_rad"] * 1.25 + 1e-3)
+    err = np.abs(test - ref).sum(axis=-1)
+    total = float(err[interior].sum())
+    share = float(err[zone].sum()) / total if total > 0 else 0.0
+    if share < REGION_SHARE or zone.sum() < MIN_PIXELS:
+        return None
+    # The test's effective ramp: its image over the unramped model (both channels summed)
+    unramped = ref.sum(axis=-1) / np.maximum(_RAMPS["linear in angle (Mitsuba's)"](th, c),
+                                             1e-12)
+    inside = zone & (th < c["cutoff_rad"])
+    if inside.sum() < MIN_PIXELS:
+        return None
+    eff = test.sum(axis=-1)[inside] / np.maximum(unramped[inside], 1e-30)
+    fits = {k: _rms(eff - f(th[inside], c)) for k, f in _RAMPS.items()}
+    best = min(fits, key=fits.__getitem__)
+    base = fits["linear in angle (Mitsuba's)"]
+    return Finding("spot_ramp", name, {"error_share_in_transition": share,
+                                       "best_ramp": best},
+                   fits[best], base, "ramp residuals: " + ", ".join(
+                       f"{k} {v:.3g}" for k, v in fits.items()))
+
+
+def _silhouette_finding(name: str, lq: np.ndarray, nv: np.ndarray) -> Finding | None:
+    e = np.abs(lq)
+    outer, inner = nv < 0.4, nv > 0.8
+    if outer.sum() < MIN_PIXELS or inner.sum() < MIN_PIXELS:
+        return None
+    ratio = float(e[outer].mean() / max(e[inner].mean(), 1e-30))
+    ok = e > 0
+    if ratio < 3.0 or ok.sum() < MIN_PIXELS:
+        return None
+    p, _, res = _linear_fit(np.log(1.0 / np.maximum(nv[ok], 1e-6)), np.log(e[ok]))
+    if p <= 0.5:
+        return None
+    base = _rms(np.log(e[ok]) - np.mean(np.log(e[ok])))
+    return Finding("silhouette_growth", name, {"growth_exponent_of_1_over_nv": p,
+                                               "error_ratio_rim_to_centre": ratio},
+                   res, base)
+
+
+def _axis_maps() -> list[tuple[str, np.ndarray]]:
+    out = []
+    for perm in permutations(range(3)):
+        for signs in product((1.0, -1.0), repeat=3):
+            a = np.zeros((3, 3))
+            for row, (col, s) in enumerate(zip(perm, signs, strict=True)):
+                a[row, col] = s
+            label = "(" + ", ".join(("-" if s < 0 else "") + "xyz"[col]
+                                    for col, s in zip(perm, signs, strict=True)) + ")"
+            out.append((label, a))
+    return out
+
+
+def _cube_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                  g: _Geometry) -> Finding | None:
+    from validate.scene.environments import environment_latlong, sample_latlong
+
+    env = scene.environment
+    if env is None or mask.sum() < MIN_PIXELS:
+        return None
+    latlong = environment_latlong(env)
+    cos_nv = np.einsum("...i,...i", g.normal, g.view)
+    r = (2.0 * cos_nv[..., None] * g.normal - g.view)[mask]
+    kr = _per_object(scene, g.ids, lambda m: m.kr)[mask]
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    fits = {}
+    for label, a in _axis_maps():
+        pred = kr * sample_latlong(latlong, r @ a.T) * env.scale
+        fits[label] = _rms(t - pred) / scale
+    best = min(fits, key=fits.__getitem__)
+    identity = fits["(x, y, z)"]
+    if best == "(x, y, z)" or fits[best] > EXPLAINS * identity:
+        return None
+    return Finding("cube_map_convention", name, {"lookup_direction": best}, fits[best],
+                   identity, "the test's reflection matches env(A r) with A = " + best)
+
+
+# -- the whole scene --------------------------------------------------------------------------
+def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
+             tolerance: Any = None) -> list[dict[str, Any]]:
+    """Findings for the failing model passes of a scene (``validate.runner.PassResult`` per
+    name), the most likely first (see the module doc)."""
+    failing = [p for p in passes.values() if _fails(p, tolerance)]
+    if not failing or interior is None:
+        return []
+    g = _geometry(scene)
+    findings: list[Finding] = []
+    for p in failing:
+        test = np.asarray(p.raster_rgb, np.float64)
+        ref = np.asarray(p.reference.rgb, np.float64)
+        good = interior & np.isfinite(test).all(-1) & np.isfinite(ref).all(-1)
+        t_sum, r_sum = test.sum(-1), ref.sum(-1)
+        floor = 1e-3 * float(r_sum[good].max()) if good.any() else 0.0
+        mask = good & (r_sum > floor) & (t_sum > 0)
+        if p.spec.kind == "reflection":
+            f = _cube_finding(scene, p.spec.name, test, mask, g)
+            findings.extend([f] if f else [])
+            continue
+        if p.spec.kind != "delta" or mask.sum() < MIN_PIXELS:
+            continue
+        light = _light(scene, p.spec.light_index, g)
+        cos = np.einsum("...i,...i", g.normal, light.to_light)
+        lq = np.log(t_sum[mask] / r_sum[mask])
+        nv = np.einsum("...i,...i", g.normal, g.view)[mask]
+        if _rms(lq) > 0:
+            findings.extend(_ratio_findings(p.spec.name, lq, _masked(light, mask), cos[mask]))
+        kd = _per_object(scene, g.ids, lambda m: m.kd)
+        diffuse_signed = kd / math.pi * light.e * cos[..., None]
+        for f in (_clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed),
+                  _spot_finding(p.spec.name, test, ref, good, light),
+                  _silhouette_finding(p.spec.name, lq, nv) if _rms(lq) > 0 else None):
+            if f is not None:
+                findings.append(f)
+        findings.extend(_specular_findings(scene, p.spec.name, test, mask, g, light, cos))
+        f = _normal_transform_finding(scene, p.spec.name, test, mask, g, light)
+        findings.extend([f] if f else [])
+    findings = [f for f in findings if f.score <= EXPLAINS]
+    findings.sort(key=lambda f: f.score)
+    return [f.to_dict() for f in findings]
+
+
+def _masked(light: _Light, mask: np.ndarray) -> _Light:
+    return _Light(light.to_light[mask], light.r[mask] if light.r is not None else None,
+                  light.e[mask], light.e_unramped[mask])
+
+
+def _fails(p: Any, tolerance: Any) -> bool:
+    m = p.metrics
+    if m.nonfinite:
+        return True
+    rel_mae = tolerance.rel_mae if tolerance is not None else 1e-3
+    max_rel = tolerance.max_rel if tolerance is not None else 1e-2
+    return bool(m.rel_mae > rel_mae or m.max_rel > max_rel)
