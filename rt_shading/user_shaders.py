@@ -32,7 +32,7 @@ from validate.scene.errors import ValidateError
 from validate.scene.model import Material, Scene, SceneObject
 
 _VERSION = re.compile(r"^\s*#\s*version\s+(\d+)(\s+core)?\s*$")
-_PRAGMA = re.compile(r"^\s*#\s*pragma\s+rt_features\b(.*)$", re.MULTILINE)
+_PRAGMA = re.compile(r"^[ \t]*#[ \t]*pragma[ \t]+rt_features\b(.*)$", re.MULTILINE)
 # Mesa / most drivers: "0:12(5): error: ..."; NVIDIA: "0(12) : error ..."
 _LOG_LOCATION = re.compile(r"\b0:(\d+)\((\d+)\)|\b0\((\d+)\)")
 

@@ -1,0 +1,213 @@
+"""Users' own shaders (docs/own-shaders.md): the interface, the run per pass, "not applicable",
+compile errors, and the diagnosis of the shipped bug shaders (examples/shaders/bugs/)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rt_shading.user_shaders import UserShaderError, load_user_shader
+from validate.cli.main import main
+from validate.judge.diagnosis import BUGS, diagnose
+from validate.reference.sources import DirectReferences
+from validate.renderers import UserShaderRaster
+from validate.runner import RunSettings, run_scene
+from validate.scene.loader import load_scene
+
+pytestmark = pytest.mark.usefixtures("gl_context", "mitsuba_variant")
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = ROOT / "reference_scenes"
+SHADERS = ROOT / "examples" / "shaders"
+PHONG = SHADERS / "phong.frag"
+
+
+# Scenes whose tolerance was measured at their own resolution keep it
+OWN_SIZE = {"env_mirror_sphere"}
+
+
+def small_copy(name: str, folder: Path, size: int = 64) -> Path:
+    """A reference scene at a small resolution (same content otherwise), its assets copied
+    beside it."""
+    src = SCENES / f"{name}.toml"
+    if name in OWN_SIZE:
+        size = 0
+    text = src.read_text()
+    if size:
+        text = re.sub(r"(?m)^width = \d+", f"width = {size}", text)
+        text = re.sub(r"(?m)^height = \d+", f"height = {size}", text)
+    for asset in re.findall(r'"((?:envmaps|textures|meshes)/[^"]+)"', text):
+        (folder / asset).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(SCENES / asset, folder / asset)
+    out = folder / src.name
+    out.write_text(text)
+    return out
+
+
+def run_with(scene_file: Path, fragment: Path, vertex: Path | None = None, **kw):  # type: ignore[no-untyped-def]
+    settings = RunSettings(timing_frames=0, deviations=False,
+                           renderer=UserShaderRaster(shader=load_user_shader(fragment, vertex)),
+                           **kw)
+    return run_scene(load_scene(scene_file), settings, DirectReferences())
+
+
+# -- the reference implementation against rt_shading ------------------------------------------
+@pytest.mark.parametrize("name", ["point_plane_red", "gold_sphere_spot", "directional_sphere_blinn",
+                                  "cube_point_phong"])
+def test_phong_frag_passes_where_rt_shading_passes(name: str, tmp_path: Path) -> None:
+    scene_file = small_copy(name, tmp_path)
+    mine = run_with(scene_file, PHONG)
+    builtin = run_scene(load_scene(scene_file), RunSettings(timing_frames=0, deviations=False),
+                        DirectReferences())
+    assert builtin.status == "pass", builtin.verdict.reasons
+    assert mine.status == "pass", (mine.verdict.reasons, mine.error)
+    assert mine.metrics is not None and mine.tolerance is not None
+    assert mine.metrics.rel_mae <= mine.tolerance.rel_mae
+    assert set(mine.passes) == set(builtin.passes)  # judged pass by pass, like rt_shading
+
+
+def test_user_frame_carries_the_models_coverage(tmp_path: Path) -> None:
+    import rt_shading
+
+    scene = load_scene(small_copy("point_sphere_falloff", tmp_path))
+    user = rt_shading.render(scene, rt_shading.RenderOptions(user_shader=load_user_shader(PHONG)))
+    model = rt_shading.render(scene)
+    np.testing.assert_array_equal(user.interior, model.interior)
+    np.testing.assert_array_equal(user.object_ids, model.object_ids)
+    # Same formula, float32 both: the frames differ by the order of operations only. A
+    # diffuse pixel is a handful of float32 operations: 16 ulps of the frame's maximum covers it
+    scale = float(model.rgb[model.interior].max())
+    assert np.abs(user.rgb - model.rgb)[model.interior].max() <= 16 * 2.0**-24 * scale
+
+
+# -- not applicable, bad shaders -------------------------------------------------------------
+def test_scene_needing_an_undeclared_feature_is_not_applicable(tmp_path: Path) -> None:
+    r = run_with(small_copy("normalmap_brick_plane", tmp_path), PHONG)
+    assert r.status == "not_applicable" and not r.passed
+    assert "materials.brick.normal_map needs 'normal_map'" in r.not_applicable
+
+
+def test_shader_without_a_features_pragma_declares_the_core(tmp_path: Path) -> None:
+    frag = tmp_path / "plain.frag"
+    frag.write_text(PHONG.read_text().replace("#pragma rt_features", "// no pragma:"))
+    assert load_user_shader(frag).features == {"point", "spot", "directional", "ambient", "phong"}
+    r = run_with(small_copy("directional_sphere_blinn", tmp_path), frag)
+    assert r.status == "not_applicable" and "needs 'blinn'" in r.not_applicable
+
+
+def test_unknown_feature_names_file_and_line(tmp_path: Path) -> None:
+    frag = tmp_path / "f.frag"
+    frag.write_text("#version 330 core\n\n#pragma rt_features point shadows\nvoid main() {}\n")
+    with pytest.raises(UserShaderError, match=r"f\.frag:3: #pragma rt_features: unknown "
+                                              r"feature\(s\) shadows"):
+        load_user_shader(frag)
+
+
+def test_wrong_glsl_version_is_refused(tmp_path: Path) -> None:
+    frag = tmp_path / "f.frag"
+    frag.write_text("// mine\n#version 410 core\nvoid main() {}\n")
+    with pytest.raises(UserShaderError, match=r"f\.frag:2: the interface is GLSL 3\.30"):
+        load_user_shader(frag).fragment_source and run_with(
+            small_copy("point_plane_red", tmp_path), frag)
+
+
+def test_compile_error_gives_the_drivers_log_with_file_line_and_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    frag = tmp_path / "broken.frag"
+    frag.write_text("#version 330 core\nout vec4 o;\nvoid main() {\n    o = vec4(nope, 1.0);\n}\n")
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path)), "--shader", str(frag),
+                 "--out", str(out), "--no-sweeps", "-q"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert f"{frag}:4:" in err.replace("\n", "") or f"{frag}:4:" in err
+    assert "nope" in err and "Traceback" not in err
+    assert not out.exists()  # no partial report
+
+
+def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    small_copy("point_plane_red", scenes, 32)
+    small_copy("normalmap_brick_plane", scenes, 32)
+    out = tmp_path / "out"
+    code = main(["run", str(scenes), "--shader", str(PHONG), "--out", str(out),
+                 "--no-sweeps", "--frames", "0", "--no-cache"])
+    assert code == 0, capsys.readouterr().err
+    data = json.loads((out / "results.json").read_text())
+    status = {s["name"]: s["status"] for s in data["scenes"]}
+    assert status == {"point_plane_red": "pass", "normalmap_brick_plane": "not_applicable"}
+    assert data["summary"]["not_applicable"] == 1
+    assert data["renderer"]["kind"] == "shader"
+
+
+# -- the diagnosis --------------------------------------------------------------------------
+BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
+    ("bugs/missing_inv_pi.frag", None, "point_plane_red", "missing_inv_pi"),
+    ("bugs/no_falloff.frag", None, "point_plane_red", "no_falloff"),
+    ("bugs/missing_cosine.frag", None, "point_sphere_falloff", "missing_cosine"),
+    ("bugs/missing_clamp.frag", None, "point_sphere_falloff", "missing_clamp"),
+    ("bugs/blinn_for_phong.frag", None, "sphere_highlight", "phong_blinn_swapped"),
+    ("bugs/fixed_exponent.frag", None, "sphere_highlight", "wrong_exponent"),
+    ("bugs/spot_smoothstep.frag", None, "spot_plane_cone", "spot_ramp"),
+    ("bugs/cube_flip_z.frag", None, "env_mirror_sphere", "cube_map_convention"),
+    ("phong.frag", "bugs/normals_world_matrix.vert", "nonuniform_scale_ellipsoid",
+     "normal_not_inverse_transpose"),
+]
+
+
+def test_every_shipped_bug_shader_has_a_case() -> None:
+    shipped = {p.relative_to(SHADERS).as_posix() for p in (SHADERS / "bugs").iterdir()}
+    cased = {c[1] or c[0] for c in BUG_CASES}
+    assert shipped == cased
+    assert len([p for p in shipped if p.endswith(".frag")]) >= 8
+
+
+@pytest.mark.parametrize(("fragment", "vertex", "scene", "bug"), BUG_CASES,
+                         ids=[c[3] for c in BUG_CASES])
+def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | None, scene: str,
+                                                   bug: str, tmp_path: Path) -> None:
+    r = run_with(small_copy(scene, tmp_path), SHADERS / fragment,
+                 SHADERS / vertex if vertex else None)
+    assert r.status == "fail", r.error
+    assert r.diagnosis, r.verdict.reasons
+    first = r.diagnosis[0]
+    assert first["bug"] == bug, [d["summary"] for d in r.diagnosis]
+    assert first["likely_bug"] == BUGS[bug][1]
+    assert first["residual"] <= 0.5 * first["baseline_residual"]  # the fit explains the error
+    assert first["parameters"]
+
+
+FITTED = {  # bug -> (parameter, the value the bug's own code implies)
+    "missing_inv_pi": ("ratio", np.pi),
+    "no_falloff": ("exponent_of_r", 2.0),
+    "missing_cosine": ("exponent_of_cos", -1.0),
+    "fixed_exponent": ("shininess", 32.0),
+}
+
+
+@pytest.mark.parametrize("case", [c for c in BUG_CASES if c[3] in FITTED
+                                  or c[0].endswith("fixed_exponent.frag")],
+                         ids=lambda c: c[3])
+def test_fitted_parameters_are_the_bugs_own_numbers(case: tuple, tmp_path: Path) -> None:  # type: ignore[type-arg]
+    fragment, vertex, scene, bug = case
+    r = run_with(small_copy(scene, tmp_path), SHADERS / fragment)
+    key, value = FITTED["fixed_exponent" if bug == "wrong_exponent" else bug]
+    # float32 images and pixel-mean geometry: the fits land within 1 % of the bug's number
+    assert r.diagnosis[0]["parameters"][key] == pytest.approx(value, rel=0.01)
+
+
+@pytest.mark.parametrize("scene", sorted({c[2] for c in BUG_CASES}))
+def test_correct_shader_is_diagnosed_with_nothing(scene: str, tmp_path: Path) -> None:
+    r = run_with(small_copy(scene, tmp_path), PHONG)
+    assert r.status == "pass", r.verdict.reasons
+    # fit every pass as if it had failed: no model may claim a bug
+    every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
+    assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []
