@@ -197,7 +197,7 @@ FITTED = {  # bug -> (parameter, the value the bug's own code implies)
                                   or c[0].endswith("fixed_exponent.frag")],
                          ids=lambda c: c[3])
 def test_fitted_parameters_are_the_bugs_own_numbers(case: tuple, tmp_path: Path) -> None:  # type: ignore[type-arg]
-    fragment, vertex, scene, bug = case
+    fragment, _, scene, bug = case
     r = run_with(small_copy(scene, tmp_path), SHADERS / fragment)
     key, value = FITTED["fixed_exponent" if bug == "wrong_exponent" else bug]
     # float32 images and pixel-mean geometry: the fits land within 1 % of the bug's number
