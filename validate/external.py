@@ -71,8 +71,8 @@ def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.
             raise ExternalRendererError(f"{where}: timed out after {timeout_s:g} s") from None
         if proc.returncode == EXIT_NOT_SUPPORTED:
             reason = _tail(proc.stderr, 1) or "no reason given"
-            raise NotSupportedByCommand(f"{Path(argv[0]).name} does not support this scene "
-                                        f"(exit 3): {reason}")
+            raise NotSupportedByCommand(f"--renderer-cmd {command!r} does not support this "
+                                        f"scene (exit 3): {reason}")
         if proc.returncode != 0:
             how = (f"was killed by signal {-proc.returncode}" if proc.returncode < 0
                    else f"exited with status {proc.returncode}")

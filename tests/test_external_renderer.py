@@ -1,0 +1,145 @@
+"""``--renderer-cmd``: the pass document (docs/scene-json.md), the example ray caster
+(examples/external/raycast.py) through the suite, and every way a command can go wrong."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from validate.cli.main import main
+from validate.errors import ExternalRendererError
+from validate.external import run_pass
+from validate.reference.sources import DirectReferences
+from validate.renderers import ExternalCommand
+from validate.runner import RunSettings, run_scene
+from validate.scene.documents import SCHEMA_VERSION, pass_document
+from validate.scene.loader import load_scene
+from validate.scene.passes import model_passes
+
+pytestmark = pytest.mark.usefixtures("gl_context", "mitsuba_variant")
+
+ROOT = Path(__file__).resolve().parent.parent
+RAYCAST = f"{sys.executable} {ROOT / 'examples' / 'external' / 'raycast.py'} {{scene}} {{out}}"
+
+SCENE = """
+name = "two_lights_plane"
+[render]
+width = 24
+height = 16
+ssaa = 2
+[camera]
+position = [0.0, 2.0, 2.5]
+target = [0.0, 0.0, 0.0]
+fov = 50.0
+[[lights]]
+type = "point"
+position = [0.3, 1.0, 0.2]
+intensity = 2.0
+[[lights]]
+type = "spot"
+position = [-0.5, 1.5, 0.0]
+target = [0.0, 0.0, 0.0]
+intensity = 5.0
+cutoff_angle = 30.0
+beam_width = 20.0
+[[lights]]
+type = "ambient"
+radiance = 0.25
+[materials.m]
+ka = 0.4
+kd = [0.8, 0.5, 0.3]
+ks = 0.3
+shininess = 20.0
+[[objects]]
+shape = "plane"
+material = "m"
+scale = 3.0
+"""
+
+
+def test_pass_document_is_versioned_and_holds_only_its_light(make_scene) -> None:  # type: ignore[no-untyped-def]
+    scene = make_scene(SCENE)
+    passes = {p.name: p for p in model_passes(scene)}
+    doc = json.loads(json.dumps(pass_document(scene, passes["light[1]"])))
+    assert doc["schema"] == "rt_validate.pass" and doc["version"] == SCHEMA_VERSION == 1
+    assert [light["type"] for light in doc["lights"]] == ["spot"]
+    spot = doc["lights"][0]
+    axis = np.array([0.5, -1.5, 0.0]) / np.linalg.norm([0.5, -1.5, 0.0])
+    np.testing.assert_allclose(spot["axis_world"], axis, rtol=1e-12)
+    assert doc["ambient_radiance"] is None and doc["terms"]["lights"]
+    amb = pass_document(scene, passes["ambient"])
+    assert amb["lights"] == [] and amb["ambient_radiance"] == [0.25, 0.25, 0.25]
+    world = np.array(doc["objects"][0]["world_from_object"])
+    np.testing.assert_allclose(world[:3, :3], 3.0 * np.eye(3))  # scale 3, row-major
+    assert doc["materials"]["m"]["specular_norm"] == pytest.approx(1.0 / np.pi)
+    cam = doc["camera"]
+    assert cam["tan_half_fov_y"] == pytest.approx(cam["tan_half_fov_x"] * 16 / 24)
+
+
+def test_example_ray_caster_passes_through_the_suite(make_scene) -> None:  # type: ignore[no-untyped-def]
+    scene = make_scene(SCENE)
+    r = run_scene(scene, RunSettings(timing_frames=0, deviations=False,
+                                     renderer=ExternalCommand(RAYCAST)), DirectReferences())
+    assert r.status == "pass", (r.verdict.reasons, r.error)
+    assert set(r.passes) == {"light[0]", "light[1]", "ambient"}
+
+
+def test_example_ray_caster_says_not_applicable_for_a_sphere(make_scene) -> None:  # type: ignore[no-untyped-def]
+    scene = make_scene(SCENE.replace('shape = "plane"', 'shape = "sphere"'))
+    r = run_scene(scene, RunSettings(timing_frames=0, deviations=False,
+                                     renderer=ExternalCommand(RAYCAST)), DirectReferences())
+    assert r.status == "not_applicable"
+    assert "triangles (at most 64)" in r.not_applicable
+
+
+BAD_COMMANDS = {  # what the command does -> what the error must say
+    "garbage": (f"{sys.executable} -c \"import sys; open(sys.argv[1], 'w').write('garbage')\" "
+                "{out}", "wrote an unreadable image"),
+    "nothing": (f"{sys.executable} -c pass {{scene}} {{out}}", "wrote nothing"),
+    "crash": (f"{sys.executable} -c \"import sys; sys.exit('boom: ' + sys.argv[1][-9:])\" "
+              "{scene} {out}", "exited with status 1; its stderr ends:\n    boom: pass.json"),
+    "timeout": (f"{sys.executable} -c \"import time; time.sleep(30)\" {{out}}",
+                "timed out after 0.5 s"),
+    "missing": ("/nonexistent/renderer {scene} {out}", "program '/nonexistent/renderer' not found"),
+    "wrong size": (f"{sys.executable} -c \"import sys, numpy as np; "
+                   "from validate.scene.imageio import write_exr; "
+                   "write_exr(sys.argv[1], np.zeros((2, 3, 3)))\" {out}",
+                   "wrote an image of shape (2, 3, 3), the film is (16, 24, 3)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_COMMANDS))
+def test_failing_command_is_an_error_naming_the_pass_and_the_command(case: str,
+                                                                     make_scene) -> None:  # type: ignore[no-untyped-def]
+    command, message = BAD_COMMANDS[case]
+    scene = make_scene(SCENE)
+    spec = model_passes(scene)[0]
+    with pytest.raises(ExternalRendererError) as err:
+        run_pass(command, scene, spec, timeout_s=0.5 if case == "timeout" else 30.0)
+    text = str(err.value)
+    assert f"pass {spec.name}: --renderer-cmd {command!r}" in text
+    assert message in text
+
+
+def test_cli_garbage_command_exits_2_without_a_report(make_scene, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    scene = make_scene(SCENE)
+    out = tmp_path / "out"
+    code = main(["run", scene.file, "--renderer-cmd", BAD_COMMANDS["garbage"][0],
+                 "--out", str(out), "--no-sweeps", "--no-cache", "-q"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "pass light[0]" in err and "unreadable image" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_cli_refuses_a_command_without_out_placeholder(make_scene, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    scene = make_scene(SCENE)
+    code = main(["run", scene.file, "--renderer-cmd", "render {scene}",
+                 "--out", str(tmp_path / "o"), "--no-sweeps", "--no-cache", "-q"])
+    assert code == 2 and "has no {out} placeholder" in capsys.readouterr().err
