@@ -17,7 +17,6 @@ from validate.reference.sources import DirectReferences
 from validate.renderers import ExternalCommand
 from validate.runner import RunSettings, run_scene
 from validate.scene.documents import SCHEMA_VERSION, pass_document
-from validate.scene.loader import load_scene
 from validate.scene.passes import model_passes
 
 pytestmark = pytest.mark.usefixtures("gl_context", "mitsuba_variant")
