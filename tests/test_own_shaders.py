@@ -211,3 +211,26 @@ def test_correct_shader_is_diagnosed_with_nothing(scene: str, tmp_path: Path) ->
     # fit every pass as if it had failed: no model may claim a bug
     every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
     assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []
+
+
+# -- the pytest plugin ------------------------------------------------------------------------
+def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
+        pytester: pytest.Pytester) -> None:
+    folder = pytester.path
+    for name in ("point_plane_red", "normalmap_brick_plane"):
+        small_copy(name, folder, 32)
+    pytester.makepyfile(f"""
+        def test_good(rt_validate):
+            r = rt_validate("point_plane_red.toml", shader=r"{PHONG}")
+            assert r.status == "pass"
+
+        def test_bug(rt_validate):
+            rt_validate("point_plane_red.toml", shader=r"{SHADERS / 'bugs/missing_inv_pi.frag'}")
+
+        def test_lacks(rt_validate):
+            rt_validate("normalmap_brick_plane.toml", shader=r"{PHONG}")
+    """)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-rs")
+    result.assert_outcomes(passed=1, failed=1, skipped=1)
+    result.stdout.fnmatch_lines(["*diagnosis: light[[]0[]]: ratio constant at pi*missing 1/pi*",
+                                 "*not applicable*needs 'normal_map'*"])

@@ -9,6 +9,14 @@ reasons and the image paths::
         result = rt_validate("scenes/my_scene.toml")   # fails the test unless the scene passes
         assert result.metrics.rel_mae < 1e-5            # and returns the SceneResult
 
+    def test_my_shader(rt_validate):                     # your own GLSL (docs/own-shaders.md)
+        rt_validate("scenes/my_scene.toml", shader="shaders/phong.frag")
+
+``shader=`` (and ``vertex=``) judge a user's shader per pass, exactly as ``validate run
+--shader``; a failure lists the diagnosis (validate.judge.diagnosis), a scene the shader does
+not declare the features of is skipped (``pytest.skip``: not applicable), and a shader that
+does not compile fails the test with the driver's log (file:line).
+
 Options: ``--rt-update-refs`` (re-render the references this session uses, replacing the cache
 entries; nothing else ever rewrites one), ``--rt-variant`` (the Mitsuba variant),
 ``--rt-cache-dir`` (default: $VALIDATE_CACHE_DIR, else the user's cache directory),
@@ -81,6 +89,8 @@ def failure_message(result: Any, images: dict[str, Path]) -> str:
         lines.append(f"  - {reason}")
     for reason in result.verdict.too_noisy:
         lines.append(f"  - {reason}")
+    for finding in getattr(result, "diagnosis", [])[:3]:
+        lines.append(f"  diagnosis: {finding['summary']}")
     if result.error:
         lines.append(f"  error: {result.error.splitlines()[0]}")
     if images:
@@ -91,18 +101,43 @@ def failure_message(result: Any, images: dict[str, Path]) -> str:
 
 @pytest.fixture
 def rt_validate(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[..., Any]:
-    """``rt_validate(scene_file) -> SceneResult``: fails the test unless the scene passes."""
+    """``rt_validate(scene_file, shader=None, vertex=None) -> SceneResult``: fails the test
+    unless the scene passes (with ``shader``: the user's GLSL in place of rt_shading's)."""
     config = request.config
 
-    def check(scene_file: str | Path) -> Any:
+    def check(scene_file: str | Path, shader: str | Path | None = None,
+              vertex: str | Path | None = None) -> Any:
         from validate.report import results as results_io
         from validate.runner import RunSettings, run_scene
         from validate.scene.loader import load_scene
 
         scene = load_scene(scene_file)
+        renderer = None
+        if shader is not None:
+            from rt_shading.user_shaders import UserShaderError, check_compiles, load_user_shader
+            from validate.renderers import UserShaderRaster
+
+            try:
+                user = load_user_shader(shader, vertex)
+                check_compiles(user)
+            except UserShaderError as err:
+                pytest.fail(f"rt_validate: {err}", pytrace=False)
+            renderer = UserShaderRaster(shader=user)
+        elif vertex is not None:
+            raise TypeError("rt_validate: vertex= needs shader=")
         settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
-                               reference_spp=config.getoption("rt_reference_spp"))
-        result = run_scene(scene, settings, _cache(config))
+                               reference_spp=config.getoption("rt_reference_spp"),
+                               renderer=renderer)
+        try:
+            result = run_scene(scene, settings, _cache(config))
+        except Exception as err:  # the shader under test failed (e.g. a pass's defines)
+            from validate.errors import ValidateError
+
+            if isinstance(err, ValidateError):
+                pytest.fail(f"rt_validate: {err}", pytrace=False)
+            raise
+        if result.status == "not_applicable":
+            pytest.skip(f"rt_validate: not applicable: {result.not_applicable}")
         root = config.getoption("rt_out")
         base = (Path(root) / _folder_name(request.node.nodeid)) if root else tmp_path
         folder = base / "scenes" / _folder_name(scene.name)

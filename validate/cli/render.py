@@ -8,24 +8,39 @@ from typing import Any
 from validate.cli.common import (
     EXIT_OK,
     make_console,
+    renderer_options,
+    test_renderer_for,
 )
 
 
 def cmd_render(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from validate.errors import ValidateError
     from validate.scene import imageio
     from validate.scene.loader import load_scene
 
     scene = load_scene(args.scene)
     console = make_console()
+    if args.shader and args.renderer != "raster":
+        raise ValidateError("--shader renders with the raster: use --renderer raster")
     if args.renderer == "raster":
         import rt_shading
 
-        img = rt_shading.render(scene, rt_shading.RenderOptions(timing_frames=args.frames))
+        shader = test_renderer_for(args)  # a user's shader (compiled first), or None
+        options = rt_shading.RenderOptions(timing_frames=args.frames,
+                                           user_shader=shader.shader if shader else None)
+        if shader is not None:
+            from validate.scene.features import not_applicable
+
+            why = not_applicable(scene, shader.shader.features)
+            if why:
+                raise ValidateError(f"{args.shader} cannot render this scene: {why}")
+        img = rt_shading.render(scene, options)
         imageio.write_exr(args.out, img.rgb, {"interior": img.interior.astype(np.float32)})
+        what = f"shader {args.shader}" if shader is not None else "raster"
         console.print(f"wrote {args.out} ({scene.render.width}x{scene.render.height}, "
-                      f"raster {img.timing.median_ms:.2f} ms on {img.meta['gl_renderer']})")
+                      f"{what} {img.timing.median_ms:.2f} ms on {img.meta['gl_renderer']})")
     else:
         from validate.reference.mitsuba.adapter import render_pass
         from validate.scene.passes import model_passes
@@ -54,4 +69,5 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--variant", default=None, help="Mitsuba variant (mitsuba renderer only)")
     p.add_argument("--frames", type=int, default=0, metavar="N",
                    help="timed raster frames (raster renderer only; default 0)")
+    renderer_options(p, command=False)
     p.set_defaults(func=cmd_render)
