@@ -49,10 +49,10 @@ KNOWN_SCENE_KEYS = frozenset({
     "name", "file", "description", "tags", "passed", "reasons", "error", "tolerance",
     "metrics", "silhouette", "passes", "deviations", "raster_ms", "reference_s", "cached",
     "images", "expect_note", "raster", "reference", "source_text", "flip", "max_rel_excess",
-    "pixel_counts", "status", "too_noisy", "noise",
+    "pixel_counts", "status", "too_noisy", "noise", "not_applicable", "diagnosis",
 })
 KNOWN_RUN_KEYS = frozenset({"schema", "summary", "provenance", "scenes", "regression", "cache",
-                            "sweeps"})
+                            "sweeps", "renderer"})
 PASS_METRIC_COLUMNS = ("rel_mae", "max_rel", "rmse", "psnr")
 KNOWN_PASS_KEYS = frozenset({"kind", "metrics", "reference_s", "cached", "spp", "seed",
                              "stochastic", "noise"})
