@@ -39,6 +39,15 @@ from typing import Any
 
 import numpy as np
 
+from validate.judge.pixel_geometry import (
+    Geometry,
+    LightField,
+    geometry,
+    light_field,
+    masked,
+    pass_model,
+    per_object,
+)
 from validate.scene.model import Scene
 
 # A model "explains" the error when its residual is at most this fraction of the no-bug one
@@ -103,39 +112,6 @@ BUGS: dict[str, tuple[str, str]] = {
 }
 
 
-@dataclass
-class _Geometry:
-    position: np.ndarray  # (H, W, 3) float64 world metres
-    normal: np.ndarray  # (H, W, 3) float64 unit world
-    view: np.ndarray  # (H, W, 3) float64 unit, toward the camera
-    ids: np.ndarray  # (H, W) int, 0 background, i + 1 scene.objects[i]
-
-
-def _geometry(scene: Scene) -> _Geometry:
-    import rt_shading
-
-    def aov(shader: str) -> Any:
-        return rt_shading.render(scene, rt_shading.RenderOptions(
-            shader=shader, lights=(), ambient=False, reflection=False, background=False))  # type: ignore[arg-type]
-
-    pos = aov("position")
-    nrm = aov("normal").rgb.astype(np.float64)
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-30)
-    p = pos.rgb.astype(np.float64)
-    v = np.asarray(scene.camera.position, np.float64) - p
-    v /= np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
-    k = scene.render.ssaa
-    return _Geometry(p, nrm, v, pos.object_ids[k // 2::k, k // 2::k])
-
-
-def _per_object(scene: Scene, ids: np.ndarray, value: Any) -> np.ndarray:
-    """(H, W, 3) float64: ``value(material)`` (a colour) of each pixel's object."""
-    out = np.zeros((*ids.shape, 3))
-    for obj in scene.objects:
-        out[ids == obj.index + 1] = np.asarray(value(scene.material_of(obj)), np.float64)
-    return out
-
-
 def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if x.size else 0.0
 
@@ -147,42 +123,8 @@ def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     return float(p), float(c), _rms(y - (p * x + c))
 
 
-# -- the light of a delta pass ---------------------------------------------------------------
-@dataclass
-class _Light:
-    to_light: np.ndarray  # (H, W, 3) unit, toward the light
-    r: np.ndarray | None  # (H, W) distance, None for directional lights
-    e: np.ndarray  # (H, W, 3) irradiance at the point (falloff included)
-    e_unramped: np.ndarray  # the same without a spot's falloff
-    spot_theta: np.ndarray | None = None  # (H, W) radians from the spot axis
-    spot: Any = None
-
-
-def _light(scene: Scene, index: int, g: _Geometry) -> _Light:
-    from rt_shading.lights import spot_constants
-
-    light = scene.lights[index]
-    if light.type == "directional":
-        d = -np.asarray(light.direction, np.float64)
-        d /= np.linalg.norm(d)
-        e = np.broadcast_to(np.asarray(light.irradiance, np.float64), g.position.shape)
-        return _Light(np.broadcast_to(d, g.position.shape), None, e, e)
-    d = np.asarray(light.position, np.float64) - g.position
-    r = np.linalg.norm(d, axis=-1)
-    to_light = d / np.maximum(r, 1e-30)[..., None]
-    e0 = np.asarray(light.intensity, np.float64) / np.maximum(r * r, 1e-30)[..., None]
-    if light.type != "spot":
-        return _Light(to_light, r, e0, e0)
-    axis = np.subtract(light.target, light.position).astype(np.float64)
-    axis /= np.linalg.norm(axis)
-    theta = np.arccos(np.clip(-(to_light @ axis), -1.0, 1.0))
-    c = spot_constants(light)
-    f = np.clip((c["cutoff_rad"] - theta) * c["inv_transition_rad"], 0.0, 1.0)
-    return _Light(to_light, r, e0 * f[..., None], e0, theta, c)
-
-
 # -- the findings -----------------------------------------------------------------------------
-def _ratio_findings(name: str, lq: np.ndarray, light: _Light, cos: np.ndarray) -> list[Finding]:
+def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarray) -> list[Finding]:
     out: list[Finding] = []
     base = _rms(lq)
     c = float(np.mean(lq))
@@ -227,7 +169,7 @@ def _clamp_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.nd
 
 
 def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
-                       g: _Geometry, light: _Light, cos: np.ndarray) -> list[Finding]:
+                       g: Geometry, light: LightField, cos: np.ndarray) -> list[Finding]:
     mats = {scene.material_of(o).name: scene.material_of(o) for o in scene.objects
             if (g.ids[mask] == o.index + 1).any()}
     if len(mats) != 1:
@@ -289,7 +231,7 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
 
 
 def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
-                              g: _Geometry, light: _Light) -> Finding | None:
+                              g: Geometry, light: LightField) -> Finding | None:
     """Normals through world_from_object M instead of its inverse transpose: the object-space
     normal is M^T n (up to length), so the bug's normal is normalize(M M^T n). Fitted where the
     objects in view are non-uniformly scaled and have constant materials."""
@@ -317,36 +259,12 @@ def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: n
     scale = _rms(t)
     if scale == 0:
         return None
-    right = _rms(t - _pass_model(scene, g, light, g.normal)[mask]) / scale
-    wrong = _rms(t - _pass_model(scene, g, light, bent)[mask]) / scale
+    right = _rms(t - pass_model(scene, g, light, g.normal)[mask]) / scale
+    wrong = _rms(t - pass_model(scene, g, light, bent)[mask]) / scale
     angle = np.degrees(np.arccos(np.clip(np.einsum("...i,...i", bent, g.normal)[mask], -1, 1)))
     return Finding("normal_not_inverse_transpose", name,
                    {"mean_normal_tilt_deg": float(angle.mean())}, wrong, right,
                    "the test matches the model shaded with normalize(M M^T n)")
-
-
-def _pass_model(scene: Scene, g: _Geometry, light: _Light, normal: np.ndarray) -> np.ndarray:
-    """(H, W, 3) the model of one delta pass at the pixels' mean points with ``normal``
-    (constant materials; zero where n.v <= 0 or n.l <= 0)."""
-    out = np.zeros(g.position.shape)
-    cos = np.einsum("...i,...i", normal, light.to_light)
-    nv = np.einsum("...i,...i", normal, g.view)
-    for obj in scene.objects:
-        m = scene.material_of(obj)
-        sel = (g.ids == obj.index + 1) & (cos > 0) & (nv > 0)
-        n, to_light, v, e, c = normal[sel], light.to_light[sel], g.view[sel], light.e[sel], cos[sel]
-        value = np.asarray(m.kd) / math.pi * c[:, None]
-        if m.has_specular:
-            if m.model == "blinn-phong":
-                h = to_light + v
-                h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
-                x = np.maximum(np.einsum("...i,...i", n, h), 0.0)
-            else:
-                x = np.maximum(np.einsum("...i,...i", 2.0 * c[:, None] * n - to_light, v), 0.0)
-            lobe = np.ones_like(x) if m.shininess == 0 else x ** m.shininess
-            value = value + np.asarray(m.ks) * m.specular_norm * lobe[:, None]
-        out[sel] = value * e
-    return out
 
 
 _RAMPS = {
@@ -368,7 +286,7 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 
 
 def _spot_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
-                  light: _Light) -> Finding | None:
+                  light: LightField) -> Finding | None:
     c, th = light.spot, light.spot_theta
     if c is None or th is None or c["cutoff_rad"] <= math.acos(min(c["cos_beam"], 1.0)):
         return None
@@ -427,7 +345,7 @@ def _axis_maps() -> list[tuple[str, np.ndarray]]:
 
 
 def _cube_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
-                  g: _Geometry) -> Finding | None:
+                  g: Geometry) -> Finding | None:
     from validate.scene.environments import environment_latlong, sample_latlong
 
     env = scene.environment
@@ -436,7 +354,7 @@ def _cube_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
     latlong = environment_latlong(env)
     cos_nv = np.einsum("...i,...i", g.normal, g.view)
     r = (2.0 * cos_nv[..., None] * g.normal - g.view)[mask]
-    kr = _per_object(scene, g.ids, lambda m: m.kr)[mask]
+    kr = per_object(scene, g.ids, lambda m: m.kr)[mask]
     t = test[mask]
     scale = _rms(t)
     if scale == 0:
@@ -461,7 +379,7 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
     failing = [p for p in passes.values() if _fails(p, tolerance)]
     if not failing or interior is None:
         return []
-    g = _geometry(scene)
+    g = geometry(scene)
     findings: list[Finding] = []
     for p in failing:
         test = np.asarray(p.raster_rgb, np.float64)
@@ -476,13 +394,13 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
             continue
         if p.spec.kind != "delta" or mask.sum() < MIN_PIXELS:
             continue
-        light = _light(scene, p.spec.light_index, g)
+        light = light_field(scene, p.spec.light_index, g)
         cos = np.einsum("...i,...i", g.normal, light.to_light)
         lq = np.log(t_sum[mask] / r_sum[mask])
         nv = np.einsum("...i,...i", g.normal, g.view)[mask]
         if _rms(lq) > 0:
-            findings.extend(_ratio_findings(p.spec.name, lq, _masked(light, mask), cos[mask]))
-        kd = _per_object(scene, g.ids, lambda m: m.kd)
+            findings.extend(_ratio_findings(p.spec.name, lq, masked(light, mask), cos[mask]))
+        kd = per_object(scene, g.ids, lambda m: m.kd)
         diffuse_signed = kd / math.pi * light.e * cos[..., None]
         for f in (_clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed),
                   _spot_finding(p.spec.name, test, ref, good, light),
@@ -495,11 +413,6 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
     findings = [f for f in findings if f.score <= EXPLAINS]
     findings.sort(key=lambda f: f.score)
     return [f.to_dict() for f in findings]
-
-
-def _masked(light: _Light, mask: np.ndarray) -> _Light:
-    return _Light(light.to_light[mask], light.r[mask] if light.r is not None else None,
-                  light.e[mask], light.e_unramped[mask])
 
 
 def _fails(p: Any, tolerance: Any) -> bool:
