@@ -37,8 +37,9 @@ class RenderOptions:
     timing_frames: timed frames after ``warmup_frames`` untimed ones (0: render once, untimed)
     shader:  "model" (DESIGN.md's model), "constant" (a trivial fill shader, for benchmarks),
              "uv" (the interpolated mesh uv in rg, for measuring interpolation precision),
-             "position" / "normal" (each sample's world-space position in metres / unit
-             interpolated normal in rgb: the geometry validate.judge.diagnosis fits against)
+             "position" / "normal" / "normal_raw" (each sample's world-space position in
+             metres / unit interpolated normal / interpolated normal before renormalising, in
+             rgb: the geometry validate.judge.diagnosis fits against)
     user_shader: a user's shader (``rt_shading.user_shaders``, docs/own-shaders.md) in place of
              the per-pixel model; coverage (ids, flags, interior) is the model program's
     subpixel_offset: shifts the sample grid by (dx, dy) output pixels (+x right, +y down),
@@ -54,7 +55,7 @@ class RenderOptions:
     ambient: bool = True
     timing_frames: int = 0
     warmup_frames: int = 2
-    shader: Literal["model", "constant", "uv", "position", "normal"] = "model"
+    shader: Literal["model", "constant", "uv", "position", "normal", "normal_raw"] = "model"
     subpixel_offset: tuple[float, float] = (0.0, 0.0)
     reflection: bool = True
     background: bool = True
@@ -233,7 +234,7 @@ def _object_draw(
             ctx, scene, obj, options.user_shader, lights, options.reflection, env)
         uniforms.update(extra)
         return _Draw(program, vao, uniforms, bound, ProgramKey(fragment="user"), nbytes)
-    if options.shader in ("constant", "uv", "position", "normal"):
+    if options.shader in ("constant", "uv", "position", "normal", "normal_raw"):
         key = ProgramKey(fragment=f"{options.shader}.frag")
     else:
         maps = material_maps(material)

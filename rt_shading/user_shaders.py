@@ -95,7 +95,6 @@ def _prepare(source: str, path: str, defines: dict[str, int]) -> str:
     lines = source.split("\n")
     first = next((i for i, line in enumerate(lines)
                   if line.strip() and not line.strip().startswith("//")), None)
-    start = 0
     if first is not None and lines[first].lstrip().startswith("#version"):
         match = _VERSION.match(lines[first])
         if match is None or match.group(1) != "330":
@@ -105,7 +104,7 @@ def _prepare(source: str, path: str, defines: dict[str, int]) -> str:
         lines[first] = "// " + lines[first]  # comment it out: the line numbers stay
     header = "#version 330 core\n" + "".join(f"#define {k} {v}\n"
                                              for k, v in sorted(defines.items()))
-    return header + shader_source("user_interface.glsl") + f"\n#line {start + 1} 0\n" + \
+    return header + shader_source("user_interface.glsl") + "\n#line 1 0\n" + \
         "\n".join(lines)
 
 

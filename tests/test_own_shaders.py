@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from rt_shading.user_shaders import UserShaderError, load_user_shader
+from rt_shading.user_shaders import UserShaderError, check_compiles, load_user_shader
 from validate.cli.main import main
 from validate.judge.diagnosis import BUGS, diagnose
 from validate.reference.sources import DirectReferences
@@ -113,8 +113,7 @@ def test_wrong_glsl_version_is_refused(tmp_path: Path) -> None:
     frag = tmp_path / "f.frag"
     frag.write_text("// mine\n#version 410 core\nvoid main() {}\n")
     with pytest.raises(UserShaderError, match=r"f\.frag:2: the interface is GLSL 3\.30"):
-        load_user_shader(frag).fragment_source and run_with(
-            small_copy("point_plane_red", tmp_path), frag)
+        check_compiles(load_user_shader(frag))
 
 
 def test_compile_error_gives_the_drivers_log_with_file_line_and_exit_2(
@@ -129,6 +128,14 @@ def test_compile_error_gives_the_drivers_log_with_file_line_and_exit_2(
     assert f"{frag}:4:" in err.replace("\n", "") or f"{frag}:4:" in err
     assert "nope" in err and "Traceback" not in err
     assert not out.exists()  # no partial report
+
+
+def test_vertex_shader_error_names_the_vertex_file(tmp_path: Path) -> None:
+    vert = tmp_path / "mine.vert"
+    vert.write_text("#version 330 core\nin vec3 in_position;\nvoid main() {\n"
+                    "    gl_Position = vec4(in_position, one);\n}\n")
+    with pytest.raises(UserShaderError, match=rf"{re.escape(str(vert))}:4:\d+: error"):
+        check_compiles(load_user_shader(PHONG, vert))
 
 
 def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
@@ -160,6 +167,7 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("bugs/cube_flip_z.frag", None, "env_mirror_sphere", "cube_map_convention"),
     ("phong.frag", "bugs/normals_world_matrix.vert", "nonuniform_scale_ellipsoid",
      "normal_not_inverse_transpose"),
+    ("bugs/no_renormalize.frag", None, "sphere_highlight", "normal_not_renormalised"),
 ]
 
 

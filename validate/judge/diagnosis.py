@@ -15,6 +15,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``wrong_exponent`` | the same with n' != shininess | a wrong specular exponent |
 | ``spot_ramp`` | the error lies in the spot's transition; the effective ramp f_T = f T/R fitted by candidate ramps | the ramp |
 | ``silhouette_growth`` | log abs(log(T/R)) = a + p log(1/(n.v)), p > 0 | normal not renormalised, or not through the inverse transpose |
+| ``normal_not_renormalised`` | T = the model shaded with the raw interpolated normal | the normal not renormalised |
 | ``normal_not_inverse_transpose`` | T = the model shaded with normalize(M M^T n) | normals through M, not its inverse transpose |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
 
@@ -104,6 +105,9 @@ BUGS: dict[str, tuple[str, str]] = {
     "silhouette_growth": ("error growing towards silhouettes",
                           "normal not renormalised after interpolation, or not taken through "
                           "the inverse transpose"),
+    "normal_not_renormalised": ("shading as if the interpolated normal were unit: the model "
+                                "with the raw interpolated normal fits",
+                                "normal not renormalised after interpolation"),
     "normal_not_inverse_transpose": ("shading of a non-uniformly scaled object as if its "
                                      "normals went through the object's matrix",
                                      "normal not taken through the inverse transpose"),
@@ -267,6 +271,30 @@ def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: n
                    "the test matches the model shaded with normalize(M M^T n)")
 
 
+def _renormalise_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                         g: Geometry, light: LightField) -> Finding | None:
+    """The interpolated normal used without renormalising: the model shaded with the raw
+    interpolated normal (shorter than 1 inside triangles whose vertex normals differ) fits."""
+    length = np.linalg.norm(g.normal_raw, axis=-1)
+    if mask.sum() < MIN_PIXELS or float(np.mean(1.0 - length[mask])) < 1e-5:
+        return None  # flat triangles: the raw normal is already unit
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        if (g.ids[mask] == obj.index + 1).any() and (
+                m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None):
+            return None
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    right = _rms(t - pass_model(scene, g, light, g.normal)[mask]) / scale
+    wrong = _rms(t - pass_model(scene, g, light, g.normal_raw)[mask]) / scale
+    return Finding("normal_not_renormalised", name,
+                   {"mean_normal_length": float(length[mask].mean()),
+                    "min_normal_length": float(length[mask].min())}, wrong, right,
+                   "the test matches the model shaded with the interpolated normal as it is")
+
+
 _RAMPS = {
     "linear in angle (Mitsuba's)": lambda th, c: np.clip((c["cutoff_rad"] - th)
                                                          * c["inv_transition_rad"], 0, 1),
@@ -408,8 +436,9 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
             if f is not None:
                 findings.append(f)
         findings.extend(_specular_findings(scene, p.spec.name, test, mask, g, light, cos))
-        f = _normal_transform_finding(scene, p.spec.name, test, mask, g, light)
-        findings.extend([f] if f else [])
+        for f in (_normal_transform_finding(scene, p.spec.name, test, mask, g, light),
+                  _renormalise_finding(scene, p.spec.name, test, mask, g, light)):
+            findings.extend([f] if f else [])
     findings = [f for f in findings if f.score <= EXPLAINS]
     findings.sort(key=lambda f: f.score)
     return [f.to_dict() for f in findings]

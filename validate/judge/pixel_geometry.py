@@ -25,6 +25,7 @@ class Geometry:
     normal: np.ndarray  # (H, W, 3) float64 unit world
     view: np.ndarray  # (H, W, 3) float64 unit, toward the camera
     ids: np.ndarray  # (H, W) int, 0 background, i + 1 scene.objects[i]
+    normal_raw: np.ndarray  # (H, W, 3) float64 world, the interpolated normal, not renormalised
 
 
 def geometry(scene: Scene) -> Geometry:
@@ -41,7 +42,8 @@ def geometry(scene: Scene) -> Geometry:
     v = np.asarray(scene.camera.position, np.float64) - p
     v /= np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
     k = scene.render.ssaa
-    return Geometry(p, nrm, v, pos.object_ids[k // 2::k, k // 2::k])
+    raw = aov("normal_raw").rgb.astype(np.float64)
+    return Geometry(p, nrm, v, pos.object_ids[k // 2::k, k // 2::k], raw)
 
 
 def per_object(scene: Scene, ids: np.ndarray, value: Any) -> np.ndarray:
