@@ -23,6 +23,7 @@ import sys
 import numpy as np
 
 MAX_TRIANGLES = 64
+EDGE_EPS = 1e-9  # barycentric slack at triangle edges: far above float64 round-off (~1e-16)
 NOT_SUPPORTED = 3
 
 
@@ -77,8 +78,10 @@ def intersect(origin: np.ndarray, dirs: np.ndarray, doc: dict
             v = (d @ qv) * inv
             t = (qv @ e2) * inv
             depth = t * (d @ f)  # near / far clip planes are perpendicular to the view axis
-            hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (depth > near) & (depth < far) \
-                & (t < best_t)
+            # a ray through a shared edge must hit one of its triangles: accept barycentrics
+            # within EDGE_EPS of the edge (both neighbours then claim it; the nearer t wins)
+            hit = ok & (u >= -EDGE_EPS) & (v >= -EDGE_EPS) & (u + v <= 1 + EDGE_EPS) \
+                & (depth > near) & (depth < far) & (t < best_t)
             best_t[hit], best_obj[hit] = t[hit], obj["index"]
             interp = (1 - u - v)[:, None] * n[a] + u[:, None] * n[b] + v[:, None] * n[c]
             normal[hit] = interp[hit]
