@@ -41,6 +41,7 @@ class ProgramKey:
     normal_map: int = 0  # 0 none, 1 Mitsuba's per-triangle frame, 2 per-vertex tangents
     bump_map: int = 0  # 0 none, 1 exact bilinear gradient, 2 finite differences
     framebuffer_f16: bool = False  # half-float colour target: clamp to its largest value
+    flip_normal_map_green: bool = False  # diagnostics: the map's green negated (normalmaps.glsl)
     fragment: str = "surface.frag"
     vertex: str = "surface.vert"
 

@@ -61,6 +61,7 @@ class RenderOptions:
     background: bool = True
     environment_lookup: Literal["cube", "latlong", "direction"] = "cube"
     user_shader: UserShader | None = None
+    flip_normal_map_green: bool = False  # diagnostics: the other normal-map green convention
 
 
 @dataclass
@@ -251,6 +252,8 @@ def _object_draw(
             framebuffer_f16=scene.render.framebuffer == "f16",
             has_reflection=reflects,
             environment_lookup=env.lookup_code if reflects and env is not None else 0,
+            flip_normal_map_green=options.flip_normal_map_green and maps.material.normal_map
+            is not None,
         )
         uniforms.update(material_uniforms(material))
         uniforms.update(lights.values)

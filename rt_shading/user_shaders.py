@@ -39,7 +39,7 @@ _LOG_LOCATION = re.compile(r"\b0:(\d+)\((\d+)\)|\b0\((\d+)\)")
 # The #defines a user program is compiled with (docs/own-shaders.md)
 DEFINE_NAMES = ("NUM_POINT", "NUM_SPOT", "NUM_DIRECTIONAL", "HAS_AMBIENT", "HAS_SPECULAR",
                 "MODEL_BLINN", "TWO_SIDED", "HAS_DIFFUSE_MAP", "HAS_NORMAL_MAP",
-                "HAS_BUMP_MAP", "HAS_REFLECTION")
+                "HAS_BUMP_MAP", "TANGENT_VERTEX", "HAS_REFLECTION")
 
 
 class UserShaderError(RtShadingError, ValidateError):
@@ -174,6 +174,7 @@ def defines(scene: Scene, material: Material, lights: LightUniforms, reflects: b
         "HAS_DIFFUSE_MAP": int(material.diffuse_map is not None),
         "HAS_NORMAL_MAP": int(material.normal_map is not None),
         "HAS_BUMP_MAP": int(material.bump_map is not None),
+        "TANGENT_VERTEX": int(material.tangent_frame == "vertex"),
         "HAS_REFLECTION": int(reflects),
     })
     return out

@@ -59,7 +59,8 @@ def run_with(scene_file: Path, fragment: Path, vertex: Path | None = None, **kw)
 
 # -- the reference implementation against rt_shading ------------------------------------------
 @pytest.mark.parametrize("name", ["point_plane_red", "gold_sphere_spot", "directional_sphere_blinn",
-                                  "cube_point_phong"])
+                                  "cube_point_phong", "normalmap_brick_sphere",
+                                  "texture_sphere_point_spot"])
 def test_phong_frag_passes_where_rt_shading_passes(name: str, tmp_path: Path) -> None:
     scene_file = small_copy(name, tmp_path)
     mine = run_with(scene_file, PHONG)
@@ -88,9 +89,9 @@ def test_user_frame_carries_the_models_coverage(tmp_path: Path) -> None:
 
 # -- not applicable, bad shaders -------------------------------------------------------------
 def test_scene_needing_an_undeclared_feature_is_not_applicable(tmp_path: Path) -> None:
-    r = run_with(small_copy("normalmap_brick_plane", tmp_path), PHONG)
+    r = run_with(small_copy("bumpmap_brick_sphere", tmp_path), PHONG)
     assert r.status == "not_applicable" and not r.passed
-    assert "materials.brick.normal_map needs 'normal_map'" in r.not_applicable
+    assert "materials.brick.bump_map needs 'bump_map'" in r.not_applicable
 
 
 def test_shader_without_a_features_pragma_declares_the_core(tmp_path: Path) -> None:
@@ -143,14 +144,14 @@ def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
     scenes = tmp_path / "scenes"
     scenes.mkdir()
     small_copy("point_plane_red", scenes, 32)
-    small_copy("normalmap_brick_plane", scenes, 32)
+    small_copy("bumpmap_brick_sphere", scenes, 32)
     out = tmp_path / "out"
     code = main(["run", str(scenes), "--shader", str(PHONG), "--out", str(out),
                  "--no-sweeps", "--frames", "0", "--no-cache"])
     assert code == 0, capsys.readouterr().err
     data = json.loads((out / "results.json").read_text())
     status = {s["name"]: s["status"] for s in data["scenes"]}
-    assert status == {"point_plane_red": "pass", "normalmap_brick_plane": "not_applicable"}
+    assert status == {"point_plane_red": "pass", "bumpmap_brick_sphere": "not_applicable"}
     assert data["summary"]["not_applicable"] == 1
     assert data["renderer"]["kind"] == "shader"
 
@@ -168,6 +169,7 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("phong.frag", "bugs/normals_world_matrix.vert", "nonuniform_scale_ellipsoid",
      "normal_not_inverse_transpose"),
     ("bugs/no_renormalize.frag", None, "sphere_highlight", "normal_not_renormalised"),
+    ("bugs/green_inverted.frag", None, "normalmap_brick_sphere", "normal_map_green_inverted"),
 ]
 
 
@@ -225,7 +227,7 @@ def test_correct_shader_is_diagnosed_with_nothing(scene: str, tmp_path: Path) ->
 def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
         pytester: pytest.Pytester) -> None:
     folder = pytester.path
-    for name in ("point_plane_red", "normalmap_brick_plane"):
+    for name in ("point_plane_red", "bumpmap_brick_sphere"):
         small_copy(name, folder, 32)
     pytester.makepyfile(f"""
         def test_good(rt_validate):
@@ -236,9 +238,9 @@ def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
             rt_validate("point_plane_red.toml", shader=r"{SHADERS / 'bugs/missing_inv_pi.frag'}")
 
         def test_lacks(rt_validate):
-            rt_validate("normalmap_brick_plane.toml", shader=r"{PHONG}")
+            rt_validate("bumpmap_brick_sphere.toml", shader=r"{PHONG}")
     """)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-rs")
     result.assert_outcomes(passed=1, failed=1, skipped=1)
     result.stdout.fnmatch_lines(["*diagnosis: light[[]0[]]: ratio constant at pi*missing 1/pi*",
-                                 "*not applicable*needs 'normal_map'*"])
+                                 "*not applicable*needs 'bump_map'*"])

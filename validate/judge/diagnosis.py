@@ -17,6 +17,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``silhouette_growth`` | log abs(log(T/R)) = a + p log(1/(n.v)), p > 0 | normal not renormalised, or not through the inverse transpose |
 | ``normal_not_renormalised`` | T = the model shaded with the raw interpolated normal | the normal not renormalised |
 | ``normal_not_inverse_transpose`` | T = the model shaded with normalize(M M^T n) | normals through M, not its inverse transpose |
+| ``normal_map_green_inverted`` | T = rt_shading's model with the map's green negated | green inverted (normal-map convention) |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
 
 The images decide: geometry per pixel (world position and interpolated normal, rendered by
@@ -34,7 +35,7 @@ Arrays: images (H, W, 3) float32 linear radiance, row 0 = top; masks (H, W) bool
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import permutations, product
 from typing import Any
 
@@ -111,6 +112,9 @@ BUGS: dict[str, tuple[str, str]] = {
     "normal_not_inverse_transpose": ("shading of a non-uniformly scaled object as if its "
                                      "normals went through the object's matrix",
                                      "normal not taken through the inverse transpose"),
+    "normal_map_green_inverted": ("bumps lit from the wrong side: the model with the normal "
+                                  "map's green negated fits", "green inverted: the normal-map "
+                                  "convention (green up in the image, Mitsuba's)"),
     "cube_map_convention": ("mirror image rotated or flipped",
                             "cube-map face or axis convention"),
 }
@@ -359,6 +363,30 @@ def _silhouette_finding(name: str, lq: np.ndarray, nv: np.ndarray) -> Finding | 
                    res, base)
 
 
+def _green_finding(scene: Scene, spec: Any, test: np.ndarray, mask: np.ndarray
+                   ) -> Finding | None:
+    """The normal map read with the other green convention: rt_shading's own model with the
+    map's green negated (``RenderOptions.flip_normal_map_green``) against the test, where the
+    model as specified (rt_shading's pass) fits worse."""
+    import rt_shading
+    from rt_shading.passes import raster_options_for
+
+    if not any(scene.material_of(o).normal_map is not None for o in scene.objects):
+        return None
+    if mask.sum() < MIN_PIXELS:
+        return None
+    options = raster_options_for(spec)
+    right = rt_shading.render(scene, options).rgb[mask]
+    flipped = rt_shading.render(scene, replace(options, flip_normal_map_green=True)).rgb[mask]
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    return Finding("normal_map_green_inverted", spec.name, {"green": "negated"},
+                   _rms(t - flipped) / scale, _rms(t - right) / scale,
+                   "the test matches the model with the normal map's green channel negated")
+
+
 def _axis_maps() -> list[tuple[str, np.ndarray]]:
     out = []
     for perm in permutations(range(3)):
@@ -416,6 +444,9 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         t_sum, r_sum = test.sum(-1), ref.sum(-1)
         floor = 1e-3 * float(r_sum[good].max()) if good.any() else 0.0
         mask = good & (r_sum > floor) & (t_sum > 0)
+        if p.spec.kind in ("delta", "reflection"):
+            f = _green_finding(scene, p.spec, test, mask)
+            findings.extend([f] if f else [])
         if p.spec.kind == "reflection":
             f = _cube_finding(scene, p.spec.name, test, mask, g)
             findings.extend([f] if f else [])

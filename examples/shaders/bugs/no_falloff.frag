@@ -2,15 +2,20 @@
 // BUG (no_falloff): point lights without the inverse-square falloff (E = I)
 // A copy of examples/shaders/phong.frag with this one classic bug, for the diagnosis test.
 // Per-pixel Phong / Blinn-Phong with point, spot, directional and ambient lights, a diffuse
-// map, two-sided materials and cube-map reflection: the complete model of DESIGN.md, written
-// against the own-shader interface alone (docs/own-shaders.md). Every vector is in WORLD
-// space; radiance is linear RGB (W / (m^2 sr)).
-#pragma rt_features point spot directional ambient phong blinn diffuse_map reflection two_sided
+// map, a tangent-space normal map, two-sided materials and cube-map reflection: the model of
+// DESIGN.md, written against the own-shader interface alone (docs/own-shaders.md). Every
+// vector is in WORLD space; radiance is linear RGB (W / (m^2 sr)).
+#pragma rt_features point spot directional ambient phong blinn diffuse_map normal_map
+#pragma rt_features reflection two_sided
 
 // ---- inputs from the suite's vertex stage ----------------------------------------------
 in vec3 v_position_world;   // metres
 in vec3 v_normal_world;     // interpolated vertex normal: renormalise before use
 in vec2 v_uv;               // (0, 0) = top-left of the texture image
+#if HAS_NORMAL_MAP
+flat in vec3 v_dp_du_world; // the triangle's dp/du: the tangent s of Mitsuba's frame
+in vec3 v_tangent_world;    // the interpolated vertex tangent (tangent_frame = "vertex")
+#endif
 
 // ---- camera and material -----------------------------------------------------------------
 uniform vec3 camera_position_world;
@@ -21,6 +26,11 @@ uniform float shininess;
 uniform float specular_norm;   // S: 1/pi, or the normalisation of the lobe
 #if HAS_DIFFUSE_MAP
 uniform sampler2D diffuse_map; // linear RGB
+#endif
+#if HAS_NORMAL_MAP
+uniform sampler2D normal_map;  // raw: rgb = (m + 1) / 2, m in the frame (s, t, n)
+#endif
+#if HAS_DIFFUSE_MAP || HAS_NORMAL_MAP
 uniform vec2 uv_scale;
 #endif
 #if HAS_REFLECTION
@@ -55,10 +65,19 @@ layout(location = 0) out vec4 out_radiance;
 
 const float PI = 3.14159265358979323846;
 
+vec3 unit_or_zero(vec3 x) {
+    float len2 = dot(x, x);
+    return len2 > 0.0 ? x * inversesqrt(len2) : vec3(0.0);
+}
+
+vec3 n_base;   // the shading normal before the normal map perturbed it
+
 // f * cos for one light of irradiance e arriving from unit direction l
 vec3 brdf_cos(vec3 n, vec3 l, vec3 v, vec3 kd_eff, vec3 e) {
     float n_dot_l = dot(n, l);
-    if (n_dot_l <= 0.0) return vec3(0.0);   // diffuse and specular: zero below the horizon
+    // diffuse and specular: zero below the horizon of the shading normal, and (a normal map's
+    // double cutoff) below the horizon of the unperturbed one
+    if (n_dot_l <= 0.0 || dot(n_base, l) <= 0.0) return vec3(0.0);
     vec3 f_cos = kd_eff * (n_dot_l / PI);
 #if HAS_SPECULAR
 #if MODEL_BLINN
@@ -75,10 +94,37 @@ vec3 brdf_cos(vec3 n, vec3 l, vec3 v, vec3 kd_eff, vec3 e) {
 
 void main() {
     // Shading frame at this sample, world space
-    vec3 n = normalize(v_normal_world);
+    vec3 n = unit_or_zero(v_normal_world);
     vec3 v = normalize(camera_position_world - v_position_world);
+    vec3 n_front = n;   // the interpolated normal, before any flip toward the viewer
 #if TWO_SIDED
     if (dot(n, v) < 0.0) n = -n;
+#endif
+    n_base = n;
+#if HAS_NORMAL_MAP
+    // Tangent frame (Mitsuba's): s = dp/du made orthogonal to n, t = n x s
+#if TANGENT_VERTEX
+    vec3 s_dir = v_tangent_world;
+#else
+    vec3 s_dir = v_dp_du_world;
+#endif
+    if (dot(s_dir, s_dir) == 0.0) {
+        // zero uv area: Mitsuba's coordinate_system(n) (Duff et al. 2017)
+        float sign_z = n_front.z >= 0.0 ? 1.0 : -1.0;
+        float a = -1.0 / (sign_z + n_front.z);
+        s_dir = vec3(sign_z * (n_front.x * n_front.x * a) + 1.0, sign_z * n_front.x * n_front.y * a,
+                     -sign_z * n_front.x);
+    }
+    vec3 s = unit_or_zero(s_dir - n_front * dot(n_front, s_dir));
+    vec3 t = cross(n_front, s);
+    vec3 m_local = 2.0 * texture(normal_map, v_uv * uv_scale).rgb - 1.0;
+    vec3 m = m_local.x * s + m_local.y * t + m_local.z * n_front;
+#if TWO_SIDED
+    if (dot(n_base, n_front) < 0.0) m -= 2.0 * dot(m, n_front) * n_front;   // back side
+#endif
+    // Mitsuba's flip_invalid_normals: the viewer must see n_base and m from the same side
+    if (dot(v, n_base) * dot(v, m) <= 0.0) m = 2.0 * dot(m, n_base) * n_base - m;
+    n = unit_or_zero(m);
 #endif
     vec3 radiance = vec3(0.0);
     if (dot(n, v) > 0.0) {   // every term is zero where the viewer is below the normal
@@ -117,7 +163,9 @@ void main() {
         radiance += ka * ambient_radiance;
 #endif
 #if HAS_REFLECTION
-        radiance += kr * texture(environment_cube, reflect(-v, n)).rgb * environment_scale;
+        vec3 r = reflect(-v, n);
+        if (dot(n_base, r) > 0.0)   // the double cutoff again (always true without a map)
+            radiance += kr * texture(environment_cube, r).rgb * environment_scale;
 #endif
     }
     out_radiance = vec4(radiance, 1.0);
