@@ -244,3 +244,23 @@ def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
     result.assert_outcomes(passed=1, failed=1, skipped=1)
     result.stdout.fnmatch_lines(["*diagnosis: light[[]0[]]: ratio constant at pi*missing 1/pi*",
                                  "*not applicable*needs 'bump_map'*"])
+
+
+def test_cli_render_with_shader_writes_the_users_frame(tmp_path: Path) -> None:
+    from validate.scene import imageio
+
+    scene_file = small_copy("point_sphere_falloff", tmp_path, 32)
+    mine, model = tmp_path / "mine.exr", tmp_path / "model.exr"
+    assert main(["render", str(scene_file), "--renderer", "raster", "--shader", str(PHONG),
+                 "--out", str(mine)]) == 0
+    assert main(["render", str(scene_file), "--renderer", "raster", "--out", str(model)]) == 0
+    a, b = imageio.read_exr_rgb(mine), imageio.read_exr_rgb(model)
+    # the same formula in float32 both ways (see test_user_frame_carries_the_models_coverage)
+    assert np.abs(a - b).max() <= 16 * 2.0**-24 * float(b.max())
+    bugged = tmp_path / "bug.exr"
+    assert main(["render", str(scene_file), "--renderer", "raster", "--shader",
+                 str(SHADERS / "bugs/missing_inv_pi.frag"), "--out", str(bugged)]) == 0
+    lit = b.sum(-1) > 1e-3 * b.max()
+    # a diffuse-only scene: the bug multiplies every lit pixel by pi exactly, up to a few float32
+    # roundings (6e-8 each) on either side, far inside 1e-5
+    np.testing.assert_allclose(imageio.read_exr_rgb(bugged)[lit], np.pi * b[lit], rtol=1e-5)
