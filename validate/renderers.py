@@ -29,6 +29,8 @@ class NotApplicableError(Exception):
 class TestRenderer(Protocol):
     """What the runner asks of the renderer under test."""
 
+    __test__ = False  # not a pytest test class
+
     label: str
 
     def not_applicable(self, scene: Scene) -> str:
@@ -122,6 +124,8 @@ class ExternalCommand:
 
         import rt_shading
 
+        # one scene's pass images at a time (the runner asks for each again after this)
+        self._passes = {k: v for k, v in self._passes.items() if k[0] == scene.file}
         coverage = rt_shading.render(scene, rt_shading.RenderOptions())
         start = time.perf_counter()
         total = np.zeros((scene.render.height, scene.render.width, 3), np.float64)

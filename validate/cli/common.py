@@ -166,7 +166,7 @@ def renderer_options(p: argparse.ArgumentParser, command: bool = True) -> None:
                        help="seconds one --renderer-cmd call may take (default 120)")
 
 
-def test_renderer_for(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def renderer_under_test(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     """The renderer under test the options ask for (None: rt_shading's built-in programs).
     A user shader is compiled once here, so that a shader with a syntax error stops the run
     before anything is rendered."""

@@ -2,7 +2,9 @@
 
 Exit codes of ``run``: 0 every scene passed and nothing regressed against the baseline; 1 some
 scene failed or regressed; 2 bad input or an error; 3 no scene failed or regressed, but some
-stochastic reference was too noisy to decide (raise its ``[reference] spp``).
+stochastic reference was too noisy to decide (raise its ``[reference] spp``). Scenes "not
+applicable" to a renderer under test (``--shader``, ``--renderer-cmd``) change none of these;
+a user shader that does not compile and an external command that fails are exit 2.
 ``baseline`` (without ``--update``) exits 1 when a scene regressed; ``refs --verify`` exits 1
 when a cache entry is corrupt.
 Exit codes of ``compare`` (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel mismatch,

@@ -9,7 +9,7 @@ from validate.cli.common import (
     EXIT_OK,
     make_console,
     renderer_options,
-    test_renderer_for,
+    renderer_under_test,
 )
 
 
@@ -27,7 +27,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     if args.renderer == "raster":
         import rt_shading
 
-        shader = test_renderer_for(args)  # a user's shader (compiled first), or None
+        shader = renderer_under_test(args)  # a user's shader (compiled first), or None
         options = rt_shading.RenderOptions(timing_frames=args.frames,
                                            user_shader=shader.shader if shader else None)
         if shader is not None:

@@ -23,7 +23,7 @@ from validate.cli.common import (
     print_regression,
     references_for,
     renderer_options,
-    test_renderer_for,
+    renderer_under_test,
 )
 from validate.errors import ValidateError
 
@@ -37,7 +37,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate.runner import RunSettings, run_scene
 
     scenes = load_all(args.scenes or [DEFAULT_SCENES])
-    renderer = test_renderer_for(args)
+    renderer = renderer_under_test(args)
     sweep_specs = ([] if args.no_sweeps else
                    [sweeps.load_sweep(f) for f in sweeps.discover(args.scenes or [DEFAULT_SCENES])])
     sweep_names: dict[str, str] = {}
