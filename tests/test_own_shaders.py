@@ -139,6 +139,20 @@ def test_vertex_shader_error_names_the_vertex_file(tmp_path: Path) -> None:
         check_compiles(load_user_shader(PHONG, vert))
 
 
+def test_shader_failing_under_a_pass_define_stops_the_run_with_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # compiles with every define 0 (the up-front check), not with the point light's pass
+    frag = tmp_path / "late.frag"
+    frag.write_text("#version 330 core\nout vec4 o;\nvoid main() {\n#if NUM_POINT > 0\n"
+                    "    o = vec4(oops);\n#else\n    o = vec4(0.0);\n#endif\n}\n")
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path, 16)), "--shader", str(frag),
+                 "--out", str(out), "--no-sweeps", "-q", "--no-cache"])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{frag}:5:" in err and "NUM_POINT=1" in err
+    assert not out.exists()
+
+
 def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     scenes = tmp_path / "scenes"
@@ -193,25 +207,18 @@ def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | 
     assert first["likely_bug"] == BUGS[bug][1]
     assert first["residual"] <= 0.5 * first["baseline_residual"]  # the fit explains the error
     assert first["parameters"]
+    if bug in FITTED:
+        # float32 images and pixel-mean geometry: the fit lands within 1 % of the bug's number
+        key, value = FITTED[bug]
+        assert first["parameters"][key] == pytest.approx(value, rel=0.01)
 
 
-FITTED = {  # bug -> (parameter, the value the bug's own code implies)
+FITTED = {  # finding -> (parameter, the value the bug shader's own code implies)
     "missing_inv_pi": ("ratio", np.pi),
     "no_falloff": ("exponent_of_r", 2.0),
     "missing_cosine": ("exponent_of_cos", -1.0),
-    "fixed_exponent": ("shininess", 32.0),
+    "wrong_exponent": ("shininess", 32.0),  # fixed_exponent.frag: pow(x, 32)
 }
-
-
-@pytest.mark.parametrize("case", [c for c in BUG_CASES if c[3] in FITTED
-                                  or c[0].endswith("fixed_exponent.frag")],
-                         ids=lambda c: c[3])
-def test_fitted_parameters_are_the_bugs_own_numbers(case: tuple, tmp_path: Path) -> None:  # type: ignore[type-arg]
-    fragment, _, scene, bug = case
-    r = run_with(small_copy(scene, tmp_path), SHADERS / fragment)
-    key, value = FITTED["fixed_exponent" if bug == "wrong_exponent" else bug]
-    # float32 images and pixel-mean geometry: the fits land within 1 % of the bug's number
-    assert r.diagnosis[0]["parameters"][key] == pytest.approx(value, rel=0.01)
 
 
 @pytest.mark.parametrize("scene", sorted({c[2] for c in BUG_CASES}))

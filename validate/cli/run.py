@@ -68,9 +68,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                                                                 "[yellow]too noisy[/]")
                 metric = (f"rel_mae {r.metrics.rel_mae:.2e} max_rel {r.metrics.max_rel:.2e}"
                           if r.metrics else r.error.splitlines()[0] if r.error else "")
-                raster_ms = r.raster.timing.median_ms if r.raster is not None else float("nan")
-                progress.console.print(f"{status} {esc(scene.name):<36} {esc(metric)}  raster "
-                                       f"{raster_ms:.2f} ms  reference {r.reference_s:.2f} s")
+                timing = ("" if r.raster is None else
+                          f"  raster {r.raster.timing.median_ms:.2f} ms  reference "
+                          f"{r.reference_s:.2f} s")
+                progress.console.print(f"{status} {esc(scene.name):<36} {esc(metric)}{timing}")
                 for reason in r.verdict.reasons:
                     progress.console.print(f"      [red]{esc(reason)}[/]")
                 for reason in r.verdict.too_noisy:
