@@ -168,6 +168,21 @@ def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
     assert status == {"point_plane_red": "pass", "bumpmap_brick_sphere": "not_applicable"}
     assert data["summary"]["not_applicable"] == 1
     assert data["renderer"]["kind"] == "shader"
+    page = (out / "index.html").read_text()
+    assert "Not applicable to the renderer under test" in page
+    assert f"Renderer under test: shader {PHONG}" in page
+
+
+def test_cli_run_with_a_bug_exits_1_and_reports_the_diagnosis(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path, 32)), "--shader",
+                 str(SHADERS / "bugs/missing_inv_pi.frag"), "--out", str(out), "--no-sweeps",
+                 "-q", "--no-cache"])
+    assert code == 1
+    scene = json.loads((out / "results.json").read_text())["scenes"][0]
+    assert scene["diagnosis"][0]["bug"] == "missing_inv_pi"
+    page = (out / "index.html").read_text()
+    assert '<table class="diagnosis">' in page and "missing 1/pi in the diffuse term" in page
 
 
 # -- the diagnosis --------------------------------------------------------------------------
