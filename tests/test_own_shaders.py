@@ -73,6 +73,18 @@ def test_phong_frag_passes_where_rt_shading_passes(name: str, tmp_path: Path) ->
     assert set(mine.passes) == set(builtin.passes)  # judged pass by pass, like rt_shading
 
 
+@pytest.mark.parametrize(("name", "status"), [("point_plane_red", "pass"),
+                                             ("hard_light_in_plane", "pass"),
+                                             ("directional_plane_tilted", "not_applicable"),
+                                             ("ambient_sphere_on_plane", "pass"),
+                                             ("sphere_highlight", "not_applicable")])
+def test_a_minimal_shader_in_another_style_passes_what_it_declares(name: str, status: str,
+                                                                   tmp_path: Path) -> None:
+    # lambert.frag: no #version line, its own PI macro, its own output name
+    r = run_with(small_copy(name, tmp_path, 48), SHADERS / "lambert.frag")
+    assert r.status == status, (r.verdict.reasons, r.not_applicable, r.error)
+
+
 def test_user_frame_carries_the_models_coverage(tmp_path: Path) -> None:
     import rt_shading
 
