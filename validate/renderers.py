@@ -26,10 +26,8 @@ class NotApplicableError(Exception):
     reported "not applicable", neither passed nor failed)."""
 
 
-class TestRenderer(Protocol):
+class RendererUnderTest(Protocol):
     """What the runner asks of the renderer under test."""
-
-    __test__ = False  # not a pytest test class
 
     label: str
 

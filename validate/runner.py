@@ -21,7 +21,7 @@ from validate.judge.masks import agreed_interior, background_mask, erode, pass_m
 from validate.judge.noise import NoiseCheck
 from validate.reference.mitsuba.adapter import ReferenceImage
 from validate.reference.sources import DirectReferences, ReferenceSource, model_sum
-from validate.renderers import BuiltinRaster, NotApplicableError, TestRenderer
+from validate.renderers import BuiltinRaster, NotApplicableError, RendererUnderTest
 from validate.scene.model import Scene
 from validate.scene.passes import COVERAGE, PassSpec, deviation_passes, model_passes
 
@@ -38,7 +38,7 @@ class RunSettings:
     renderer: Any = None  # the renderer under test (validate.renderers; None: BuiltinRaster)
     diagnose: bool = True  # fit the failing passes' error (validate.judge.diagnosis)
 
-    def test_renderer(self) -> TestRenderer:
+    def test_renderer(self) -> RendererUnderTest:
         return self.renderer if self.renderer is not None else BuiltinRaster()
 
 

@@ -208,7 +208,7 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
         return _rms(t - d - b * s) / scale, b
 
     declared, _ = fit(m.model, m.shininess)
-    best = (declared, m.model, m.shininess, 1.0)
+    best: tuple[float, str, float, float] = (declared, m.model, m.shininess, 1.0)
     for model in lobes:
         for k in range(-16, 17):
             n = m.shininess * 2.0 ** (k / 4)

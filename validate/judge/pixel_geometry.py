@@ -68,7 +68,7 @@ class LightField:
 def light_field(scene: Scene, index: int, g: Geometry) -> LightField:
     from rt_shading.lights import spot_constants
 
-    light = scene.lights[index]
+    light: Any = scene.lights[index]  # a delta light (point, spot or directional)
     if light.type == "directional":
         d = -np.asarray(light.direction, np.float64)
         d /= np.linalg.norm(d)

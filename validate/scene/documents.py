@@ -85,7 +85,8 @@ def pass_document(scene: Scene, spec: PassSpec) -> dict[str, Any]:
     """The JSON document of model pass ``spec`` of ``scene`` (docs/scene-json.md)."""
     if spec.info.role != "model":
         raise ValueError(f"{spec.name} is not a model pass")
-    lights = [_light(scene.lights[spec.light_index])] if spec.kind == "delta" else []
+    lights = ([_light(scene.lights[spec.light_index])]
+              if spec.kind == "delta" and spec.light_index is not None else [])
     ambient = (_vec(scene.ambient_radiance) if spec.kind == "ambient" else None)
     objects = []
     for obj in scene.objects:
