@@ -39,7 +39,8 @@ _LOG_LOCATION = re.compile(r"\b0:(\d+)\((\d+)\)|\b0\((\d+)\)")
 # The #defines a user program is compiled with (docs/own-shaders.md)
 DEFINE_NAMES = ("NUM_POINT", "NUM_SPOT", "NUM_DIRECTIONAL", "HAS_AMBIENT", "HAS_SPECULAR",
                 "MODEL_BLINN", "TWO_SIDED", "HAS_DIFFUSE_MAP", "HAS_NORMAL_MAP",
-                "HAS_BUMP_MAP", "TANGENT_VERTEX", "HAS_REFLECTION")
+                "HAS_BUMP_MAP", "TANGENT_VERTEX", "WRAP_MODE", "FILTER_NEAREST",
+                "HAS_REFLECTION")
 
 
 class UserShaderError(RtShadingError, ValidateError):
@@ -175,6 +176,8 @@ def defines(scene: Scene, material: Material, lights: LightUniforms, reflects: b
         "HAS_NORMAL_MAP": int(material.normal_map is not None),
         "HAS_BUMP_MAP": int(material.bump_map is not None),
         "TANGENT_VERTEX": int(material.tangent_frame == "vertex"),
+        "WRAP_MODE": {"repeat": 0, "mirror": 1, "clamp": 2}[material.texture_wrap],
+        "FILTER_NEAREST": int(material.texture_filter == "nearest"),
         "HAS_REFLECTION": int(reflects),
     })
     return out

@@ -59,7 +59,7 @@ def run_with(scene_file: Path, fragment: Path, vertex: Path | None = None, **kw)
 
 # -- the reference implementation against rt_shading ------------------------------------------
 @pytest.mark.parametrize("name", ["point_plane_red", "gold_sphere_spot", "directional_sphere_blinn",
-                                  "cube_point_phong", "normalmap_brick_sphere",
+                                  "cube_point_phong", "normalmap_brick_sphere", "bumpmap_brick_sphere",
                                   "texture_sphere_point_spot"])
 def test_phong_frag_passes_where_rt_shading_passes(name: str, tmp_path: Path) -> None:
     scene_file = small_copy(name, tmp_path)
@@ -101,9 +101,19 @@ def test_user_frame_carries_the_models_coverage(tmp_path: Path) -> None:
 
 # -- not applicable, bad shaders -------------------------------------------------------------
 def test_scene_needing_an_undeclared_feature_is_not_applicable(tmp_path: Path) -> None:
-    r = run_with(small_copy("bumpmap_brick_sphere", tmp_path), PHONG)
+    r = run_with(small_copy("bumpmap_brick_sphere", tmp_path), SHADERS / "lambert.frag")
     assert r.status == "not_applicable" and not r.passed
     assert "materials.brick.bump_map needs 'bump_map'" in r.not_applicable
+    assert "materials.brick.model needs 'phong'" in r.not_applicable
+
+
+def test_vertex_lit_objects_are_not_applicable_to_a_fragment_shader(tmp_path: Path) -> None:
+    scene_file = small_copy("point_sphere_falloff", tmp_path)
+    scene_file.write_text(scene_file.read_text().replace('material = "matte"',
+                                                         'material = "matte"\nshading = "gouraud"'))
+    r = run_with(scene_file, PHONG)
+    assert r.status == "not_applicable"
+    assert "objects[0].shading is 'gouraud'" in r.not_applicable
 
 
 def test_shader_without_a_features_pragma_declares_the_core(tmp_path: Path) -> None:
@@ -172,7 +182,8 @@ def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
     small_copy("point_plane_red", scenes, 32)
     small_copy("bumpmap_brick_sphere", scenes, 32)
     out = tmp_path / "out"
-    code = main(["run", str(scenes), "--shader", str(PHONG), "--out", str(out),
+    lambert = SHADERS / "lambert.frag"
+    code = main(["run", str(scenes), "--shader", str(lambert), "--out", str(out),
                  "--no-sweeps", "--frames", "0", "--no-cache"])
     assert code == 0, capsys.readouterr().err
     data = json.loads((out / "results.json").read_text())
@@ -182,7 +193,7 @@ def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
     assert data["renderer"]["kind"] == "shader"
     page = (out / "index.html").read_text()
     assert "Not applicable to the renderer under test" in page
-    assert f"Renderer under test: shader {PHONG}" in page
+    assert f"Renderer under test: shader {lambert}" in page
 
 
 def test_cli_run_with_a_bug_exits_1_and_reports_the_diagnosis(tmp_path: Path) -> None:
@@ -212,6 +223,18 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("bugs/no_renormalize.frag", None, "sphere_highlight", "normal_not_renormalised"),
     ("bugs/green_inverted.frag", None, "normalmap_brick_sphere", "normal_map_green_inverted"),
 ]
+
+
+def test_bug_shaders_are_phong_frag_with_their_one_bug() -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_bug_shaders",
+                                                  ROOT / "tools" / "make_bug_shaders.py")
+    assert spec is not None and spec.loader is not None
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    for name in tool.BUGS:  # regenerate with `python tools/make_bug_shaders.py`
+        assert (SHADERS / "bugs" / f"{name}.frag").read_text() == tool.bug_source(name), name
 
 
 def test_every_shipped_bug_shader_has_a_case() -> None:
@@ -272,7 +295,7 @@ def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
             rt_validate("point_plane_red.toml", shader=r"{SHADERS / 'bugs/missing_inv_pi.frag'}")
 
         def test_lacks(rt_validate):
-            rt_validate("bumpmap_brick_sphere.toml", shader=r"{PHONG}")
+            rt_validate("bumpmap_brick_sphere.toml", shader=r"{SHADERS / 'lambert.frag'}")
     """)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-rs")
     result.assert_outcomes(passed=1, failed=1, skipped=1)

@@ -9,6 +9,7 @@ in vec2 in_uv;
 in vec3 in_dp_du;      // object space, metres per unit u, the same at a triangle's 3 corners
 in vec3 in_dp_dv;      // object space, metres per unit v, likewise
 in vec3 in_tangent;    // object space, unit, per vertex
+in vec3 in_face_normal; // object space, unit cross(p1 - p0, p2 - p0), the same at 3 corners
 
 uniform mat4 world_from_object;
 uniform mat3 world_normal_from_object;   // inverse transpose of world_from_object's 3x3
@@ -20,6 +21,7 @@ out vec2 v_uv;               // texture coordinates, (0, 0) = top-left of the im
 out vec3 v_tangent_world;    // world space, per-vertex tangent along dp/du, interpolated
 flat out vec3 v_dp_du_world; // world space, the triangle's dp/du (Mitsuba's frame: s)
 flat out vec3 v_dp_dv_world; // world space, the triangle's dp/dv
+flat out vec3 v_face_normal_world; // world space, unit: the triangle's geometric normal
 
 vec3 unit_or_zero(vec3 x) {
     float len2 = dot(x, x);
@@ -35,5 +37,6 @@ void main() {
     v_tangent_world = world_linear_from_object * in_tangent;
     v_dp_du_world = world_linear_from_object * in_dp_du;
     v_dp_dv_world = world_linear_from_object * in_dp_dv;
+    v_face_normal_world = unit_or_zero(world_normal_from_object * in_face_normal);
     gl_Position = clip_from_world * position_world;
 }
