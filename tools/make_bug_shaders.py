@@ -3,7 +3,7 @@ bug each (the diagnosis's test cases, tests/test_own_shaders.py). Run after edit
 a test checks that the files are what this writes. (bugs/normals_world_matrix.vert is written
 by hand: a vertex stage of its own.)
 
-    python tools/make_bug_shaders.py
+    python tools/make_bug_shaders.py [--check]   (--check: compare, write nothing; exit 1 if stale)
 """
 
 from __future__ import annotations
@@ -81,9 +81,18 @@ def bug_source(name: str) -> str:
 
 
 def main() -> int:
+    check = "--check" in sys.argv[1:]
+    stale = []
     for name in BUGS:
-        (SHADERS / "bugs" / f"{name}.frag").write_text(bug_source(name))
-    return 0
+        path = SHADERS / "bugs" / f"{name}.frag"
+        if check:
+            if not path.is_file() or path.read_text() != bug_source(name):
+                stale.append(path.name)
+        else:
+            path.write_text(bug_source(name))
+    if stale:
+        print(f"stale: {', '.join(stale)} (run python tools/make_bug_shaders.py)")
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":
