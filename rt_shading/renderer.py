@@ -11,7 +11,7 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import moderngl
@@ -23,6 +23,7 @@ from rt_shading.gpu_cache import ResourceCache, release_object
 from rt_shading.lights import LightUniforms, pack_lights
 from rt_shading.materials import material_maps, material_uniforms
 from rt_shading.programs import ProgramKey, programs
+from rt_shading.user_shaders import UserShader, draw_parts
 from validate.scene import shapes
 from validate.scene.model import Scene, SceneObject
 
@@ -38,6 +39,13 @@ class RenderOptions:
              "uv" (the interpolated mesh uv in rg, for measuring interpolation precision)
     surface_layers: render the first two surfaces per sample (untimed) and flag the pixels
              where they lie within the depth budget of each other (``RasterImage.intersection``)
+    shader:  "model" (DESIGN.md's model), "constant" (a trivial fill shader, for benchmarks),
+             "uv" (the interpolated mesh uv in rg, for measuring interpolation precision),
+             "position" / "normal" / "normal_raw" (each sample's world-space position in
+             metres / unit interpolated normal / interpolated normal before renormalising, in
+             rgb: the geometry validate.judge.diagnosis fits against)
+    user_shader: a user's shader (``rt_shading.user_shaders``, docs/own-shaders.md) in place of
+             the per-pixel model; coverage (ids, flags, interior) is the model program's
     subpixel_offset: shifts the sample grid by (dx, dy) output pixels (+x right, +y down),
              e.g. for temporal jitter; (0, 0) puts samples where Mitsuba's stratified grid is
     reflection: include the reflection-mapping term kr * env(reflect(-v, n)) (needs an environment)
@@ -51,12 +59,14 @@ class RenderOptions:
     ambient: bool = True
     timing_frames: int = 0
     warmup_frames: int = 2
-    shader: Literal["model", "constant", "uv"] = "model"
+    shader: Literal["model", "constant", "uv", "position", "normal", "normal_raw"] = "model"
     subpixel_offset: tuple[float, float] = (0.0, 0.0)
     reflection: bool = True
     background: bool = True
     environment_lookup: Literal["cube", "latlong", "direction"] = "cube"
     surface_layers: bool = False  # also find where two surfaces cross (rt_shading.layers)
+    user_shader: UserShader | None = None
+    flip_normal_map_green: bool = False  # diagnostics: the other normal-map green convention
 
 
 @dataclass
@@ -231,7 +241,12 @@ def _object_draw(
     uniforms["coordinate_scale_world"] = coordinate_scale(mesh, world_from_object)
     uniforms["mirrored"] = bool(np.linalg.det(world_from_object[:3, :3]) < 0)
     bound: list[tuple[str, moderngl.Texture]] = []
-    if options.shader in ("constant", "uv"):
+    if options.user_shader is not None and options.shader == "model":
+        program, vao, nbytes, extra, bound = draw_parts(
+            ctx, scene, obj, options.user_shader, lights, options.reflection, env)
+        uniforms.update(extra)
+        return _Draw(program, vao, uniforms, bound, ProgramKey(fragment="user"), nbytes)
+    if options.shader in ("constant", "uv", "position", "normal", "normal_raw"):
         key = ProgramKey(fragment=f"{options.shader}.frag")
     else:
         maps = material_maps(material)
@@ -248,6 +263,8 @@ def _object_draw(
             framebuffer_f16=scene.render.framebuffer == "f16",
             has_reflection=reflects,
             environment_lookup=env.lookup_code if reflects and env is not None else 0,
+            flip_normal_map_green=options.flip_normal_map_green and maps.material.normal_map
+            is not None,
         )
         uniforms.update(material_uniforms(material))
         uniforms.update(lights.values)
@@ -408,6 +425,8 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         background.release()
     t0 = time.perf_counter()
     radiance, info = _read_back(fbo, width * k, height * k, dtype)
+    if options.user_shader is not None and options.shader == "model":
+        info = np.zeros_like(info)  # a user program writes radiance only: its coverage follows
     timing.readback_ms = (time.perf_counter() - t0) * 1e3
     rgb, cov = _downsample(radiance, info, k)
     interior = cov.same_object & ~cov.near_discontinuity & ~cov.saturated
@@ -443,6 +462,8 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
                    for o in scene.objects if o.shape == "mesh" and o.path is not None]
     if meshes_info:
         meta["meshes"] = meshes_info
+    if options.user_shader is not None and options.shader == "model":
+        return _with_model_coverage(scene, options, rgb, timing, meta)
     return RasterImage(
         rgb=rgb,
         object_ids=cov.ids,
@@ -457,3 +478,15 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         intersection=intersection,
         flagged=cov.near_discontinuity,
     )
+
+
+def _with_model_coverage(scene: Scene, options: RenderOptions, rgb: np.ndarray,
+                         timing: RasterTiming, meta: dict[str, object]) -> RasterImage:
+    """A user shader's frame with the coverage of the model program over the same geometry:
+    object ids, back sides and the flags of the model's discontinuities (a user program writes
+    radiance only). Non-finite radiance of the user's is kept as it is (the comparison counts
+    it and fails the scene)."""
+    model = render(scene, replace(options, user_shader=None, timing_frames=0))
+    meta = {**meta, "user_shader": options.user_shader.fragment_path if options.user_shader
+            else None, "coverage": "rt_shading model program"}
+    return replace(model, rgb=rgb, timing=timing, meta=meta)

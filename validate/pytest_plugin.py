@@ -17,6 +17,14 @@ A failure's message is at most five lines (verdict; metrics against the toleranc
 reason, with how many more; the image folder; the report) and shows no frames of the suite: a
 scene file that does not load fails with its ``file: key: message`` alone.
 
+    def test_my_shader(rt_validate):                     # your own GLSL (docs/own-shaders.md)
+        rt_validate("scenes/my_scene.toml", shader="shaders/phong.frag")
+
+``shader=`` (and ``vertex=``) judge a user's shader per pass, exactly as ``validate run
+--shader``; a failure lists the diagnosis (validate.judge.diagnosis), a scene the shader does
+not declare the features of is skipped (``pytest.skip``: not applicable), and a shader that
+does not compile fails the test with the driver's log (file:line).
+
 Options: ``--rt-update-refs`` (re-render the references this session uses, replacing the cache
 entries; nothing else ever rewrites one), ``--rt-variant`` (the Mitsuba variant),
 ``--rt-cache-dir`` (default: $VALIDATE_CACHE_DIR, else the user's cache directory),
@@ -131,6 +139,9 @@ def failure_message(result: Any, images_folder: Path | None,
         first = reasons[0].splitlines()[0] if reasons[0] else ""
         more = f" (and {len(reasons) - 1} more)" if len(reasons) > 1 else ""
         lines.append(f"  - {first}{more}")
+    findings = getattr(result, "diagnosis", [])
+    if findings:  # the most likely bug, from the images (validate.judge.diagnosis)
+        lines[-1] += f"; likely: {findings[0]['summary']}"
     if images_folder is not None:
         lines.append(f"  images: {images_folder}")
     if report is not None:
@@ -140,17 +151,20 @@ def failure_message(result: Any, images_folder: Path | None,
 
 @pytest.fixture
 def rt_validate(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[..., Any]:
-    """``rt_validate(scene_file) -> SceneResult``: fails the test unless the scene passes.
-    A relative ``scene_file`` is taken from the test file's folder."""
+    """``rt_validate(scene_file, shader=None, vertex=None) -> SceneResult``: fails the test
+    unless the scene passes (with ``shader``: the user's GLSL in place of rt_shading's). A
+    relative ``scene_file`` (and ``shader`` / ``vertex``) is taken from the test file's folder."""
     config = request.config
 
-    def check(scene_file: str | Path) -> Any:
+    def check(scene_file: str | Path, shader: str | Path | None = None,
+              vertex: str | Path | None = None) -> Any:
         from validate.errors import ValidateError
         from validate.report import results as results_io
         from validate.runner import RunSettings, run_scene
         from validate.scene.loader import load_scene
 
-        path = resolve_scene_path(scene_file, Path(request.path))
+        here = Path(request.path)
+        path = resolve_scene_path(scene_file, here)
         # fail outside the except blocks, so pytest shows no chained exception
         problem = ""
         try:
@@ -159,15 +173,35 @@ def rt_validate(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[...,
             problem = f"rt_validate: {err}"
         if problem:
             pytest.fail(problem, pytrace=False)
+        renderer = None
+        if shader is not None:
+            from rt_shading.user_shaders import UserShaderError, check_compiles, load_user_shader
+            from validate.renderers import UserShaderRaster
+
+            try:
+                user = load_user_shader(resolve_scene_path(shader, here),
+                                        resolve_scene_path(vertex, here) if vertex else None)
+                check_compiles(user)
+            except UserShaderError as err:
+                problem = f"rt_validate: {err}"
+            if problem:
+                pytest.fail(problem, pytrace=False)
+            renderer = UserShaderRaster(shader=user)
+        elif vertex is not None:
+            raise TypeError("rt_validate: vertex= needs shader=")
         settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
-                               reference_spp=config.getoption("rt_reference_spp"))
+                               reference_spp=config.getoption("rt_reference_spp"),
+                               renderer=renderer)
         try:
             result = run_scene(scene, settings, _cache(config))
-        except ValidateError as err:  # e.g. a Mitsuba variant that is not available
+        except ValidateError as err:  # a Mitsuba variant that is not available, a shader pass
             problem = f"rt_validate: {scene.file}: {err}"
         if problem:
             pytest.fail(problem, pytrace=False)
-        config.stash[_RESULTS].append(result)
+        if result.status == "not_applicable":
+            pytest.skip(f"rt_validate: not applicable: {result.not_applicable}")
+        if renderer is None:  # the baseline and the report hold rt_shading's own results
+            config.stash[_RESULTS].append(result)
         root = config.getoption("rt_out")
         base = (Path(root) / _folder_name(request.node.nodeid)) if root else tmp_path
         folder = base / "scenes" / _folder_name(scene.name)

@@ -6,6 +6,9 @@ stochastic reference was too noisy to decide (raise its ``[reference] spp``). A 
 ``verdict`` is "warn" (a quality warning: within its bound but close to it, or passing only
 under an approximation's relaxed bounds) passes: it does not change the exit status.
 ``selfcheck`` exits 0 when every closed-form case is within its bound, 1 otherwise.
+stochastic reference was too noisy to decide (raise its ``[reference] spp``). Scenes "not
+applicable" to a renderer under test (``--shader``, ``--renderer-cmd``) change none of these;
+a user shader that does not compile and an external command that fails are exit 2.
 ``baseline`` (without ``--update``) exits 1 when a scene regressed; ``refs --verify`` exits 1
 when a cache entry is corrupt. ``merge`` exits as the merged run would have (``run``'s codes), or
 2 when its folders are not the shards of one run.

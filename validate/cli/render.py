@@ -15,6 +15,8 @@ from typing import Any
 from validate.cli.common import (
     EXIT_OK,
     make_console,
+    renderer_options,
+    renderer_under_test,
     variant_options,
 )
 
@@ -41,13 +43,25 @@ def cmd_render(args: argparse.Namespace) -> int:
         else:
             imageio.write_exr(args.out, rgb, extra)
 
+    if args.shader and args.renderer != "raster":
+        raise ValidateError("--shader renders with the raster: use --renderer raster")
     if args.renderer == "raster":
         import rt_shading
 
-        img = rt_shading.render(scene, rt_shading.RenderOptions(timing_frames=args.frames))
+        shader = renderer_under_test(args)  # a user's shader (compiled first), or None
+        options = rt_shading.RenderOptions(timing_frames=args.frames,
+                                           user_shader=shader.shader if shader else None)
+        if shader is not None:
+            from validate.scene.features import not_applicable
+
+            why = not_applicable(scene, shader.shader.features)
+            if why:
+                raise ValidateError(f"{args.shader} cannot render this scene: {why}")
+        img = rt_shading.render(scene, options)
         write(img.rgb, {"interior": img.interior.astype(np.float32)})
+        what = f"shader {args.shader}" if shader is not None else "raster"
         console.print(f"wrote {args.out} ({scene.render.width}x{scene.render.height}, "
-                      f"raster {img.timing.median_ms:.2f} ms on {img.meta['gl_renderer']})")
+                      f"{what} {img.timing.median_ms:.2f} ms on {img.meta['gl_renderer']})")
     else:
         from validate.reference.mitsuba.adapter import render_pass
         from validate.scene.passes import model_passes
@@ -78,4 +92,5 @@ def add_parser(sub: Any) -> None:
     variant_options(p, "Mitsuba variant (mitsuba renderer only)")
     p.add_argument("--frames", type=int, default=0, metavar="N",
                    help="timed raster frames (raster renderer only; default 0)")
+    renderer_options(p, command=False)
     p.set_defaults(func=cmd_render)

@@ -21,6 +21,8 @@ from validate.cli.common import (
     print_regression,
     print_scene_errors,
     references_for,
+    renderer_options,
+    renderer_under_test,
     retime_option,
     variant_options,
 )
@@ -44,6 +46,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if len(scene_errors) == 1:
             raise scene_errors[0]
         raise SceneFilesError(scene_errors)
+    renderer = renderer_under_test(args)  # a user's shader is compiled before anything renders
     print_scene_errors(console, scene_errors)
     from validate.scene.energy import energy_warnings
 
@@ -73,7 +76,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         shard_record = {"index": shard.index, "count": shard.count, "scenes": all_scenes,
                         "sweeps": all_sweeps, "baseline": None, "code": baselines.code_digest()}
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
-                           reference_spp=args.reference_spp)
+                           reference_spp=args.reference_spp, renderer=renderer)
     references = references_for(args)
     out = []
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
@@ -86,24 +89,34 @@ def cmd_run(args: argparse.Namespace) -> int:
             out.append(r)
             progress.advance(task)
             if not args.quiet:
-                status = {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]"}.get(
-                    r.status, "[yellow]too noisy[/]")
+                status = {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]",
+                          "not_applicable": "[blue]n/a[/]"}.get(r.status,
+                                                                "[yellow]too noisy[/]")
                 metric = (f"rel_mae {r.metrics.rel_mae:.2e} max_rel {r.metrics.max_rel:.2e}"
                           if r.metrics else r.error.splitlines()[0] if r.error else "")
-                raster_ms = r.raster.timing.median_ms if r.raster is not None else float("nan")
-                progress.console.print(f"{status} {esc(scene.name):<36} {esc(metric)}  raster "
-                                       f"{raster_ms:.2f} ms  reference {r.reference_s:.2f} s")
+                timing = ("" if r.raster is None else
+                          f"  raster {r.raster.timing.median_ms:.2f} ms  reference "
+                          f"{r.reference_s:.2f} s")
+                progress.console.print(f"{status} {esc(scene.name):<36} {esc(metric)}{timing}")
                 for reason in r.verdict.reasons:
                     progress.console.print(f"      [red]{esc(reason)}[/]")
                 for reason in r.verdict.too_noisy:
                     progress.console.print(f"      [yellow]{esc(reason)}[/]")
+                if r.not_applicable:
+                    progress.console.print(f"      [blue]not applicable: "
+                                           f"{esc(r.not_applicable)}[/]")
+                for finding in r.diagnosis[:3]:
+                    progress.console.print(f"      [magenta]diagnosis: {esc(finding['summary'])}[/]")
         sweep_out = _run_sweeps(sweep_specs, args, progress, references)
     extra: dict = {}  # type: ignore[type-arg]
     if scene_errors:
         extra["scene_errors"] = [{"file": e.file, "key": e.key, "message": e.message}
                                  for e in scene_errors]
     regressed = 0
-    if not args.no_baseline:
+    if renderer is not None:
+        # the baseline holds rt_shading's accepted metrics: it does not judge another renderer
+        extra["renderer"] = renderer.describe()
+    if not args.no_baseline and renderer is None:
         path_b = baseline_path(args, whole_run)
         if shard_record is not None:
             shard_record["baseline"] = {"path": _portable(path_b), "strict": bool(args.strict)}
@@ -125,11 +138,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     path = results.write_run(args.out, out, settings, extra, sweeps=sweep_out)
     failed = sum(r.status == "fail" for r in out)
     noisy = sum(r.status == "too_noisy" for r in out)
+    inapplicable = sum(r.status == "not_applicable" for r in out)
     sweeps_failed = sum(isinstance(s, sweeps.SweepFailure) for s in sweep_out)
     verdict, code = run_verdict(out, regressed, sweeps_failed, len(scene_errors))
     console.print(f"{verdict.upper().replace('_', ' ')}: "
-                  f"{len(out) - failed - noisy}/{len(out)} scenes passed"
+                  f"{len(out) - failed - noisy - inapplicable}/{len(out)} scenes passed"
                   + (f", {noisy} too noisy to decide" if noisy else "")
+                  + (f", {inapplicable} not applicable" if inapplicable else "")
                   + (f", {regressed} regressed" if regressed else "")
                   + (f", {len(scene_errors)} scene file(s) did not load" if scene_errors
                      else "")
@@ -207,6 +222,7 @@ def add_parser(sub: Any) -> None:
                    help="timed raster frames per scene; the median is reported (default 10)")
     p.add_argument("--reference-spp", type=int, default=None, metavar="N",
                    help="samples per pixel of stochastic reference passes (ambient occlusion)")
+    renderer_options(p)
     cache_options(p)
     retime_option(p)
     baseline_options(p)

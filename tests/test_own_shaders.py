@@ -1,0 +1,323 @@
+"""Users' own shaders (docs/own-shaders.md): the interface, the run per pass, "not applicable",
+compile errors, and the diagnosis of the shipped bug shaders (examples/shaders/bugs/)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rt_shading.user_shaders import UserShaderError, check_compiles, load_user_shader
+from validate.cli.main import main
+from validate.judge.diagnosis import BUGS, diagnose
+from validate.reference.sources import DirectReferences
+from validate.renderers import UserShaderRaster
+from validate.runner import RunSettings, run_scene
+from validate.scene.loader import load_scene
+
+pytestmark = pytest.mark.usefixtures("gl_context", "mitsuba_variant")
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = ROOT / "reference_scenes"
+SHADERS = ROOT / "examples" / "shaders"
+PHONG = SHADERS / "phong.frag"
+
+
+# Scenes whose tolerance was measured at their own resolution keep it
+OWN_SIZE = {"env_mirror_sphere"}
+
+
+def small_copy(name: str, folder: Path, size: int = 64) -> Path:
+    """A reference scene at a small resolution (same content otherwise), its assets copied
+    beside it."""
+    src = SCENES / f"{name}.toml"
+    if name in OWN_SIZE:
+        size = 0
+    text = src.read_text()
+    if size:
+        text = re.sub(r"(?m)^width = \d+", f"width = {size}", text)
+        text = re.sub(r"(?m)^height = \d+", f"height = {size}", text)
+    for asset in re.findall(r'"((?:envmaps|textures|meshes)/[^"]+)"', text):
+        (folder / asset).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(SCENES / asset, folder / asset)
+    out = folder / src.name
+    out.write_text(text)
+    return out
+
+
+def run_with(scene_file: Path, fragment: Path, vertex: Path | None = None, **kw):  # type: ignore[no-untyped-def]
+    settings = RunSettings(timing_frames=0, deviations=False,
+                           renderer=UserShaderRaster(shader=load_user_shader(fragment, vertex)),
+                           **kw)
+    return run_scene(load_scene(scene_file), settings, DirectReferences())
+
+
+# -- the reference implementation against rt_shading ------------------------------------------
+@pytest.mark.parametrize("name", ["point_plane_red", "gold_sphere_spot", "directional_sphere_blinn",
+                                  "cube_point_phong", "normalmap_brick_sphere", "bumpmap_brick_sphere",
+                                  "texture_sphere_point_spot"])
+def test_phong_frag_passes_where_rt_shading_passes(name: str, tmp_path: Path) -> None:
+    scene_file = small_copy(name, tmp_path)
+    mine = run_with(scene_file, PHONG)
+    builtin = run_scene(load_scene(scene_file), RunSettings(timing_frames=0, deviations=False),
+                        DirectReferences())
+    assert builtin.status == "pass", builtin.verdict.reasons
+    assert mine.status == "pass", (mine.verdict.reasons, mine.error)
+    assert mine.metrics is not None and mine.tolerance is not None
+    assert mine.metrics.rel_mae <= mine.tolerance.rel_mae
+    assert set(mine.passes) == set(builtin.passes)  # judged pass by pass, like rt_shading
+
+
+@pytest.mark.parametrize(("name", "status"), [("point_plane_red", "pass"),
+                                             ("hard_light_in_plane", "pass"),
+                                             ("directional_plane_tilted", "not_applicable"),
+                                             ("ambient_sphere_on_plane", "pass"),
+                                             ("sphere_highlight", "not_applicable")])
+def test_a_minimal_shader_in_another_style_passes_what_it_declares(name: str, status: str,
+                                                                   tmp_path: Path) -> None:
+    # lambert.frag: no #version line, its own PI macro, its own output name
+    r = run_with(small_copy(name, tmp_path, 48), SHADERS / "lambert.frag")
+    assert r.status == status, (r.verdict.reasons, r.not_applicable, r.error)
+
+
+def test_user_frame_carries_the_models_coverage(tmp_path: Path) -> None:
+    import rt_shading
+
+    scene = load_scene(small_copy("point_sphere_falloff", tmp_path))
+    user = rt_shading.render(scene, rt_shading.RenderOptions(user_shader=load_user_shader(PHONG)))
+    model = rt_shading.render(scene)
+    np.testing.assert_array_equal(user.interior, model.interior)
+    np.testing.assert_array_equal(user.object_ids, model.object_ids)
+    # Same formula, float32 both: the frames differ by the order of operations only. A
+    # diffuse pixel is a handful of float32 operations: 16 ulps of the frame's maximum covers it
+    scale = float(model.rgb[model.interior].max())
+    assert np.abs(user.rgb - model.rgb)[model.interior].max() <= 16 * 2.0**-24 * scale
+
+
+# -- not applicable, bad shaders -------------------------------------------------------------
+def test_scene_needing_an_undeclared_feature_is_not_applicable(tmp_path: Path) -> None:
+    r = run_with(small_copy("bumpmap_brick_sphere", tmp_path), SHADERS / "lambert.frag")
+    assert r.status == "not_applicable" and not r.passed
+    assert "materials.brick.bump_map needs 'bump_map'" in r.not_applicable
+    assert "materials.brick.model needs 'phong'" in r.not_applicable
+
+
+def test_vertex_lit_objects_are_not_applicable_to_a_fragment_shader(tmp_path: Path) -> None:
+    scene_file = small_copy("point_sphere_falloff", tmp_path)
+    scene_file.write_text(scene_file.read_text().replace('material = "matte"',
+                                                         'material = "matte"\nshading = "gouraud"'))
+    r = run_with(scene_file, PHONG)
+    assert r.status == "not_applicable"
+    assert "objects[0].shading is 'gouraud'" in r.not_applicable
+
+
+def test_shader_without_a_features_pragma_declares_the_core(tmp_path: Path) -> None:
+    frag = tmp_path / "plain.frag"
+    frag.write_text(PHONG.read_text().replace("#pragma rt_features", "// no pragma:"))
+    assert load_user_shader(frag).features == {"point", "spot", "directional", "ambient", "phong"}
+    r = run_with(small_copy("directional_sphere_blinn", tmp_path), frag)
+    assert r.status == "not_applicable" and "needs 'blinn'" in r.not_applicable
+
+
+def test_unknown_feature_names_file_and_line(tmp_path: Path) -> None:
+    frag = tmp_path / "f.frag"
+    frag.write_text("#version 330 core\n\n#pragma rt_features point shadows\nvoid main() {}\n")
+    with pytest.raises(UserShaderError, match=r"f\.frag:3: #pragma rt_features: unknown "
+                                              r"feature\(s\) shadows"):
+        load_user_shader(frag)
+
+
+def test_wrong_glsl_version_is_refused(tmp_path: Path) -> None:
+    frag = tmp_path / "f.frag"
+    frag.write_text("// mine\n#version 410 core\nvoid main() {}\n")
+    with pytest.raises(UserShaderError, match=r"f\.frag:2: the interface is GLSL 3\.30"):
+        check_compiles(load_user_shader(frag))
+
+
+def test_compile_error_gives_the_drivers_log_with_file_line_and_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    frag = tmp_path / "broken.frag"
+    frag.write_text("#version 330 core\nout vec4 o;\nvoid main() {\n    o = vec4(nope, 1.0);\n}\n")
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path)), "--shader", str(frag),
+                 "--out", str(out), "--no-sweeps", "-q"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert f"{frag}:4:" in err.replace("\n", "") or f"{frag}:4:" in err
+    assert "nope" in err and "Traceback" not in err
+    assert not out.exists()  # no partial report
+
+
+def test_vertex_shader_error_names_the_vertex_file(tmp_path: Path) -> None:
+    vert = tmp_path / "mine.vert"
+    vert.write_text("#version 330 core\nin vec3 in_position;\nvoid main() {\n"
+                    "    gl_Position = vec4(in_position, one);\n}\n")
+    with pytest.raises(UserShaderError, match=rf"{re.escape(str(vert))}:4:\d+: error"):
+        check_compiles(load_user_shader(PHONG, vert))
+
+
+def test_shader_failing_under_a_pass_define_stops_the_run_with_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # compiles with every define 0 (the up-front check), not with the point light's pass
+    frag = tmp_path / "late.frag"
+    frag.write_text("#version 330 core\nout vec4 o;\nvoid main() {\n#if NUM_POINT > 0\n"
+                    "    o = vec4(oops);\n#else\n    o = vec4(0.0);\n#endif\n}\n")
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path, 16)), "--shader", str(frag),
+                 "--out", str(out), "--no-sweeps", "-q", "--no-cache"])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{frag}:5:" in err and "NUM_POINT=1" in err
+    assert not out.exists()
+
+
+def test_cli_run_with_shader_reports_not_applicable_and_exits_0(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    small_copy("point_plane_red", scenes, 32)
+    small_copy("bumpmap_brick_sphere", scenes, 32)
+    out = tmp_path / "out"
+    lambert = SHADERS / "lambert.frag"
+    code = main(["run", str(scenes), "--shader", str(lambert), "--out", str(out),
+                 "--no-sweeps", "--frames", "0", "--no-cache"])
+    assert code == 0, capsys.readouterr().err
+    data = json.loads((out / "results.json").read_text())
+    status = {s["name"]: s["status"] for s in data["scenes"]}
+    assert status == {"point_plane_red": "pass", "bumpmap_brick_sphere": "not_applicable"}
+    assert data["summary"]["not_applicable"] == 1
+    assert data["renderer"]["kind"] == "shader"
+    page = (out / "index.html").read_text()
+    assert "Not applicable to the renderer under test" in page
+    assert f"Renderer under test: shader {lambert}" in page
+
+
+def test_cli_run_with_a_bug_exits_1_and_reports_the_diagnosis(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path, 32)), "--shader",
+                 str(SHADERS / "bugs/missing_inv_pi.frag"), "--out", str(out), "--no-sweeps",
+                 "-q", "--no-cache"])
+    assert code == 1
+    scene = json.loads((out / "results.json").read_text())["scenes"][0]
+    assert scene["diagnosis"][0]["bug"] == "missing_inv_pi"
+    page = (out / "index.html").read_text()
+    assert '<table class="diagnosis">' in page and "missing 1/pi in the diffuse term" in page
+
+
+# -- the diagnosis --------------------------------------------------------------------------
+BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
+    ("bugs/missing_inv_pi.frag", None, "point_plane_red", "missing_inv_pi"),
+    ("bugs/no_falloff.frag", None, "point_plane_red", "no_falloff"),
+    ("bugs/missing_cosine.frag", None, "point_sphere_falloff", "missing_cosine"),
+    ("bugs/missing_clamp.frag", None, "point_sphere_falloff", "missing_clamp"),
+    ("bugs/blinn_for_phong.frag", None, "sphere_highlight", "phong_blinn_swapped"),
+    ("bugs/fixed_exponent.frag", None, "sphere_highlight", "wrong_exponent"),
+    ("bugs/spot_smoothstep.frag", None, "spot_plane_cone", "spot_ramp"),
+    ("bugs/cube_flip_z.frag", None, "env_mirror_sphere", "cube_map_convention"),
+    ("phong.frag", "bugs/normals_world_matrix.vert", "nonuniform_scale_ellipsoid",
+     "normal_not_inverse_transpose"),
+    ("bugs/no_renormalize.frag", None, "sphere_highlight", "normal_not_renormalised"),
+    ("bugs/green_inverted.frag", None, "normalmap_brick_sphere", "normal_map_green_inverted"),
+]
+
+
+def test_bug_shaders_are_phong_frag_with_their_one_bug() -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_bug_shaders",
+                                                  ROOT / "tools" / "make_bug_shaders.py")
+    assert spec is not None and spec.loader is not None
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    for name in tool.BUGS:  # regenerate with `python tools/make_bug_shaders.py`
+        assert (SHADERS / "bugs" / f"{name}.frag").read_text() == tool.bug_source(name), name
+
+
+def test_every_shipped_bug_shader_has_a_case() -> None:
+    shipped = {p.relative_to(SHADERS).as_posix() for p in (SHADERS / "bugs").iterdir()}
+    cased = {c[1] or c[0] for c in BUG_CASES}
+    assert shipped == cased
+    assert len([p for p in shipped if p.endswith(".frag")]) >= 8
+
+
+@pytest.mark.parametrize(("fragment", "vertex", "scene", "bug"), BUG_CASES,
+                         ids=[c[3] for c in BUG_CASES])
+def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | None, scene: str,
+                                                   bug: str, tmp_path: Path) -> None:
+    r = run_with(small_copy(scene, tmp_path), SHADERS / fragment,
+                 SHADERS / vertex if vertex else None)
+    assert r.status == "fail", r.error
+    assert r.diagnosis, r.verdict.reasons
+    first = r.diagnosis[0]
+    assert first["bug"] == bug, [d["summary"] for d in r.diagnosis]
+    assert first["likely_bug"] == BUGS[bug][1]
+    assert first["residual"] <= 0.5 * first["baseline_residual"]  # the fit explains the error
+    assert first["parameters"]
+    if bug in FITTED:
+        # float32 images and pixel-mean geometry: the fit lands within 1 % of the bug's number
+        key, value = FITTED[bug]
+        assert first["parameters"][key] == pytest.approx(value, rel=0.01)
+
+
+FITTED = {  # finding -> (parameter, the value the bug shader's own code implies)
+    "missing_inv_pi": ("ratio", np.pi),
+    "no_falloff": ("exponent_of_r", 2.0),
+    "missing_cosine": ("exponent_of_cos", -1.0),
+    "wrong_exponent": ("shininess", 32.0),  # fixed_exponent.frag: pow(x, 32)
+}
+
+
+@pytest.mark.parametrize("scene", sorted({c[2] for c in BUG_CASES}))
+def test_correct_shader_is_diagnosed_with_nothing(scene: str, tmp_path: Path) -> None:
+    r = run_with(small_copy(scene, tmp_path), PHONG)
+    assert r.status == "pass", r.verdict.reasons
+    # fit every pass as if it had failed: no model may claim a bug
+    every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
+    assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []
+
+
+# -- the pytest plugin ------------------------------------------------------------------------
+def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
+        pytester: pytest.Pytester) -> None:
+    folder = pytester.path
+    for name in ("point_plane_red", "bumpmap_brick_sphere"):
+        small_copy(name, folder, 32)
+    pytester.makepyfile(f"""
+        def test_good(rt_validate):
+            r = rt_validate("point_plane_red.toml", shader=r"{PHONG}")
+            assert r.status == "pass"
+
+        def test_bug(rt_validate):
+            rt_validate("point_plane_red.toml", shader=r"{SHADERS / 'bugs/missing_inv_pi.frag'}")
+
+        def test_lacks(rt_validate):
+            rt_validate("bumpmap_brick_sphere.toml", shader=r"{SHADERS / 'lambert.frag'}")
+    """)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-rs")
+    result.assert_outcomes(passed=1, failed=1, skipped=1)
+    result.stdout.fnmatch_lines(["*diagnosis: light[[]0[]]: ratio constant at pi*missing 1/pi*",
+                                 "*not applicable*needs 'bump_map'*"])
+
+
+def test_cli_render_with_shader_writes_the_users_frame(tmp_path: Path) -> None:
+    from validate.scene import imageio
+
+    scene_file = small_copy("point_sphere_falloff", tmp_path, 32)
+    mine, model = tmp_path / "mine.exr", tmp_path / "model.exr"
+    assert main(["render", str(scene_file), "--renderer", "raster", "--shader", str(PHONG),
+                 "--out", str(mine)]) == 0
+    assert main(["render", str(scene_file), "--renderer", "raster", "--out", str(model)]) == 0
+    a, b = imageio.read_exr_rgb(mine), imageio.read_exr_rgb(model)
+    # the same formula in float32 both ways (see test_user_frame_carries_the_models_coverage)
+    assert np.abs(a - b).max() <= 16 * 2.0**-24 * float(b.max())
+    bugged = tmp_path / "bug.exr"
+    assert main(["render", str(scene_file), "--renderer", "raster", "--shader",
+                 str(SHADERS / "bugs/missing_inv_pi.frag"), "--out", str(bugged)]) == 0
+    lit = b.sum(-1) > 1e-3 * b.max()
+    # a diffuse-only scene: the bug multiplies every lit pixel by pi exactly, up to a few float32
+    # roundings (6e-8 each) on either side, far inside 1e-5
+    np.testing.assert_allclose(imageio.read_exr_rgb(bugged)[lit], np.pi * b[lit], rtol=1e-5)
