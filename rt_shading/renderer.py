@@ -8,6 +8,7 @@ read-back happens in ``_read_back``) and box-averaged to the output resolution.
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from collections.abc import Sequence
@@ -249,9 +250,16 @@ def _object_draw(
     if options.shader in ("constant", "uv", "position", "normal", "normal_raw"):
         key = ProgramKey(fragment=f"{options.shader}.frag")
     else:
-        maps = material_maps(material)
         shading_modes.check_supported(obj, material, scene.where(f"{obj.key}.shading"))
         reflects = env is not None and options.reflection and material.has_reflection
+        if not (any(lights.counts.values()) or lights.has_ambient or reflects):
+            # No term lights this draw (a background-only pass, a scene without lights): the
+            # surface is black whatever its normal. Leave the normal and bump maps out of the
+            # program: Mesa's llvmpipe (22.3, LLVM 15) corrupts its heap and aborts at 128-bit
+            # vectors (LP_NATIVE_VECTOR_WIDTH=128) drawing a normal-mapped cube with no light
+            # term (found by tests/test_scene_properties.py under ../shared/tools/as-other-machine)
+            material = dataclasses.replace(material, normal_map=None, bump_map=None)
+        maps = material_maps(material)
         key = ProgramKey(
             **shading_modes.program_files(obj.shading),
             light_counts=lights.defines(),
