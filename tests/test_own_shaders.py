@@ -299,7 +299,7 @@ def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
     """)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-rs")
     result.assert_outcomes(passed=1, failed=1, skipped=1)
-    result.stdout.fnmatch_lines(["*diagnosis: light[[]0[]]: ratio constant at pi*missing 1/pi*",
+    result.stdout.fnmatch_lines(["*likely: light[[]0[]]: ratio constant at pi*missing 1/pi*",
                                  "*not applicable*needs 'bump_map'*"])
 
 
