@@ -253,11 +253,9 @@ def _object_draw(
         shading_modes.check_supported(obj, material, scene.where(f"{obj.key}.shading"))
         reflects = env is not None and options.reflection and material.has_reflection
         if not (any(lights.counts.values()) or lights.has_ambient or reflects):
-            # No term lights this draw (a background-only pass, a scene without lights): the
-            # surface is black whatever its normal. Leave the normal and bump maps out of the
-            # program: Mesa's llvmpipe (22.3, LLVM 15) corrupts its heap and aborts at 128-bit
-            # vectors (LP_NATIVE_VECTOR_WIDTH=128) drawing a normal-mapped cube with no light
-            # term (found by tests/test_scene_properties.py under ../shared/tools/as-other-machine)
+            # No term lights this draw: black whatever the normal, so no normal or bump map
+            # (llvmpipe 22.3 at 128-bit vectors aborts drawing a normal-mapped cube unlit:
+            # docs/numerical-notes.md)
             material = dataclasses.replace(material, normal_map=None, bump_map=None)
         maps = material_maps(material)
         key = ProgramKey(
