@@ -142,8 +142,11 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("baseline", help="compare a run with, or accept it into, the baseline",
                        description="Compare the errors of a run (its results.json) with the "
                                    "baseline (the accepted metrics stored beside the scenes), "
-                                   "or, with --update, accept them. Nothing is rendered: the "
-                                   "baseline takes exactly the results that were reviewed.")
+                                   "or, with --update, accept them. What is accepted is never "
+                                   "re-rendered: the baseline takes exactly the results that "
+                                   "were reviewed; accepting also runs the scenes under a "
+                                   "second numeric target (--spread-target; none to skip) to "
+                                   "measure each metric's spread, which sets its margin.")
     p.add_argument("scenes", nargs="*", metavar="SCENE",
                    help="scene names, or scene files or folders (default: every scene of "
                         "the run)")

@@ -54,7 +54,7 @@ def add_parser(sub: Any) -> None:
                        description="Render every reference pass the scenes need that the cache "
                                    "lacks (or all of them with --update), so that later runs "
                                    "read them. Entries are keyed by everything that affects a "
-                                   "pass; see validate/cache.py.")
+                                   "pass; see validate/reference/cache.py.")
     p.add_argument("scenes", nargs="*", metavar="SCENE.toml|DIR",
                    help=f"scene files or folders (default: {DEFAULT_SCENES}/)")
     p.add_argument("--update", action="store_true",

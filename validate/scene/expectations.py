@@ -19,22 +19,6 @@ from validate.scene.tables import (
     Table,
 )
 
-MAX_CUBE_SIZE = 4096
-MAX_SEGMENTS = 4096
-MAX_RINGS = 2048
-MAX_REFERENCE_SPP = 1 << 16
-MAX_SUPERSAMPLE = 64
-MAX_REFERENCE_SAMPLES = 1 << 28  # width * height * (ssaa * supersample)^2
-
-# Keys each object shape accepts beyond the common ones.
-_SHAPE_KEYS: dict[str, set[str]] = {
-    "plane": set(),
-    "cube": set(),
-    "sphere": {"radius", "segments", "rings", "reference_geometry"},
-    "mesh": {"path"},
-}
-_OBJECT_COMMON_KEYS = {"shape", "material", "position", "rotation", "scale", "shading", "uv_scale"}
-
 
 def read_expect(table: Table) -> Expectation:
     def bound(name: str) -> float | None:
