@@ -13,6 +13,9 @@ from validate.cli.common import (
     esc,
     load_all,
     make_console,
+    quiet_option,
+    reference_spp_option,
+    scene_arguments,
     variant_options,
 )
 
@@ -55,15 +58,13 @@ def add_parser(sub: Any) -> None:
                                    "lacks (or all of them with --update), so that later runs "
                                    "read them. Entries are keyed by everything that affects a "
                                    "pass; see validate/reference/cache.py.")
-    p.add_argument("scenes", nargs="*", metavar="SCENE.toml|DIR",
-                   help=f"scene files or folders (default: {DEFAULT_SCENES}/)")
+    scene_arguments(p)
     p.add_argument("--update", action="store_true",
                    help="re-render every pass even if it is cached, replacing the entries")
     p.add_argument("--verify", action="store_true",
                    help="check every entry's checksum instead (exit 1 if one is corrupt)")
     variant_options(p)
-    p.add_argument("--reference-spp", type=int, default=None, metavar="N",
-                   help="samples per pixel of stochastic reference passes")
+    reference_spp_option(p)
     cache_options(p, no_cache=False)
-    p.add_argument("-q", "--quiet", action="store_true", help="no per-scene output")
+    quiet_option(p, "no per-scene output")
     p.set_defaults(func=cmd_refs)

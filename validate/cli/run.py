@@ -20,10 +20,13 @@ from validate.cli.common import (
     make_console,
     print_regression,
     print_scene_errors,
+    quiet_option,
+    reference_spp_option,
     references_for,
     renderer_options,
     renderer_under_test,
     retime_option,
+    scene_arguments,
     variant_options,
 )
 from validate.errors import ValidateError
@@ -213,15 +216,13 @@ def add_parser(sub: Any) -> None:
                   unusable Mitsuba variant (nothing is written then)
   3  [too_noisy]  nothing failed or regressed, but a stochastic reference was too noisy to
                   decide (raise its [reference] spp)""")
-    p.add_argument("scenes", nargs="*", metavar="SCENE.toml|DIR",
-                   help=f"scene files or folders (default: {DEFAULT_SCENES}/)")
+    scene_arguments(p)
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"output folder, replaced atomically (default: {DEFAULT_OUT})")
     variant_options(p)
     p.add_argument("--frames", type=int, default=10, metavar="N",
                    help="timed raster frames per scene; the median is reported (default 10)")
-    p.add_argument("--reference-spp", type=int, default=None, metavar="N",
-                   help="samples per pixel of stochastic reference passes (ambient occlusion)")
+    reference_spp_option(p)
     renderer_options(p)
     cache_options(p)
     retime_option(p)
@@ -242,5 +243,5 @@ def add_parser(sub: Any) -> None:
                    help="run only shard K of N: the scenes and the sweeps, sorted by name, "
                         "dealt round-robin (`validate merge` puts the N run folders back "
                         "together; docs/ci.md)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    quiet_option(p)
     p.set_defaults(func=cmd_run)

@@ -19,6 +19,7 @@ from validate.cli.common import (
     load_each,
     make_console,
     print_scene_errors,
+    scene_arguments,
 )
 
 
@@ -48,6 +49,5 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("scenes", help="list scenes with their tags and descriptions",
                        description="List scenes: a table on a terminal, one tab-separated line "
                                    "per scene (name, tags, description) when piped.")
-    p.add_argument("scenes", nargs="*", metavar="SCENE.toml|DIR",
-                   help=f"scene files or folders (default: {DEFAULT_SCENES}/)")
+    scene_arguments(p)
     p.set_defaults(func=cmd_scenes)

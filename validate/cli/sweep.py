@@ -13,6 +13,7 @@ from validate.cli.common import (
     esc,
     make_console,
     progress_bar,
+    quiet_option,
     references_for,
     retime_option,
     variant_options,
@@ -122,5 +123,5 @@ def add_parser(sub: Any) -> None:
     variant_options(p)
     cache_options(p)
     retime_option(p)
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress or tables")
+    quiet_option(p, "no progress or tables")
     p.set_defaults(func=cmd_sweep, axes=None)
