@@ -458,7 +458,8 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     if env is not None:
         meta.update(env.meta)
     intersection = None
-    if options.surface_layers:
+    user_frame = options.user_shader is not None and options.shader == "model"
+    if options.surface_layers and not user_frame:  # (a user frame takes the model's)
         from rt_shading.layers import surface_layers
 
         found = surface_layers(scene)
@@ -468,7 +469,7 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
                    for o in scene.objects if o.shape == "mesh" and o.path is not None]
     if meshes_info:
         meta["meshes"] = meshes_info
-    if options.user_shader is not None and options.shader == "model":
+    if user_frame:
         return _with_model_coverage(scene, options, rgb, timing, meta)
     return RasterImage(
         rgb=rgb,
@@ -493,6 +494,7 @@ def _with_model_coverage(scene: Scene, options: RenderOptions, rgb: np.ndarray,
     radiance only). Non-finite radiance of the user's is kept as it is (the comparison counts
     it and fails the scene)."""
     model = render(scene, replace(options, user_shader=None, timing_frames=0))
-    meta = {**meta, "user_shader": options.user_shader.fragment_path if options.user_shader
+    meta = {**meta, **{k: model.meta[k] for k in ("intersection_samples",) if k in model.meta},
+            "user_shader": options.user_shader.fragment_path if options.user_shader
             else None, "coverage": "rt_shading model program"}
     return replace(model, rgb=rgb, timing=timing, meta=meta)
