@@ -254,8 +254,8 @@ def _object_draw(
         reflects = env is not None and options.reflection and material.has_reflection
         if not (any(lights.counts.values()) or lights.has_ambient or reflects):
             # No term lights this draw: black whatever the normal, so no normal or bump map
-            # (llvmpipe 22.3 at 128-bit vectors aborts drawing a normal-mapped cube unlit:
-            # docs/numerical-notes.md)
+            # (a cheaper program; it also kept clear of an llvmpipe crash before the context's
+            # workaround: docs/numerical-notes.md)
             material = dataclasses.replace(material, normal_map=None, bump_map=None)
         maps = material_maps(material)
         key = ProgramKey(
