@@ -3,10 +3,8 @@ about data it does not know (new passes, deviations, scene and run keys, sweeps)
 
 from __future__ import annotations
 
-import base64
 import json
 import re
-import zlib
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -124,34 +122,51 @@ def test_failures_come_first(run: Path) -> None:
     assert set(names[2:]) == {"beta", "&lt;script&gt;alert(1)&lt;/script&gt;"}
 
 
-def test_view_data_holds_the_exact_floats(run: Path) -> None:
-    text = (run / "scenes" / "s0" / "view.js").read_text()
-    prefix = '(window.RT_VIEW_DATA = window.RT_VIEW_DATA || {})["v1"] = '
-    assert text.startswith(prefix)
-    data = json.loads(text[len(prefix):].rstrip().rstrip(";"))
-    assert (data["width"], data["height"]) == (runfolder.W, runfolder.H)
-    layers = {x["name"]: x for x in data["layers"]}
-    assert list(layers)[:2] == ["reference", "raster"] and "shadow[0]" in layers
+def test_view_data_holds_the_floats_rounded_to_half(run: Path) -> None:
+    """view.js: a meta line, then every image as the float32 values rounded to the nearest half
+    float (scaled by a power of two, which rounds nothing), the mask exact."""
+    from validate.report import viewdata
 
-    assert data["encoding"] == "deflate+base64"
-
-    def floats(b64: str, shape: tuple[int, ...]) -> np.ndarray:
-        return np.frombuffer(zlib.decompress(base64.b64decode(b64)), "<f4").reshape(shape)
-
-    shape = (runfolder.H, runfolder.W, 3)
+    path = run / "scenes" / "s0" / "view.js"
+    lines = path.read_text().split("\n")
+    assert lines[0].startswith("// {") and lines[1].startswith(
+        "(window.RT_VIEW_DATA = window.RT_VIEW_DATA || {})[document.currentScript.dataset.viewId]")
+    meta = viewdata.read_meta(path)
+    assert meta is not None and (meta["width"], meta["height"]) == (runfolder.W, runfolder.H)
+    assert [x["name"] for x in meta["layers"]][:2] == ["reference", "raster"]
+    assert "shadow[0]" in [x["name"] for x in meta["layers"]]
+    assert meta["encoding"] == viewdata.ENCODING and meta["has_flip"] and meta["has_reference"]
+    view = viewdata.read_view(path)
     raster = imageio.read_exr_rgb(run / "scenes" / "s0" / "raster.exr")
-    np.testing.assert_array_equal(floats(layers["raster"]["data"], shape), raster)
-    np.testing.assert_array_equal(floats(layers["reference"]["data"], shape),
-                                  runfolder.reference_image())
-    interior = np.frombuffer(zlib.decompress(base64.b64decode(data["interior"])),
-                             np.uint8).reshape(shape[:2])
-    np.testing.assert_array_equal(interior.astype(bool), runfolder.interior_mask())
-    # B is 0.75 against 0.25: relative error 2 in every interior pixel
-    rel = floats(data["relerr"], shape[:2])
-    np.testing.assert_allclose(rel[runfolder.interior_mask()], 2.0, rtol=1e-6)
-    flip = floats(data["flip"], shape[:2])
-    exr_flip = imageio.read_exr(run / "scenes" / "s0" / "flip.exr")["Y"]
-    np.testing.assert_array_equal(flip, exr_flip)
+    np.testing.assert_array_equal(view["layers"]["raster"],
+                                  raster.astype(np.float16).astype(np.float32))
+    np.testing.assert_array_equal(view["layers"]["reference"],
+                                  runfolder.reference_image().astype(np.float16)
+                                  .astype(np.float32))
+    np.testing.assert_array_equal(view["interior"], runfolder.interior_mask())
+    # B is 0.75 against 0.25: relative error 2 in every interior pixel (2 is a half exactly)
+    np.testing.assert_array_equal(view["relerr"][runfolder.interior_mask()], 2.0)
+    assert view["flip"] is not None and np.all((view["flip"] >= 0) & (view["flip"] <= 1))
+
+
+def test_half_packing_keeps_11_bits_over_any_range() -> None:
+    """pack/unpack: the relative rounding error is at most 2^-11 for values within 2^-29 of the
+    array's largest, whatever its magnitude (no overflow to inf, no flush to 0); NaN and inf
+    stay what they are."""
+    from validate.report import viewdata
+
+    rng = np.random.default_rng(3)
+    for top in (1e-9, 1e-3, 1.0, 7e4, 3e9):
+        a = (top * 10.0 ** rng.uniform(-8, 0, (16, 16, 3))).astype(np.float32)
+        a[0, 0, 0] = top
+        back = viewdata.unpack(*viewdata.pack(a), a.shape)
+        assert np.all(np.isfinite(back))
+        rel = np.abs(back.astype(np.float64) - a) / a
+        assert rel.max() <= 2.0**-11
+    odd = np.array([[np.nan, np.inf, -np.inf, 0.0, -2.5]], np.float32)
+    back = viewdata.unpack(*viewdata.pack(odd), odd.shape)
+    assert np.isnan(back[0, 0]) and back[0, 1] == np.inf and back[0, 2] == -np.inf
+    assert back[0, 3] == 0.0 and back[0, 4] == -2.5
 
 
 def test_results_json_records_flip(run: Path) -> None:

@@ -243,16 +243,18 @@ def test_zoom_and_pan_are_synchronised_and_hover_shows_values(report_page: Page)
                                                                 abs=1e-9)
     sx, sy = canvas_px(20, 12, panned)
     assert close_to(p.pixel("v1", "reference", sx, sy), encoded(REF[12, 20]))
-    # hover: the readout names that pixel and shows its stored float32 values
+    # hover: the readout names that pixel and shows its stored values
     ix, iy = 21, 13
     sx, sy = canvas_px(ix, iy, panned)
     p.page.mouse.move(box["x"] + sx + 0.5, box["y"] + sy + 0.5)
     readout = viewer.locator(".readout")
     assert (readout.get_attribute("data-x"), readout.get_attribute("data-y")) == (str(ix), str(iy))
     text = readout.inner_text()
-    r, g, b = (float(v) for v in RASTER_ALPHA[iy, ix])
-    assert f"rt_shading: {to_precision(r)} {to_precision(g)} {to_precision(b)}" in text
-    assert "relative error: 2.00000" in text and f"pixel ({ix}, {iy})" in text
+    # the stored values are half floats, shown with the 4 significant digits they hold
+    r, g, b = (float(np.float16(v)) for v in RASTER_ALPHA[iy, ix])
+    assert f"rt_shading: {to_precision(r, 4)} {to_precision(g, 4)} {to_precision(b, 4)}" in text
+    assert "relative error: 2.000" in text and f"pixel ({ix}, {iy})" in text
+    assert "half floats" in text
     # double-click fits again
     raster.dblclick()
     assert p.view_state("v1") == (ZOOM, 24.0, 16.0)

@@ -9,21 +9,19 @@ Policy forbids everything else, fetch/XHR included), works from ``file://`` with
 and keeps every string from a scene file as text (jinja2 autoescaping; JSON for the scripts
 goes through ``tojson``, which escapes ``<``, ``>``, ``&`` and ``'``).
 
-HDR data for the interactive viewer: ``scenes/<name>/view.js`` holds the raster, the reference
-and every other image the scene has (deviation passes) as little-endian float32 linear RGB
-(zlib-deflated, then base64: renders with black backgrounds shrink 4-25x), plus the worst-channel relative error map (DESIGN.md's definition, computed here with
-``validate.judge.falsecolor``), the FLIP map and the interior mask. It is a script (pages opened from
-``file://`` may not read files with fetch, nor read back pixels of <img> elements), loaded when
-its scene scrolls into view; the page's exposure control scales these floats before display.
+HDR data for the interactive viewer: ``scenes/<name>/view.js``, written with the scene's images
+(``validate.report.viewdata``: half floats, the relative error map, the FLIP map, the mask, and
+a first line with what the template needs, read here without decoding the images). It is a script
+(pages opened from ``file://`` may not read files with fetch, nor read back pixels of <img>
+elements), loaded when its scene scrolls into view. A folder without view.js files (written before
+they were) gets them from its EXRs.
 """
 
 from __future__ import annotations
 
-import base64
 import json
 import math
 import shutil
-import zlib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -34,7 +32,7 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 
 from validate.errors import ImageError, ReportError
 from validate.judge import falsecolor
-from validate.report import triage
+from validate.report import triage, viewdata
 from validate.report.formatting import _fmt, _metric, _scalar_items, _sortval
 from validate.report.sweeps import sweep_views
 from validate.report.workers import in_pool
@@ -42,7 +40,7 @@ from validate.scene import imageio
 
 ERROR_LOG10_RANGE = falsecolor.ERROR_LOG10_RANGE  # colour scale of the error maps
 ASSETS = ("report.js", "report.css")
-VIEW_DATA_FILE = "view.js"
+VIEW_DATA_FILE = viewdata.VIEW_DATA_FILE
 RESULTS_FILE = "results.json"
 
 # Scene keys the page lays out itself; any other key (added by later work: cache,
@@ -61,10 +59,11 @@ KNOWN_PASS_KEYS = frozenset({"kind", "metrics", "reference_s", "cached", "spp", 
 KNOWN_DEVIATION_KEYS = frozenset({"model_pass", "expectation", "fraction_over_1pct",
                                   "mean_signed_rel", "ok", "reason", "metrics", "status",
                                   "noise"})
-LAYER_LABELS = {"reference": "Mitsuba (sum of passes)", "raster": "rt_shading"}
+LAYER_LABELS = viewdata.LAYER_LABELS
 BAR_LOG10_RANGE = (-8.0, 0.0)  # the error-by-pass axis at least spans these decades
 LEGEND_MAX_TICKS = 7  # a 240 px colour bar holds about this many labels
-ERROR_LOG10_MAX = 2.0  # the relative-error colour scale never reaches beyond 10^2
+ERROR_LOG10_MAX = viewdata.ERROR_LOG10_MAX
+error_log10_range = viewdata.error_log10_range
 
 
 # -- plots (SVG drawn by the template from these numbers) ---------------------------------
@@ -171,18 +170,6 @@ def error_bars(scene: dict[str, Any]) -> dict[str, Any]:
     return {"rows": rows, "ticks": ticks, "lo": lo, "hi": hi}
 
 
-def error_log10_range(relerr: np.ndarray, interior: np.ndarray) -> tuple[float, float]:
-    """The colour scale of one scene's relative-error map: ERROR_LOG10_RANGE (float32
-    round-off .. a visible 10 %), its top raised to the decade above the largest finite
-    interior error, at most 10^ERROR_LOG10_MAX, so an approximation's errors are not all
-    one saturated colour. Errors above the top still take the top colour; the legend says so."""
-    lo, hi = ERROR_LOG10_RANGE
-    v = relerr[interior & np.isfinite(relerr)]
-    if v.size and float(v.max()) > 10.0**hi:
-        hi = min(float(math.ceil(math.log10(float(v.max())))), ERROR_LOG10_MAX)
-    return float(lo), float(hi)
-
-
 def legend(scale: falsecolor.Scale, stops: int = 17, open_ends: bool = False
            ) -> dict[str, Any]:
     """What the template needs to draw ``scale`` as an SVG gradient with ticks. With
@@ -205,71 +192,60 @@ def legend(scale: falsecolor.Scale, stops: int = 17, open_ends: bool = False
     return {"scale": scale.to_dict(), "stops": colours, "ticks": ticks}
 
 
-# -- view data (HDR floats for the page) ----------------------------------------------------
-def _b64(array: np.ndarray, dtype: str) -> str:
-    """base64 of the zlib-deflated bytes of ``array`` as ``dtype`` (C order); the page
-    inflates them with the browser's DecompressionStream("deflate")."""
-    raw = np.ascontiguousarray(array, dtype=dtype).tobytes()
-    return base64.b64encode(zlib.compress(raw, 6)).decode("ascii")
-
-
+# -- view data (HDR values for the page; validate.report.viewdata) -----------------------------
 def _rgb(channels: dict[str, np.ndarray], path: Path) -> np.ndarray:
     if not all(c in channels for c in "RGB"):
         raise ImageError(str(path), f"expected R, G, B channels, has {sorted(channels)}")
     return np.stack([channels[c] for c in "RGB"], axis=-1)
 
 
-def write_view_data(folder: Path, scene: dict[str, Any], view_id: str) -> dict[str, Any] | None:
-    """Write ``scenes/<name>/view.js`` for one scene; returns what the template needs (None
-    when the scene has no raster image, e.g. a scene that failed to render)."""
-    images = scene.get("images") or {}
-    raster_rel = images.get("raster_exr")
-    if not raster_rel:
-        return None
-    raster_path = folder / raster_rel
+def _view_from_exrs(folder: Path, images: dict[str, str], raster_path: Path) -> dict[str, Any]:
+    """Write view.js from a scene's EXRs (a run folder written before view.js was written with
+    the images, or whose view.js is missing); returns its meta."""
     raster_ch = imageio.read_exr(raster_path)
     raster = _rgb(raster_ch, raster_path)
     h, w = raster.shape[:2]
     interior = (raster_ch["interior"] > 0.5) if "interior" in raster_ch else np.ones((h, w), bool)
-    layers: list[dict[str, str]] = []
     reference = None
-    main_keys = ("reference_exr", "raster_exr")
-    others = sorted(k for k in images if k.endswith("_exr") and k not in (*main_keys, "flip_exr"))
-    ordered = [*main_keys, *others]
-    for key in ordered:
-        rel = images.get(key)
-        if not rel:
+    others: dict[str, np.ndarray] = {}
+    for key, rel in images.items():
+        if not key.endswith("_exr") or key in ("raster_exr", "flip_exr") or not rel:
             continue
-        name = key[: -len("_exr")]
         path = folder / rel
-        rgb = raster if key == "raster_exr" else _rgb(imageio.read_exr(path), path)
-        if rgb.shape[:2] != (h, w):
-            continue  # not a full-frame image of this scene: nothing to align it with
+        rgb = _rgb(imageio.read_exr(path), path)
         if key == "reference_exr":
-            reference = rgb
-        layers.append({"name": name, "label": LAYER_LABELS.get(name, name),
-                       "data": _b64(rgb, "<f4")})
-    data: dict[str, Any] = {"width": w, "height": h, "encoding": "deflate+base64",
-                            "layers": layers,
-                            "interior": _b64(interior, "u1"), "relerr": None, "flip": None}
-    error_range = ERROR_LOG10_RANGE
-    if reference is not None:
-        relerr = falsecolor.worst_relative_error(raster, reference, interior)
-        error_range = error_log10_range(relerr, interior)
-        data["relerr"] = _b64(relerr, "<f4")
+            reference = rgb if rgb.shape[:2] == (h, w) else None
+        else:
+            others[key[: -len("_exr")]] = rgb
+    flip = None
     if images.get("flip_exr"):
-        flip = imageio.read_exr(folder / images["flip_exr"])
-        if "Y" in flip and flip["Y"].shape == (h, w):
-            data["flip"] = _b64(flip["Y"], "<f4")
-    target = raster_path.parent / VIEW_DATA_FILE
-    text = ("(window.RT_VIEW_DATA = window.RT_VIEW_DATA || {})[" + json.dumps(view_id) + "] = "
-            + json.dumps(data, separators=(",", ":")) + ";\n")
-    imageio.write_bytes_atomic(target, text.encode("ascii"))
-    return {"id": view_id, "src": target.relative_to(folder).as_posix(), "width": w,
-            "height": h, "layers": [{"name": x["name"], "label": x["label"]} for x in layers],
-            "has_reference": reference is not None, "has_flip": data["flip"] is not None,
-            "error_range": list(error_range),
-            "legend": legend(falsecolor.relative_scale(error_range), open_ends=True)}
+        ch = imageio.read_exr(folder / images["flip_exr"])
+        flip = ch.get("Y")
+    return viewdata.write_view(raster_path.parent, raster, interior, reference, others, flip)
+
+
+def write_view_data(folder: Path, scene: dict[str, Any], view_id: str) -> dict[str, Any] | None:
+    """What the template needs of one scene's viewer, from its ``scenes/<name>/view.js`` (the
+    meta line; written with its images); a folder without one gets it from the EXRs. None when
+    the scene has no raster image (e.g. a scene that failed to render)."""
+    images = scene.get("images") or {}
+    rel = images.get("view_js") or images.get("raster_exr")
+    if not rel:
+        return None
+    target = (folder / rel).parent / VIEW_DATA_FILE
+    meta = viewdata.read_meta(target)
+    if meta is None:
+        if not images.get("raster_exr"):
+            raise ImageError(str(target), "missing, and no raster.exr to rebuild it from")
+        meta = _view_from_exrs(folder, images, folder / images["raster_exr"])
+    error_range = [float(x) for x in meta.get("error_range") or ERROR_LOG10_RANGE]
+    return {"id": view_id, "src": target.relative_to(folder).as_posix(),
+            "width": int(meta["width"]), "height": int(meta["height"]),
+            "layers": [{"name": str(x["name"]), "label": str(x["label"])}
+                       for x in meta.get("layers") or []],
+            "has_reference": bool(meta.get("has_reference")),
+            "has_flip": bool(meta.get("has_flip")), "error_range": error_range,
+            "legend": legend(falsecolor.relative_scale(tuple(error_range)), open_ends=True)}
 
 
 # -- sweeps ---------------------------------------------------------------------------------

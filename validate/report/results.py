@@ -155,22 +155,33 @@ def _safe_dirname(name: str, taken: set[str]) -> str:
     return out
 
 
+EXR_SETS = ("main", "all")  # main: raster.exr, reference.exr; all: + deviations, flip.exr
+
+
 def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
                     reference_rgb: np.ndarray | None = None,
-                    deviation_images: dict[str, np.ndarray] | None = None
+                    deviation_images: dict[str, np.ndarray] | None = None,
+                    exrs: str = "main"
                     ) -> tuple[dict[str, str], dict[str, Any] | None]:
-    """Write one scene's images into ``folder`` (a ``scenes/<name>`` folder of the run).
+    """Write one scene's images and its viewer data (``view.js``, validate.report.viewdata)
+    into ``folder`` (a ``scenes/<name>`` folder of the run).
 
     raster_rgb, reference_rgb : (H, W, 3) float32 linear radiance, row 0 = top
     interior                  : (H, W) bool interior mask (DESIGN.md), stored in both EXRs
     deviation_images          : pass name -> (H, W, 3) linear image (shadowed passes, ...)
+    exrs                      : "main" (default): raster.exr and reference.exr, the float32
+                                images of record; "all": also each deviation image and the
+                                FLIP map (flip.exr). The page reads neither: it shows view.js.
     Returns (images: key -> path relative to the run folder, the results.json ``flip`` record:
     LDR-FLIP of the sRGB display images at exposure 0, mean over the interior, or None where
     there is no reference; ``{"mean": null, "note": why}`` where FLIP is undefined).
     """
-    from validate.errors import ComparisonError
+    from validate.errors import ComparisonError, ReportError
     from validate.judge import falsecolor, perceptual
+    from validate.report import viewdata
 
+    if exrs not in EXR_SETS:
+        raise ReportError(f"exrs: {exrs!r}, expected one of {EXR_SETS}")
     rel = f"scenes/{folder.name}"
     out: dict[str, str] = {}
     folder.mkdir(parents=True, exist_ok=True)
@@ -181,6 +192,7 @@ def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
     imageio.write_png(folder / "raster.png", imageio.to_srgb8(raster_rgb))
     out["raster_png"] = f"{rel}/raster.png"
     flip: dict[str, Any] | None = None
+    flip_map = None
     if reference_rgb is not None:
         imageio.write_exr(folder / "reference.exr", reference_rgb, {"interior": mask_f})
         out["reference_exr"] = f"{rel}/reference.exr"
@@ -197,24 +209,31 @@ def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
         else:
             flip = result.to_dict()
             flip["space"] = "sRGB display images at exposure 0; mean over the interior mask"
-            imageio.write_exr_channels(folder / "flip.exr", {"Y": result.map})
-            out["flip_exr"] = f"{rel}/flip.exr"
+            flip_map = result.map
+            if exrs == "all":
+                imageio.write_exr_channels(folder / "flip.exr", {"Y": result.map})
+                out["flip_exr"] = f"{rel}/flip.exr"
             imageio.write_png(folder / "flip.png",
                               falsecolor.colorize(result.map, falsecolor.flip_scale()))
             out["flip_png"] = f"{rel}/flip.png"
-    for name, img in (deviation_images or {}).items():
+    for name, img in (deviation_images or {}).items() if exrs == "all" else ():
         stem = _safe_dirname(name, set())
         imageio.write_exr(folder / f"{stem}.exr", img)
         out[f"{name}_exr"] = f"{rel}/{stem}.exr"
+    viewdata.write_view(folder, raster_rgb, mask, reference_rgb, deviation_images, flip_map)
+    out["view_js"] = f"{rel}/{viewdata.VIEW_DATA_FILE}"
     return out, flip
 
 
-def write_scene_files(folder: Path, r: SceneResult) -> tuple[dict[str, str], dict[str, Any] | None]:
-    """EXR + display PNGs (+ FLIP map) of one scene into ``folder``: ``write_image_set``."""
+def write_scene_files(folder: Path, r: SceneResult, exrs: str = "main"
+                      ) -> tuple[dict[str, str], dict[str, Any] | None]:
+    """EXR + display PNGs (+ FLIP map) + view data of one scene into ``folder``:
+    ``write_image_set``."""
     if r.raster is None:
         return {}, None
     interior = r.interior if r.interior is not None else r.raster.interior
-    return write_image_set(folder, r.raster.rgb, interior, r.reference_rgb, r.deviation_images)
+    return write_image_set(folder, r.raster.rgb, interior, r.reference_rgb, r.deviation_images,
+                           exrs)
 
 
 def write_scene_images(folder: Path, r: SceneResult) -> dict[str, str]:
@@ -225,11 +244,12 @@ def write_scene_images(folder: Path, r: SceneResult) -> dict[str, str]:
 
 def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
               settings: RunSettings, extra: dict[str, Any] | None = None,
-              sweeps: Sequence[Any] = ()) -> Path:
+              sweeps: Sequence[Any] = (), exrs: str = "main") -> Path:
     """Write results.json, images, the sweeps (``SweepResult`` or ``SweepFailure``; files in
     sweeps/<name>/) and index.html into ``out_dir``, replacing it atomically.
 
-    ``extra``: further top-level keys of results.json (``regression``, ``cache``). The report is
+    ``extra``: further top-level keys of results.json (``regression``, ``cache``). ``exrs``: which
+    EXRs each scene gets (``write_image_set``). The report is
     rendered from the staged folder alone (results.json and the files it names, plus any
     ``sweeps/*/sweep.json``), so ``validate report DIR`` can re-render it later.
     """
@@ -243,8 +263,8 @@ def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
         taken: set[str] = set()
         folders = [staging / "scenes" / _safe_dirname(r.scene.name, taken) for r in results]
         # every scene's EXRs, PNGs and FLIP map in a worker pool (each scene its own folder)
-        written = in_pool(lambda fr: write_scene_files(*fr), list(zip(folders, results,
-                                                                     strict=True)))
+        written = in_pool(lambda fr: write_scene_files(*fr, exrs),
+                          list(zip(folders, results, strict=True)))
         entries = [scene_entry(r, images, flip)
                    for r, (images, flip) in zip(results, written, strict=True)]
         sweep_entries = _write_sweeps(staging, sweeps)

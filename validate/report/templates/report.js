@@ -2,9 +2,10 @@
 // Loaded from the run folder (assets/report.js); it reads only files inside that folder
 // (scenes/<name>/view.js, added as <script> elements: pages opened from file:// may not fetch).
 //
-// Viewer data (report.py, write_view_data): per scene, the linear float32 RGB of every image
-// (row 0 = top, x to the right, radiance units as rendered), the worst-channel relative error
-// (DESIGN.md), the FLIP map and the interior mask. Display = sRGB(clamp(value * 2^EV, 0, 1)).
+// Viewer data (validate/report/viewdata.py): per scene, the linear RGB of every image as half
+// floats (row 0 = top, x to the right, radiance units as rendered; each array scaled by 2^k,
+// undone here), the worst-channel relative error (DESIGN.md), the FLIP map and the interior
+// mask. Display = sRGB(clamp(value * 2^EV, 0, 1)), through a table of all 65536 half codes.
 "use strict";
 
 (function () {
@@ -103,13 +104,66 @@
     return new Uint8Array(await new Response(stream).arrayBuffer());
   }
 
-  async function float32Of(b64) {
-    const bytes = await inflate(b64);
-    if (LITTLE_ENDIAN) return new Float32Array(bytes.buffer, bytes.byteOffset, bytes.length / 4);
-    const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.length);
-    const out = new Float32Array(bytes.length / 4);
-    for (let i = 0; i < out.length; i++) out[i] = view.getFloat32(4 * i, true);
-    return out;
+  // every half-float code as a number (IEEE binary16: 1 sign, 5 exponent, 10 fraction bits)
+  const HALF = (() => {
+    const t = new Float64Array(65536);
+    for (let h = 0; h < 65536; h++) {
+      const sign = h & 0x8000 ? -1 : 1;
+      const e = (h >> 10) & 0x1f;
+      const f = h & 0x3ff;
+      if (e === 0) t[h] = sign * f * Math.pow(2, -24);
+      else if (e === 31) t[h] = f ? NaN : sign * Infinity;
+      else t[h] = sign * (1024 + f) * Math.pow(2, e - 25);
+    }
+    return t;
+  })();
+
+  // Tables from half codes to display codes, shared by every viewer (most arrays of a page
+  // have one of a few scales): 64 KiB each, the oldest dropped beyond TABLES_KEPT.
+  const TABLES_KEPT = 48;
+  const tables = new Map();
+  function cachedTable(key, build) {
+    let t = tables.get(key);
+    if (!t) {
+      t = build();
+      tables.set(key, t);
+      if (tables.size > TABLES_KEPT) tables.delete(tables.keys().next().value);
+    }
+    return t;
+  }
+
+  // srgb8(HALF[h] * gain) for every code h, by walking the 256 code boundaries along the
+  // (monotonic) positive codes: no power function per code
+  function srgbTable(gain) {
+    return cachedTable(`srgb ${gain}`, () => {
+      const lut = new Uint8Array(65536); // negative codes and NaN: 0
+      const bound = new Float64Array(256); // linear value from which the code is >= k
+      for (let k = 1; k < 256; k++) {
+        const s = (k - 0.5) / 255;
+        bound[k] = s <= 0.04045 ? s / 12.92 : Math.pow((s + 0.055) / 1.055, 2.4);
+      }
+      let k = 0;
+      for (let h = 0; h <= 0x7c00; h++) { // 0 .. +inf
+        const v = HALF[h] * gain;
+        while (k < 255 && v >= bound[k + 1]) k++;
+        lut[h] = k;
+      }
+      return lut;
+    });
+  }
+
+  // {scale_log2, offset, length} of the inflated blob -> {codes: planar Uint16Array of half
+  // codes, scale: 2^-k}
+  function halvesOf(blob, entry) {
+    const bytes = blob.subarray(entry.offset, entry.offset + entry.length);
+    const n = bytes.length >> 1;
+    const codes = new Uint16Array(n);
+    let acc = 0;
+    for (let i = 0; i < n; i++) { // low bytes, then high bytes; codes delta-coded
+      acc = (acc + (bytes[i] | (bytes[n + i] << 8))) & 0xffff;
+      codes[i] = acc;
+    }
+    return { codes, scale: Math.pow(2, -entry.scale_log2) };
   }
 
   // sRGB encoding of a linear value (IEC 61966-2-1), clamped to [0, 1], as an 8-bit code.
@@ -119,10 +173,12 @@
     return Math.round(s * 255);
   }
 
+  // a stored half float: 11 significant bits, shown with 4 significant digits (no more than
+  // it holds); the float32 values of record are in the run folder's raster.exr / reference.exr
   function fmtValue(v) {
     if (Number.isNaN(v)) return "NaN";
     if (!Number.isFinite(v)) return v > 0 ? "inf" : "-inf";
-    return v === 0 ? "0" : v.toPrecision(6);
+    return v === 0 ? "0" : v.toPrecision(4);
   }
 
   // ---- the viewer -------------------------------------------------------------------------
@@ -155,8 +211,12 @@
       this.promise = new Promise((resolve, reject) => {
         const script = document.createElement("script");
         script.src = this.root.dataset.viewSrc;
+        script.dataset.viewId = this.id; // view.js registers its data under this id
         script.onload = () => {
-          const data = (window.RT_VIEW_DATA || {})[this.id];
+          const store = window.RT_VIEW_DATA || {};
+          const data = store[this.id];
+          delete store[this.id]; // the decoded arrays are kept, not the text
+          script.remove();
           if (!data) { reject(new Error(`no view data for ${this.id}`)); return; }
           this.setup(data).then(() => resolve(this), reject);
         };
@@ -173,13 +233,17 @@
     async setup(data) {
       const n = this.width * this.height;
       this.layers = {};
+      const blob = await inflate(data.blob); // every array of the scene, one stream
       for (const layer of data.layers) {
-        this.layers[layer.name] = { label: layer.label, rgb: await float32Of(layer.data) };
+        this.layers[layer.name] = { label: layer.label, ...halvesOf(blob, layer) };
+        if (this.layers[layer.name].codes.length !== 3 * n) throw new Error("view data size mismatch");
       }
-      this.interior = await inflate(data.interior);
-      this.relerr = data.relerr ? await float32Of(data.relerr) : null;
-      this.flip = data.flip ? await float32Of(data.flip) : null;
+      const m = data.interior;
+      this.interior = blob.slice(m.offset, m.offset + m.length); // a copy: the blob goes
+      this.relerr = data.relerr ? halvesOf(blob, data.relerr) : null;
+      this.flip = data.flip ? halvesOf(blob, data.flip) : null;
       if (this.interior.length !== n) throw new Error("view data size mismatch");
+      this.scratch = null; // one ImageData per viewer, reused by every buffer
       this.buffers = {};
       this.panels = Array.from(this.root.querySelectorAll("canvas[data-panel]")).map((canvas) => {
         canvas.tabIndex = 0;
@@ -213,53 +277,87 @@
         canvas.width = this.width;
         canvas.height = this.height;
         const ctx = canvas.getContext("2d");
-        b = { canvas, ctx, image: ctx.createImageData(this.width, this.height) };
+        b = { canvas, ctx };
         this.buffers[name] = b;
       }
       return b;
     }
 
-    paintRgb(name, rgb) {
-      const b = this.buffer(name);
-      const px = b.image.data;
-      const gain = Math.pow(2, this.ev);
-      for (let i = 0, n = this.width * this.height; i < n; i++) {
-        px[4 * i] = srgb8(rgb[3 * i] * gain);
-        px[4 * i + 1] = srgb8(rgb[3 * i + 1] * gain);
-        px[4 * i + 2] = srgb8(rgb[3 * i + 2] * gain);
-        px[4 * i + 3] = 255;
-      }
-      b.ctx.putImageData(b.image, 0, 0);
+    imageData() {
+      if (!this.scratch) this.scratch = new ImageData(this.width, this.height);
+      return this.scratch;
     }
 
-    paintFalseColour(name, values, lut, lo, hi, log, masked) {
+    // a layer ({codes, scale}) exposed by 2^EV, through a table of the 65536 codes
+    paintRgb(name, layer) {
       const b = this.buffer(name);
-      const px = b.image.data;
+      const image = this.imageData();
+      const px = image.data;
+      const lut = srgbTable(Math.pow(2, this.ev) * layer.scale);
+      const c = layer.codes;
+      const n = this.width * this.height;
+      for (let i = 0; i < n; i++) {
+        px[4 * i] = lut[c[i]];
+        px[4 * i + 1] = lut[c[n + i]];
+        px[4 * i + 2] = lut[c[2 * n + i]];
+        px[4 * i + 3] = 255;
+      }
+      b.ctx.putImageData(image, 0, 0);
+    }
+
+    // planar float RGB (|raster - reference|) exposed by 2^EV
+    paintFloatRgb(name, rgb) {
+      const b = this.buffer(name);
+      const image = this.imageData();
+      const px = image.data;
+      const gain = Math.pow(2, this.ev);
+      const n = this.width * this.height;
+      for (let i = 0; i < n; i++) {
+        px[4 * i] = srgb8(rgb[i] * gain);
+        px[4 * i + 1] = srgb8(rgb[n + i] * gain);
+        px[4 * i + 2] = srgb8(rgb[2 * n + i] * gain);
+        px[4 * i + 3] = 255;
+      }
+      b.ctx.putImageData(image, 0, 0);
+    }
+
+    // a one-channel map ({codes, scale}) in false colour: a colour index per half code
+    paintFalseColour(name, map, lut, lo, hi, log, masked) {
+      const b = this.buffer(name);
+      const image = this.imageData();
+      const px = image.data;
       const last = lut.length - 1;
       const grey = config.outside_mask_rgb;
       const magenta = config.nonfinite_rgb;
-      for (let i = 0, n = this.width * this.height; i < n; i++) {
-        let rgb;
-        const v = values[i];
-        if (masked && !this.interior[i]) rgb = grey;
-        else if (Number.isNaN(v)) rgb = magenta;
-        else {
+      const index = cachedTable(`colour ${map.scale} ${lo} ${hi} ${log} ${last}`, () => {
+        const out = new Int16Array(65536);
+        for (let h = 0; h < 65536; h++) {
+          const v = HALF[h] * map.scale;
+          if (Number.isNaN(v)) { out[h] = -1; continue; }
           let x = v;
           if (log) x = Math.log10(Math.max(v, Math.pow(10, lo)));
           let t = (x - lo) / (hi - lo);
           t = t > 0 ? (t < 1 ? t : 1) : 0;
-          rgb = lut[Math.round(t * last)];
+          out[h] = Math.round(t * last);
         }
+        return out;
+      });
+      const codes = map.codes;
+      for (let i = 0, n = this.width * this.height; i < n; i++) {
+        const k = index[codes[i]];
+        const rgb = masked && !this.interior[i] ? grey : k < 0 ? magenta : lut[k];
         px[4 * i] = rgb[0];
         px[4 * i + 1] = rgb[1];
         px[4 * i + 2] = rgb[2];
         px[4 * i + 3] = 255;
       }
-      b.ctx.putImageData(b.image, 0, 0);
+      b.ctx.putImageData(image, 0, 0);
     }
 
+    value(map, index) { return HALF[map.codes[index]] * map.scale; }
+
     renderAll() {
-      for (const name of Object.keys(this.layers)) this.paintRgb(name, this.layers[name].rgb);
+      for (const name of Object.keys(this.layers)) this.paintRgb(name, this.layers[name]);
       this.renderDifference();
       if (this.flip) this.paintFalseColour("flip", this.flip, config.luts.magma, 0, 1, false, false);
       this.present();
@@ -271,9 +369,9 @@
       const reference = this.layers.reference;
       if (!raster || !reference) return;
       if (mode === "absolute") {
-        const d = new Float32Array(raster.rgb.length);
-        for (let i = 0; i < d.length; i++) d[i] = Math.abs(raster.rgb[i] - reference.rgb[i]);
-        this.paintRgb("difference", d);
+        const d = new Float32Array(raster.codes.length);
+        for (let i = 0; i < d.length; i++) d[i] = Math.abs(this.value(raster, i) - this.value(reference, i));
+        this.paintFloatRgb("difference", d);
       } else if (this.relerr) {
         const [lo, hi] = this.errorRange;
         this.paintFalseColour("difference", this.relerr, config.luts.viridis, lo, hi, true, true);
@@ -366,13 +464,15 @@
       if (!this.hover) { out.textContent = "Hover over an image for pixel values."; return; }
       const { x, y } = this.hover;
       const i = y * this.width + x;
+      const n = this.width * this.height;
       const parts = [`pixel (${x}, ${y})${this.interior[i] ? "" : " outside the interior"}`];
       for (const name of Object.keys(this.layers)) {
-        const rgb = this.layers[name].rgb;
-        parts.push(`${this.layers[name].label}: ${fmtValue(rgb[3 * i])} ${fmtValue(rgb[3 * i + 1])} ${fmtValue(rgb[3 * i + 2])}`);
+        const l = this.layers[name];
+        parts.push(`${l.label}: ${fmtValue(this.value(l, i))} ${fmtValue(this.value(l, n + i))} ${fmtValue(this.value(l, 2 * n + i))}`);
       }
-      if (this.relerr) parts.push(`relative error: ${fmtValue(this.relerr[i])}`);
-      if (this.flip) parts.push(`FLIP: ${fmtValue(this.flip[i])}`);
+      if (this.relerr) parts.push(`relative error: ${fmtValue(this.value(this.relerr, i))}`);
+      if (this.flip) parts.push(`FLIP: ${fmtValue(this.value(this.flip, i))}`);
+      parts.push("(half floats: 11 significant bits)");
       out.textContent = parts.join(" \u00b7 ");
       out.dataset.x = String(x);
       out.dataset.y = String(y);
