@@ -310,3 +310,38 @@ def test_in_pool_keeps_the_order_and_raises() -> None:
 
     with pytest.raises(ValueError, match="item 7"):
         workers.in_pool(boom, list(range(20)))
+
+
+def test_exr_sets_and_a_folder_without_view_data(tmp_path: Path) -> None:
+    """exrs="none" writes no EXR and the viewer still has every layer; exrs="all" adds the
+    deviations and the FLIP map; a folder whose view.js is gone gets it again from its EXRs,
+    with the same meta."""
+    from validate.errors import ReportError
+    from validate.report import results as run_folder
+    from validate.report import viewdata
+
+    ref = runfolder.reference_image()
+    interior = runfolder.interior_mask()
+    dev = {"shadow[0]": ref * np.float32(0.5)}
+    raster = ref * np.float32(1.01)
+    sets = {}
+    for exrs in ("none", "main", "all"):
+        images, _ = run_folder.write_image_set(tmp_path / exrs, raster, interior, ref, dev, exrs)
+        sets[exrs] = {k for k in images if k.endswith("_exr")}
+        assert images["view_js"].endswith("/view.js")
+    assert sets == {"none": set(), "main": {"raster_exr", "reference_exr"},
+                    "all": {"raster_exr", "reference_exr", "shadow[0]_exr", "flip_exr"}}
+    assert not list((tmp_path / "none").glob("*.exr"))
+    meta = viewdata.read_meta(tmp_path / "none" / "view.js")
+    assert meta is not None and [x["name"] for x in meta["layers"]] == [
+        "reference", "raster", "shadow[0]"] and meta["has_flip"]
+    folder = tmp_path / "all"
+    images, _ = run_folder.write_image_set(folder / "scenes" / "a", raster, interior, ref, dev,
+                                           "all")
+    (folder / "scenes" / "a" / "view.js").unlink()
+    view = report.write_view_data(folder, {"images": images}, "v1")
+    assert view is not None and [x["name"] for x in view["layers"]] == [
+        "reference", "raster", "shadow[0]"] and view["has_flip"]
+    assert viewdata.read_meta(folder / "scenes" / "a" / "view.js") == meta
+    with pytest.raises(ReportError, match="exrs"):
+        run_folder.write_image_set(tmp_path / "x", raster, interior, exrs="some")

@@ -155,7 +155,7 @@ def _safe_dirname(name: str, taken: set[str]) -> str:
     return out
 
 
-EXR_SETS = ("main", "all")  # main: raster.exr, reference.exr; all: + deviations, flip.exr
+EXR_SETS = ("none", "main", "all")  # main: raster.exr, reference.exr; all: + deviations, flip.exr
 
 
 def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
@@ -171,7 +171,9 @@ def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
     deviation_images          : pass name -> (H, W, 3) linear image (shadowed passes, ...)
     exrs                      : "main" (default): raster.exr and reference.exr, the float32
                                 images of record; "all": also each deviation image and the
-                                FLIP map (flip.exr). The page reads neither: it shows view.js.
+                                FLIP map (flip.exr); "none": no EXR (the folder then holds the
+                                images only as view.js's half floats and the 8-bit PNGs). The
+                                page reads no EXR: it shows view.js.
     Returns (images: key -> path relative to the run folder, the results.json ``flip`` record:
     LDR-FLIP of the sRGB display images at exposure 0, mean over the interior, or None where
     there is no reference; ``{"mean": null, "note": why}`` where FLIP is undefined).
@@ -187,15 +189,17 @@ def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
     folder.mkdir(parents=True, exist_ok=True)
     mask = np.asarray(interior, bool)
     mask_f = mask.astype(np.float32)
-    imageio.write_exr(folder / "raster.exr", raster_rgb, {"interior": mask_f})
-    out["raster_exr"] = f"{rel}/raster.exr"
+    if exrs != "none":
+        imageio.write_exr(folder / "raster.exr", raster_rgb, {"interior": mask_f})
+        out["raster_exr"] = f"{rel}/raster.exr"
     imageio.write_png(folder / "raster.png", imageio.to_srgb8(raster_rgb))
     out["raster_png"] = f"{rel}/raster.png"
     flip: dict[str, Any] | None = None
     flip_map = None
     if reference_rgb is not None:
-        imageio.write_exr(folder / "reference.exr", reference_rgb, {"interior": mask_f})
-        out["reference_exr"] = f"{rel}/reference.exr"
+        if exrs != "none":
+            imageio.write_exr(folder / "reference.exr", reference_rgb, {"interior": mask_f})
+            out["reference_exr"] = f"{rel}/reference.exr"
         imageio.write_png(folder / "reference.png", imageio.to_srgb8(reference_rgb))
         out["reference_png"] = f"{rel}/reference.png"
         imageio.write_png(folder / "error.png",
