@@ -205,6 +205,12 @@ def test_sweeps_are_discovered_and_rendered(tmp_path: Path) -> None:
     bad = folder / "sweeps" / "broken"
     bad.mkdir()
     (bad / "sweep.json").write_text("{not json")
+    unlisted = folder / "sweeps" / "unlisted"  # no "plots": every SVG and PNG of the folder
+    unlisted.mkdir()
+    (unlisted / "sweep.svg").write_text('<svg xmlns="http://www.w3.org/2000/svg"/>')
+    imageio.write_png(unlisted / "old.png", np.zeros((4, 4, 3), np.uint8))
+    (unlisted / "notes.txt").write_text("not a plot")
+    (unlisted / "sweep.json").write_text(json.dumps({"name": "unlisted", "points": []}))
     evil = folder / "sweeps" / "evil"
     evil.mkdir()
     (evil / "sweep.json").write_text(json.dumps({"plots": ["../../outside.png"], "points": []}))
@@ -216,6 +222,8 @@ def test_sweeps_are_discovered_and_rendered(tmp_path: Path) -> None:
     assert "sweeps/broken/sweep.json:" in html  # shown as an error, the page still renders
     assert "outside.png" in html and "is not a file in sweeps/evil" in html
     assert 'src="sweeps/evil' not in html
+    assert 'src="sweeps/unlisted/old.png"' in html and 'src="sweeps/unlisted/sweep.svg"' in html
+    assert "notes.txt" not in html
 
 
 def test_missing_results_json_is_a_clear_error(tmp_path: Path,
@@ -246,17 +254,17 @@ def test_sweeps_listed_in_results_json(tmp_path: Path) -> None:
     folder = tmp_path / "run"
     sweep = folder / "sweeps" / "sphere_shading"
     sweep.mkdir(parents=True)
-    imageio.write_png(sweep / "sweep.png", np.zeros((4, 4, 3), np.uint8))
+    (sweep / "sweep.svg").write_text('<svg xmlns="http://www.w3.org/2000/svg"/>')
     (sweep / "sweep.csv").write_text("segments,rel_mae\n8,0.1\n")
     (sweep / "sweep.json").write_text(json.dumps({
-        "name": "sphere_shading", "plots": ["sweep.png"], "device": "llvmpipe <dev>",
+        "name": "sphere_shading", "plots": ["sweep.svg"], "device": "llvmpipe <dev>",
         "points": [{"values": {"segments": 8, "shading": "flat"}, "rel_mae": 0.1,
                     "raster_ms": 0.3, "metrics": {"interior": {}}}]}))
     entries = [
         {"name": "sphere_shading", "description": "flat, gouraud <and> phong", "target": "raster",
          "points": 1, "path": "sweeps/sphere_shading/sweep.json",
          "csv": "sweeps/sphere_shading/sweep.csv",
-         "plots": {"error_vs_cost": "sweeps/sphere_shading/sweep.png"},
+         "plots": {"error_vs_cost": "sweeps/sphere_shading/sweep.svg"},
          "provenance": "llvmpipe (LLVM 15) on <cpu>", "wall_s": 12.5,
          "analysis": {"error_target": 0.01, "targets": {
              "flat": {"interior": {"reached": True, "first": {"segments": 64, "raster_ms": 0.9}}},
@@ -269,7 +277,7 @@ def test_sweeps_listed_in_results_json(tmp_path: Path) -> None:
     html = _html(folder)
     section = html[html.index('<section id="sweeps">'):html.index('<section id="provenance">')]
     assert "flat, gouraud &lt;and&gt; phong" in section
-    assert 'src="sweeps/sphere_shading/sweep.png"' in section and "error_vs_cost" in section
+    assert 'src="sweeps/sphere_shading/sweep.svg"' in section and "error_vs_cost" in section
     assert 'href="sweeps/sphere_shading/sweep.csv"' in section
     assert "1 points; 12.5 s; timings: llvmpipe (LLVM 15) on &lt;cpu&gt;" in section
     assert "first reached at" in section and "segments 64, raster_ms 0.9" in section

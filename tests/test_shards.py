@@ -138,6 +138,9 @@ def test_merged_shards_equal_the_whole_run(runs) -> None:  # type: ignore[no-unt
     (ms,), (ws,) = merged["sweeps"], whole["sweeps"]
     assert ms["name"] == ws["name"] and ms["points"] == ws["points"]
     assert (root / "merged" / ms["path"]).is_file()
+    assert ms["plots"] == ws["plots"] and ms["plots"]
+    for rel in ms["plots"].values():
+        assert rel.endswith(".svg") and (root / "merged" / rel).is_file(), rel
     msj = json.loads((root / "merged" / ms["path"]).read_text())
     wsj = json.loads((root / "whole" / ws["path"]).read_text())
     assert ([p["metrics"] for p in msj["points"]] == [p["metrics"] for p in wsj["points"]])

@@ -8,6 +8,7 @@ import csv
 import json
 import math
 import textwrap
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -290,14 +291,17 @@ def test_shading_sweep_against_the_analytic_sphere(tmp_path: Path, gl_context,
     assert doc["points"][3]["rel_mae"] == pytest.approx(err["phong", 64])
     assert {"rel_mae_highlight", "max_rel_elsewhere", "pareto"} <= set(doc["points"][0])
     assert doc["device"] == result.provenance["line"]
-    assert doc["plots"] == ["sweep.png", "convergence.png"]
+    assert doc["plots"] == ["sweep.svg", "convergence.svg"]
     assert set(doc["analysis"]["fits"]) == {"objects[0].shading=flat",
                                             "objects[0].shading=phong"}
     rows = list(csv.DictReader((folder / "sweep.csv").read_text().splitlines()))
     assert len(rows) == 4 and rows[0]["objects[0].shading"] == "flat"
     assert float(rows[3]["rel_mae_interior"]) == pytest.approx(err["phong", 64])
-    for png in ("sweep.png", "convergence.png"):
-        assert (folder / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for plot in ("sweep.svg", "convergence.svg"):
+        root = ET.fromstring((folder / plot).read_bytes())
+        assert root.tag == "{http://www.w3.org/2000/svg}svg"
+    assert entry["plots"] == {"error_vs_cost": "sweeps/tiny_shading/sweep.svg",
+                              "convergence": "sweeps/tiny_shading/convergence.svg"}
 
 
 def test_mesh_reference_is_rendered_for_every_tessellation(tmp_path: Path, gl_context,

@@ -9,6 +9,10 @@ from typing import Any
 
 from validate.report.formatting import SWEEP_FILE, _fmt, _metric, _scalar_items
 
+# a sweep.json without a "plots" list: every image of its folder is shown (SVG from this
+# version on; PNG from older runs, or another tool's)
+PLOT_SUFFIXES = frozenset({".svg", ".png"})
+
 
 def _inside(folder: Path, rel: Any) -> str | None:
     """``rel`` as a posix path relative to ``folder`` if it names a file inside it, else None."""
@@ -145,7 +149,8 @@ def sweep_views(folder: Path, data: dict[str, Any]) -> list[dict[str, Any]]:
         view["links"].append((SWEEP_FILE, f"{rel_dir}/{SWEEP_FILE}"))
         plots = doc.get("plots")
         names = ([p for p in plots if isinstance(p, str)] if isinstance(plots, list)
-                 else sorted(p.name for p in sweep_dir.glob("*.png")))
+                 else sorted(p.name for p in sweep_dir.iterdir()
+                             if p.suffix in PLOT_SUFFIXES and p.is_file()))
         for name in names:
             src = _inside(folder, f"{rel_dir}/{name}")
             if src and src.startswith(rel_dir + "/"):

@@ -4,7 +4,8 @@
 - ``grid``: every point's scene and reference scene;
 - ``run``: rendering and measuring the points (``run_sweep``); ``results``: what they measured;
 - ``analysis``: fits, Pareto front, cost at a target error;
-- ``outputs``: sweep.json, sweep.csv and the plots; ``tradeoffs``: the fitting helpers.
+- ``outputs``: sweep.json, sweep.csv and the plots (drawn by ``plots``, SVG); ``tradeoffs``: the
+  fitting helpers.
 """
 
 from validate.sweeps.analysis import ERROR_METRIC, analyse, floor_values, series, x_values

@@ -1,9 +1,9 @@
-"""A sweep's files and summary: DIR/sweeps/<name>/sweep.json, sweep.csv, sweep.png (error against
-cost with the Pareto front) and convergence.png (error against the swept quantity with log-log
-fits). Every figure carries the timing provenance line (GL renderer, device, Mitsuba variant).
+"""A sweep's files and summary: DIR/sweeps/<name>/sweep.json, sweep.csv, sweep.svg (error against
+cost with the Pareto front) and convergence.svg (error against the swept quantity with log-log
+fits); the figures are drawn by ``validate.sweeps.plots``.
 
 The contract with the report (docs/architecture.md): ``results.json``'s ``"sweeps"`` list holds,
-per sweep, ``name``, ``path`` (of sweep.json), ``csv``, ``plots`` (name -> PNG), relative to
+per sweep, ``name``, ``path`` (of sweep.json), ``csv``, ``plots`` (name -> SVG), relative to
 the run folder; sweep.json holds the points, the analysis and the provenance.
 """
 
@@ -19,12 +19,13 @@ from typing import Any
 
 from validate.devices import package_versions
 from validate.jsonio import dumps
-from validate.sweeps.analysis import ERROR_METRIC, floor_values, series, x_values
+from validate.sweeps.analysis import ERROR_METRIC, floor_values
+from validate.sweeps.plots import plot_convergence, plot_error_vs_cost
 from validate.sweeps.results import SweepResult
 from validate.sweeps.run import HIGHLIGHT_FRACTION
 from validate.sweeps.spec import SCHEMA_VERSION, fmt_value
 
-REGION_STYLES = {"interior": "-", "highlight": "--", "elsewhere": ":"}
+PLOT_FILES = {"error_vs_cost": "sweep.svg", "convergence": "convergence.svg"}
 
 
 def safe_name(name: str) -> str:
@@ -142,18 +143,18 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 
 def write_sweep(result: SweepResult, out_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    """Write DIR/sweeps/<name>/{sweep.json, sweep.csv, sweep.png[, convergence.png]}; return the
+    """Write DIR/sweeps/<name>/{sweep.json, sweep.csv, sweep.svg[, convergence.svg]}; return the
     ``results.json`` entry (paths relative to DIR)."""
 
     out_dir = Path(out_dir)
     rel = Path("sweeps") / safe_name(result.spec.name)
     folder = out_dir / rel
     folder.mkdir(parents=True, exist_ok=True)
-    plots = {"error_vs_cost": "sweep.png"}
-    _write_atomic(folder / "sweep.png", plot_error_vs_cost(result))
+    plots = {"error_vs_cost": PLOT_FILES["error_vs_cost"]}
+    _write_atomic(folder / plots["error_vs_cost"], plot_error_vs_cost(result))
     if result.spec.analysis.x is not None:
-        plots["convergence"] = "convergence.png"
-        _write_atomic(folder / "convergence.png", plot_convergence(result))
+        plots["convergence"] = PLOT_FILES["convergence"]
+        _write_atomic(folder / plots["convergence"], plot_convergence(result))
     doc = sweep_document(result, plots)
     _write_atomic(folder / "sweep.json", dumps(doc).encode("utf-8"))
     _write_atomic(folder / "sweep.csv", csv_text(result).encode("utf-8"))
@@ -170,131 +171,6 @@ def write_sweep(result: SweepResult, out_dir: str | os.PathLike[str]) -> dict[st
         "analysis": result.analysis,
         "error": None,
     }
-
-
-# -- plots ---------------------------------------------------------------------------------
-def _figure(title: str, provenance: str) -> tuple[Any, Any]:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(8.0, 5.6), dpi=110, layout="constrained")
-    ax = fig.add_subplot()
-    ax.set_title(title, fontsize=11)
-    fig.text(0.5, 0.003, _wrap(provenance, 120), ha="center", va="bottom", fontsize=7,
-             color="#444")
-    engine: Any = fig.get_layout_engine()
-    engine.set(rect=(0, 0.05, 1, 0.95))  # leave the bottom for the provenance line
-    return fig, ax
-
-
-def _wrap(text: str, width: int) -> str:
-    import textwrap
-
-    return "\n".join(textwrap.wrap(text, width)) if text else ""
-
-
-def _png(fig: Any) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
-
-
-def _positive(values: list[float]) -> list[float]:
-    return [v if (math.isfinite(v) and v > 0) else math.nan for v in values]
-
-
-def plot_error_vs_cost(result: SweepResult) -> bytes:
-    """rel_mae (interior) against the cost, log-log, one line per series, the Pareto front
-    marked (black step line, ringed points), the error target as a horizontal line."""
-    spec = result.spec
-    cost_label = ("raster time per frame [ms] (median after warm-up)" if spec.target == "raster"
-                  else f"reference render time [s] of the {spec.target} pass")
-    fig, ax = _figure(f"{spec.name}: error against cost", result.provenance.get("line", ""))
-    costs = result.costs()
-    errors = _positive(result.errors(ERROR_METRIC))
-    x_key = spec.analysis.x
-    for label, idx in series(result).items():
-        xs = [costs[i] for i in idx]
-        ys = [errors[i] for i in idx]
-        (line,) = ax.plot(xs, ys, "o-", ms=4, lw=1.2, label=label)
-        if x_key is not None:
-            for i in idx:
-                if math.isfinite(errors[i]):
-                    ax.annotate(fmt_value(result.points[i].point.values[x_key]),
-                                (costs[i], errors[i]), textcoords="offset points",
-                                xytext=(3, 3), fontsize=8, color=line.get_color())
-    front = [i for i in result.analysis.get("pareto", []) if math.isfinite(errors[i])]
-    if front:
-        fx = [costs[i] for i in front]
-        fy = [errors[i] for i in front]
-        ax.step(fx, fy, where="post", color="black", lw=1.0, ls="--", label="Pareto front")
-        ax.plot(fx, fy, "o", ms=9, mfc="none", mec="black", mew=1.0)
-    ax.axhline(spec.analysis.error_target, color="#999", lw=0.8, ls=":",
-               label=f"{ERROR_METRIC} target {spec.analysis.error_target:g}")
-    _floor_line(ax, result)
-    _log_axes(ax, costs, errors)
-    ax.set_xlabel(cost_label)
-    ax.set_ylabel(f"{ERROR_METRIC} over the interior")
-    ax.grid(True, which="both", lw=0.3, alpha=0.5)
-    ax.legend(fontsize=9, loc="best")
-    return _png(fig)
-
-
-def _floor_line(ax: Any, result: SweepResult, metrics: tuple[str, ...] = (ERROR_METRIC,)) -> None:
-    what = ", ".join(f"{k}={fmt_value(v)}" for k, v in result.spec.floor.items())
-    for n, metric in enumerate(metrics):
-        values = [v for v in floor_values(result, metric) if v > 0]
-        if values:
-            ax.axhspan(min(values), max(values) * 1.0001, color="#c33", alpha=0.15)
-            ax.axhline(max(values), color="#c33", lw=0.8, ls=("--", ":", "-.")[n % 3],
-                       label=f"reference floor: {metric} of the {what} reference")
-
-
-def _log_axes(ax: Any, xs: list[float], ys: list[float]) -> None:
-    if any(math.isfinite(v) and v > 0 for v in xs):
-        ax.set_xscale("log")
-    if any(math.isfinite(v) and v > 0 for v in ys):
-        ax.set_yscale("log")
-
-
-def plot_convergence(result: SweepResult) -> bytes:
-    """Each fitted metric per region against ``analysis.x``, log-log, with the fitted slopes."""
-    spec = result.spec
-    x_key = spec.analysis.x
-    assert x_key is not None
-    fig, ax = _figure(f"{spec.name}: convergence against {x_key}",
-                      result.provenance.get("line", ""))
-    colors = ["C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9"]
-    markers = {"rel_mae": "o", "rmse": "s", "max_rel": "^"}
-    all_x: list[float] = []
-    all_y: list[float] = []
-    for n, (label, idx) in enumerate(series(result).items()):
-        xs = x_values(result, idx)
-        all_x += xs
-        for region in spec.regions:
-            for metric in spec.analysis.fit_metrics:
-                ys = _positive([result.errors(metric, region)[i] for i in idx])
-                all_y += ys
-                fit = result.analysis["fits"].get(label, {}).get(region, {}).get(metric, {})
-                text = f"{label} {region} {metric}"
-                if fit.get("all"):
-                    text += f" (slope {fit['all']['slope']:.2f}"
-                    if fit.get("asymptotic"):
-                        text += (f"; {fit['asymptotic']['slope']:.2f} for x >= "
-                                 f"{fit['asymptotic']['x_min']:g}")
-                    text += ")"
-                ax.plot(xs, ys, ls=REGION_STYLES.get(region, "-"),
-                        marker=markers.get(metric, "o"), ms=3, lw=1.1,
-                        color=colors[n % len(colors)], label=text)
-    _floor_line(ax, result, spec.analysis.fit_metrics)
-    _log_axes(ax, all_x, all_y)
-    ax.set_xlabel(x_key)
-    ax.set_ylabel("error")
-    ax.grid(True, which="both", lw=0.3, alpha=0.5)
-    ax.legend(fontsize=9, loc="best")
-    return _png(fig)
 
 
 def summary_lines(result: SweepResult) -> list[str]:

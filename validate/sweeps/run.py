@@ -22,7 +22,7 @@ with the ``converged`` settings (more samples, another seed); the cost is then t
 
 Sweep definition files (``reference_scenes/sweeps/*.toml``, docs/sweeps.md) and the command line
 (``--vary KEY=V1,V2 --with KEY=W1,W2 --set KEY=V --converged KEY=V``) build the same ``SweepSpec``.
-Outputs (``validate.sweeps.outputs``): DIR/sweeps/<name>/sweep.json, sweep.csv and PNG plots.
+Outputs (``validate.sweeps.outputs``): DIR/sweeps/<name>/sweep.json, sweep.csv and SVG plots.
 """
 
 from __future__ import annotations
