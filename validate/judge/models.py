@@ -26,12 +26,16 @@ from typing import Any
 
 import numpy as np
 
+from validate.judge import modelcache
 from validate.judge.lookups import lookup_bound
 from validate.scene import environments
 from validate.scene.classes import approximations
 from validate.scene.model import Scene
 
 GRID = 9  # grid points per side over the 2 x 2 texel footprints (a quarter texel apart)
+# The modules whose source decides ``cube_oscillation``'s result (its disk cache's key)
+OSCILLATION_CODE = ("validate.judge.models", "validate.judge.lookups",
+                    "validate.scene.environments")
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,16 @@ def cube_oscillation(latlong: np.ndarray, size: int, d: np.ndarray) -> np.ndarra
     per_radian = np.maximum(width / (2 * math.pi * np.maximum(sin_theta, 1.0 / height)),
                             (height - 1) / math.pi)
     return osc + lookup_bound(latlong, d, np.minimum(half_step * per_radian, 1.0))
+
+
+def cached_cube_oscillation(latlong: np.ndarray, size: int, d: np.ndarray) -> np.ndarray:
+    """``cube_oscillation``, read back from the error-model disk cache
+    (``validate.judge.modelcache``) when an earlier run computed it for the same map, cube
+    size and directions with the same code; else computed and stored."""
+    value, _ = modelcache.load_or_build(
+        "cube_oscillation", {"latlong": latlong, "size": int(size), "d": d, "grid": GRID},
+        OSCILLATION_CODE, lambda: cube_oscillation(latlong, size, d))
+    return value
 
 
 def _modelled(scene: Scene) -> bool:
@@ -119,7 +133,7 @@ def cubemap_resampling(scene: Scene) -> ModelBound | None:
             continue
         unit = d[sel] / np.linalg.norm(d[sel], axis=1, keepdims=True)
         bound = np.zeros_like(d)
-        bound[sel] = cube_oscillation(latlong, env.cube_size, unit) * weight[sel] * env.scale
+        bound[sel] = cached_cube_oscillation(latlong, env.cube_size, unit) * weight[sel] * env.scale
         total += bound.reshape(h * k, w * k, 3)
     per_pixel = total.reshape(h, k, w, k, 3).mean(axis=(1, 3))
     return ModelBound(
