@@ -33,6 +33,17 @@ def fresh_cache_dir(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[n
     mp.undo()
 
 
+@pytest.fixture(scope="session", autouse=True)
+def serial_runs():  # type: ignore[no-untyped-def]
+    """``validate run`` inside the tests runs its scenes in the test's own process
+    ($VALIDATE_JOBS=1): pytest-xdist already keeps every CPU busy, and monkeypatches reach only
+    this process. tests/test_jobs.py asks for workers with --jobs."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("VALIDATE_JOBS", "1")
+    yield
+    mp.undo()
+
+
 @pytest.fixture(scope="session")
 def gl_context():  # type: ignore[no-untyped-def]
     from rt_shading.context import get_context

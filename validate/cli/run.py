@@ -38,7 +38,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate import sweeps
     from validate.judge import baselines
     from validate.report import results
-    from validate.runner import RunSettings, run_scene, run_verdict
+    from validate.runner import RunSettings, run_verdict
 
     console = make_console()
     # Every scene file that does not load is named. Bad input leaves no partial output: by
@@ -81,36 +81,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp, renderer=renderer)
     references = references_for(args)
+    from validate.jobs import RunJobs, default_jobs
+
+    jobs = getattr(args, "jobs", None)
+    jobs = default_jobs(settings) if jobs is None else jobs
     out = []
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TimeElapsedColumn(), console=console, transient=False,
-                  disable=args.quiet) as progress:
+                  disable=args.quiet) as progress, \
+            RunJobs(scenes, sweep_specs, settings, references, jobs=jobs,
+                    retime=args.retime) as work:
         task = progress.add_task("rendering", total=len(scenes))
-        for scene in scenes:
+        for scene, r in zip(scenes, work.scenes(), strict=True):
             progress.update(task, description=f"{esc(scene.name):<36}")
-            r = run_scene(scene, settings, references)
             out.append(r)
             progress.advance(task)
             if not args.quiet:
-                status = {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]",
-                          "not_applicable": "[blue]n/a[/]"}.get(r.status,
-                                                                "[yellow]too noisy[/]")
-                metric = (f"rel_mae {r.metrics.rel_mae:.2e} max_rel {r.metrics.max_rel:.2e}"
-                          if r.metrics else r.error.splitlines()[0] if r.error else "")
-                timing = ("" if r.raster is None else
-                          f"  raster {r.raster.timing.median_ms:.2f} ms  reference "
-                          f"{r.reference_s:.2f} s")
-                progress.console.print(f"{status} {esc(scene.name):<36} {esc(metric)}{timing}")
-                for reason in r.verdict.reasons:
-                    progress.console.print(f"      [red]{esc(reason)}[/]")
-                for reason in r.verdict.too_noisy:
-                    progress.console.print(f"      [yellow]{esc(reason)}[/]")
-                if r.not_applicable:
-                    progress.console.print(f"      [blue]not applicable: "
-                                           f"{esc(r.not_applicable)}[/]")
-                for finding in r.diagnosis[:3]:
-                    progress.console.print(f"      [magenta]diagnosis: {esc(finding['summary'])}[/]")
-        sweep_out = _run_sweeps(sweep_specs, args, progress, references)
+                _print_scene(progress.console, r)
+        sweep_out = _collect_sweeps(sweep_specs, work, args, progress)
     extra: dict = {}  # type: ignore[type-arg]
     if scene_errors:
         extra["scene_errors"] = [{"file": e.file, "key": e.key, "message": e.message}
@@ -166,34 +154,46 @@ def _portable(path: Path) -> str:
         return str(path)
 
 
-def _run_sweeps(specs: Sequence, args: argparse.Namespace, progress,  # type: ignore[no-untyped-def, type-arg]
-                references) -> list:  # type: ignore[type-arg]
-    """Run ``validate run``'s sweeps (their converged references through the run's reference
-    source, so the cache serves them); an error in one is reported and the others still run."""
-    import traceback
+def _print_scene(console, r) -> None:  # type: ignore[no-untyped-def]
+    status = {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]",
+              "not_applicable": "[blue]n/a[/]"}.get(r.status, "[yellow]too noisy[/]")
+    metric = (f"rel_mae {r.metrics.rel_mae:.2e} max_rel {r.metrics.max_rel:.2e}"
+              if r.metrics else r.error.splitlines()[0] if r.error else "")
+    timing = ("" if r.raster is None else
+              f"  raster {r.raster.timing.median_ms:.2f} ms  reference {r.reference_s:.2f} s")
+    console.print(f"{status} {esc(r.scene.name):<36} {esc(metric)}{timing}")
+    for reason in r.verdict.reasons:
+        console.print(f"      [red]{esc(reason)}[/]")
+    for reason in r.verdict.too_noisy:
+        console.print(f"      [yellow]{esc(reason)}[/]")
+    if r.not_applicable:
+        console.print(f"      [blue]not applicable: {esc(r.not_applicable)}[/]")
+    for finding in r.diagnosis[:3]:
+        console.print(f"      [magenta]diagnosis: {esc(finding['summary'])}[/]")
 
+
+def _collect_sweeps(specs: Sequence, work, args: argparse.Namespace,  # type: ignore[no-untyped-def, type-arg]
+                    progress) -> list:  # type: ignore[no-untyped-def, type-arg]
+    """``validate run``'s sweeps (their converged references through the run's reference
+    source, so the cache serves them; run by ``work``, a ``validate.jobs.RunJobs``, beside the
+    scenes); an error in one is reported and the others still run."""
     from validate import sweeps
 
     out: list = []  # type: ignore[type-arg]
     if not specs:
         return out
     task = progress.add_task("sweeps", total=len(specs))
-    for spec in specs:
+    for spec, outcome in zip(specs, work.sweeps(), strict=True):
         progress.update(task, description=f"sweep {esc(spec.name):<30}")
-        try:
-            r = sweeps.run_sweep(spec, variant=args.variant, references=references,
-                                 retime=args.retime)
+        if outcome.error:
+            out.append(sweeps.SweepFailure(spec.name, spec.file, outcome.error))
+            progress.console.print(f"[red]SWEEP FAILED[/] {esc(spec.name)}: {esc(outcome.error)}")
+        else:
+            r = outcome.result
             out.append(r)
             if not args.quiet:
                 progress.console.print(f"[green]swept[/] {esc(spec.name):<36} "
                                        f"{len(r.points)} points in {r.wall_s:.1f} s")
-        except ValidateError as err:
-            out.append(sweeps.SweepFailure(spec.name, spec.file, str(err)))
-            progress.console.print(f"[red]SWEEP FAILED[/] {esc(spec.name)}: {esc(err)}")
-        except Exception as err:  # a bug: report it, keep the run going
-            text = f"{type(err).__name__}: {err}\n{traceback.format_exc(limit=6)}"
-            out.append(sweeps.SweepFailure(spec.name, spec.file, text))
-            progress.console.print(f"[red]SWEEP FAILED[/] {esc(spec.name)}: {esc(text)}")
         progress.advance(task)
     return out
 
@@ -243,5 +243,20 @@ def add_parser(sub: Any) -> None:
                    help="run only shard K of N: the scenes and the sweeps, sorted by name, "
                         "dealt round-robin (`validate merge` puts the N run folders back "
                         "together; docs/ci.md)")
+    p.add_argument("--jobs", type=_jobs, default=None, metavar="N",
+                   help="scenes and sweeps run in N worker processes at once, results in the "
+                        "same order (default: $VALIDATE_JOBS, else auto: one per CPU, 1 "
+                        "with --renderer-cmd); "
+                        "--jobs 1 runs them one after another in this process, for timings "
+                        "to quote")
     quiet_option(p)
     p.set_defaults(func=cmd_run)
+
+
+def _jobs(text: str) -> int | None:
+    from validate.jobs import parse_jobs
+
+    try:
+        return parse_jobs(text)
+    except ValidateError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None

@@ -1,0 +1,242 @@
+"""A run's scenes and sweeps in worker processes (``validate run --jobs N``).
+
+Each worker is a fresh process (``spawn``: nothing of the parent's GL context or Dr.Jit state is
+inherited) with its own headless GL context and its own handle on the reference cache (the
+cache's atomic writes and per-key locks already serve several processes). ``RunJobs`` hands the
+scenes and the sweeps to the workers at once and gives the results back in the order they were
+given, so a run's results.json is the same whatever the number of workers: every scene's
+images come from the same deterministic renders, only its timings differ (scenes that run side
+by side share the cores; use ``--jobs 1`` for timings to quote).
+
+What stays as in one process:
+- a scene's errors become its failed result inside ``run_scene``; a renderer-under-test error
+  (``UserShaderError``, ``ExternalRendererError``) ends the run, raised again here;
+- a sweep that raises becomes a ``SweepFailure`` with the same text as in one process;
+- a worker that dies (a driver crash) fails only the scene or sweep it was running: the work not
+  yet done is retried one item at a time in fresh workers, so the crash is named by its item;
+- the reference cache's hit / render / corrupt counts and messages of every worker are added to
+  the parent's ``ReferenceCache`` (results.json's ``cache``).
+
+``jobs=1`` runs everything in the calling process, lazily, in order: the serial path.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import traceback
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any
+
+from validate.errors import ValidateError
+from validate.runner import RunSettings, SceneResult, run_scene
+from validate.scene.model import Scene
+
+__all__ = ["JOBS_VAR", "RunJobs", "SweepOutcome", "default_jobs", "parse_jobs"]
+
+
+JOBS_VAR = "VALIDATE_JOBS"  # the default of --jobs: a number, or "auto"
+
+
+def parse_jobs(text: str) -> int | None:
+    """A number of workers (>= 1), or None for "auto"; else ``ValidateError``."""
+    if text.strip() == "auto":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise ValidateError(f"{text!r}: a number of workers (1 or more), or auto")
+    return value
+
+
+def default_jobs(settings: RunSettings) -> int:
+    """``--jobs auto``: ``$VALIDATE_JOBS`` when set, else one worker per CPU, except for an
+    external renderer command, which may not be safe to run twice at once (it gets one, as
+    before)."""
+    from validate.renderers import ExternalCommand
+
+    env = os.environ.get(JOBS_VAR, "").strip()
+    chosen = parse_jobs(env) if env else None
+    if chosen is not None:
+        return chosen
+    if isinstance(settings.renderer, ExternalCommand):
+        return 1
+    return max(1, os.cpu_count() or 1)
+
+
+@dataclass
+class SweepOutcome:
+    """A sweep's ``SweepResult``, or why it failed (``error``; ``bug``: not a ValidateError,
+    the text then carries the traceback)."""
+
+    result: Any = None
+    error: str = ""
+    bug: bool = False
+
+
+# -- in a worker ------------------------------------------------------------------------------
+_worker: dict[str, Any] = {}
+
+
+def _init_worker(settings: RunSettings, references: Any, cube_root: Any) -> None:
+    from rt_shading import cubecache
+
+    # the raster's cube-face cache (and the error models beside it) as the parent has it
+    cubecache.configure(None if cube_root is None else cube_root.parent)
+    _worker.update(settings=settings, references=references)
+
+
+def _stats_of(references: Any) -> tuple[dict[str, Any], int]:
+    stats = getattr(references, "stats", None)
+    return ((stats.to_dict() if stats is not None else {}),
+            len(getattr(references, "messages", [])))
+
+
+def _delta(references: Any, before: tuple[dict[str, Any], int]) -> dict[str, Any]:
+    after, n = _stats_of(references)
+    return {"stats": {k: v - before[0].get(k, 0) for k, v in after.items()},
+            "messages": list(getattr(references, "messages", [])[before[1]:n])}
+
+
+def _scene_job(scene: Scene) -> tuple[SceneResult, dict[str, Any]]:
+    references = _worker["references"]
+    before = _stats_of(references)
+    result = run_scene(scene, _worker["settings"], references)
+    return result, _delta(references, before)
+
+
+def sweep_outcome(spec: Any, variant: str | None, references: Any, retime: bool
+                  ) -> SweepOutcome:
+    from validate import sweeps
+
+    try:
+        return SweepOutcome(sweeps.run_sweep(spec, variant=variant, references=references,
+                                             retime=retime))
+    except ValidateError as err:
+        return SweepOutcome(error=str(err))
+    except Exception as err:  # a bug: reported, the run goes on
+        return SweepOutcome(error=f"{type(err).__name__}: {err}\n{traceback.format_exc(limit=6)}",
+                            bug=True)
+
+
+def _sweep_job(spec: Any, retime: bool) -> tuple[SweepOutcome, dict[str, Any]]:
+    references = _worker["references"]
+    before = _stats_of(references)
+    outcome = sweep_outcome(spec, _worker["settings"].variant, references, retime)
+    return outcome, _delta(references, before)
+
+
+# -- in the parent ----------------------------------------------------------------------------
+class RunJobs:
+    """The scenes and sweeps of one run, given to ``jobs`` worker processes at once (see the
+    module docstring); ``scenes()`` and ``sweeps()`` yield the results in order."""
+
+    def __init__(self, scenes: Sequence[Scene], sweep_specs: Sequence[Any],
+                 settings: RunSettings, references: Any, *, jobs: int = 1,
+                 retime: bool = False) -> None:
+        self.scene_list = list(scenes)
+        self.sweep_list = list(sweep_specs)
+        self.settings, self.references, self.retime = settings, references, retime
+        work = len(self.scene_list) + len(self.sweep_list)
+        self.jobs = max(1, min(jobs, work))
+        if self.jobs > 1 and not _picklable((settings, references)):
+            self.jobs = 1  # e.g. a reference source with a custom render function (tests)
+        self._pool: ProcessPoolExecutor | None = None
+        self._scene_futures: list[Future[Any]] = []
+        self._sweep_futures: list[Future[Any]] = []
+        if self.jobs > 1:
+            self._start()
+
+    def _new_pool(self, workers: int) -> ProcessPoolExecutor:
+        import multiprocessing
+
+        from rt_shading import cubecache
+
+        return ProcessPoolExecutor(
+            max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(self.settings, self.references, cubecache.root()))
+
+    def _start(self) -> None:
+        self._pool = self._new_pool(self.jobs)
+        # sweeps first: each is long, the scenes then fill the workers around them
+        self._sweep_futures = [self._pool.submit(_sweep_job, s, self.retime)
+                               for s in self.sweep_list]
+        self._scene_futures = [self._pool.submit(_scene_job, s) for s in self.scene_list]
+
+    def _merge(self, delta: dict[str, Any]) -> None:
+        stats = getattr(self.references, "stats", None)
+        if stats is not None:
+            for k, v in delta["stats"].items():
+                setattr(stats, k, getattr(stats, k) + v)
+        messages = getattr(self.references, "messages", None)
+        if messages is not None:
+            messages.extend(delta["messages"])
+
+    def _collect(self, future: Future[Any], job: Any, *args: Any) -> Any:
+        """The result of ``future``; where its worker died, the item run again alone in a
+        fresh worker (None if that one dies too)."""
+        try:
+            value, delta = future.result()
+        except BrokenProcessPool:
+            with self._new_pool(1) as alone:
+                try:
+                    value, delta = alone.submit(job, *args).result()
+                except BrokenProcessPool:
+                    return None
+        self._merge(delta)
+        return value
+
+    def scenes(self) -> Iterator[SceneResult]:
+        if self.jobs == 1:
+            yield from (run_scene(s, self.settings, self.references) for s in self.scene_list)
+            return
+        for scene, future in zip(self.scene_list, self._scene_futures, strict=True):
+            result = self._collect(future, _scene_job, scene)
+            yield result if result is not None else _crashed(scene)
+
+    def sweeps(self) -> Iterator[SweepOutcome]:
+        if self.jobs == 1:
+            yield from (sweep_outcome(s, self.settings.variant, self.references, self.retime)
+                        for s in self.sweep_list)
+            return
+        for spec, future in zip(self.sweep_list, self._sweep_futures, strict=True):
+            outcome = self._collect(future, _sweep_job, spec, self.retime)
+            yield outcome if outcome is not None else SweepOutcome(
+                error="the worker process running this sweep died (a crash in the GL driver "
+                      "or Mitsuba); run it with --jobs 1 to see the crash", bug=True)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> RunJobs:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _crashed(scene: Scene) -> SceneResult:
+    from validate.judge import tolerances as compare
+
+    result = SceneResult(scene=scene, verdict=compare.Verdict(),
+                         tolerance=compare.scene_tolerance(scene))
+    result.error = ("the worker process rendering this scene died (a crash in the GL driver or "
+                    "Mitsuba); run it with --jobs 1 to see the crash")
+    result.verdict.fail(f"internal error: {result.error}")
+    return result
+
+
+def _picklable(value: object) -> bool:
+    try:
+        pickle.dumps(value)
+    except Exception:
+        return False
+    return True
