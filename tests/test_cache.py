@@ -326,3 +326,33 @@ def test_a_source_without_timings_measures_every_time(write_scene) -> None:  # t
     for n in (1, 2):
         _, timing, cached = timed_reference(DirectReferences(), scene, LIGHT0, measure)
         assert (measure.calls, cached, timing["median_s"]) == (n, False, 0.25 * n)
+
+
+def test_the_code_digest_is_memoised_by_the_files_stat_not_by_the_process(
+        tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The adapter's source is hashed once per process while it is unchanged; an edit (another
+    size or time stamp) changes the digest, and a file changed within RACY_S is never
+    memoised, so a same-size edit within its time stamp's granularity counts too."""
+    import hashlib
+    import os
+    import time
+
+    source = tmp_path / "adapter.py"
+    monkeypatch.setattr(c, "reference_code_files", lambda: [("adapter.py", source)])
+    monkeypatch.setattr(c, "_code_digests", {})
+
+    def expected(text: str) -> str:
+        return hashlib.sha256(b"adapter.py\0" + text.encode()).hexdigest()
+
+    source.write_text("X = 1\n")
+    old = time.time() - 10 * c.RACY_S
+    os.utime(source, (old, old))
+    assert c.reference_code_digest() == expected("X = 1\n")
+    assert len(c._code_digests) == 1  # memoised: old enough
+    source.write_text("X = 2\n")  # same size, a new time stamp
+    assert c.reference_code_digest() == expected("X = 2\n")
+    stamp = source.stat().st_mtime_ns
+    source.write_text("X = 3\n")  # same size, and the same time stamp forced back
+    os.utime(source, ns=(stamp, stamp))
+    assert c.reference_code_digest() == expected("X = 3\n")
+    assert len(c._code_digests) == 1  # the recent versions were not memoised

@@ -43,6 +43,7 @@ first timed request renders and times the pass once and adds it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import importlib.util
 import io
@@ -172,16 +173,37 @@ def reference_code_files() -> list[tuple[str, Path]]:
             for name in REFERENCE_CODE for path in module_files(name)]
 
 
+_code_digests: dict[tuple[tuple[str, int, int, int], ...], str] = {}
+
+
 def reference_code_digest() -> str:
+    """SHA-256 of REFERENCE_CODE's sources (names and bytes), memoised per the files' (name,
+    inode, size, mtime), and, as ``file_digest``, never while a file is within RACY_S of its
+    last change: a key costs a stat of each file, not a read."""
+    files = reference_code_files()
+    stats = [(rel, path.stat()) for rel, path in files]
+    memo = tuple((rel, st.st_ino, st.st_size, st.st_mtime_ns) for rel, st in stats)
+    digest = _code_digests.get(memo)
+    if digest is not None:
+        return digest
     h = hashlib.sha256()
-    for rel, path in reference_code_files():
+    for rel, path in files:
         h.update(rel.encode() + b"\0")
         h.update(path.read_bytes())
-    return h.hexdigest()
+    digest = h.hexdigest()
+    now = time.time()
+    if all(now - st.st_mtime > RACY_S for _, st in stats):
+        _code_digests[memo] = digest
+    return digest
 
 
-def _package_versions() -> dict[str, str]:
-    return package_versions(("mitsuba", "drjit"), with_python=False)
+@functools.cache
+def _installed_versions() -> tuple[tuple[str, str], ...]:
+    return tuple(package_versions(("mitsuba", "drjit"), with_python=False).items())
+
+
+def _package_versions() -> dict[str, str]:  # read once: a process runs what it imported
+    return dict(_installed_versions())
 
 
 @dataclass(frozen=True)
