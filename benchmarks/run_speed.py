@@ -11,8 +11,14 @@ run the baseline commit the same way in the same sitting for "before" (the machi
 and absolute times vary with other load).
 
     .venv/bin/python benchmarks/run_speed.py [-n 3] [--frames 10] [--no-sweeps] [--no-baseline]
-                                              [--shard K/N]
+                                              [--shard K/N] [--jobs N]
+                                              [--warm-only --cache-dir DIR]
                                               [SCENES...]
+
+``--warm-only --cache-dir DIR`` times warm runs only, against a cache folder an earlier run
+filled (it is read, and written only where an entry is missing): a cold run takes minutes, the
+warm run is what issue 14's aim is about. ``--jobs N`` is passed on (default: the runs' own
+default, one worker per CPU); ``--jobs 1`` times the one-process path.
 
 Nothing here is asserted by a test: speed is measured, never asserted.
 """
@@ -76,7 +82,14 @@ def main() -> None:
                         help="pass --no-baseline to the runs (e.g. while the baseline is of an "
                              "older format)")
     parser.add_argument("--shard", default=None, metavar="K/N", help="time one shard only")
+    parser.add_argument("--jobs", default=None, help="pass --jobs N to the runs")
+    parser.add_argument("--warm-only", action="store_true",
+                        help="time warm runs only, against --cache-dir")
+    parser.add_argument("--cache-dir", default=None, type=Path,
+                        help="with --warm-only: the filled cache folder to run against")
     args = parser.parse_args()
+    if args.warm_only != (args.cache_dir is not None):
+        parser.error("--warm-only and --cache-dir go together")
     extra = ["--frames", str(args.frames)]
     if args.no_sweeps:
         extra.append("--no-sweeps")
@@ -84,6 +97,11 @@ def main() -> None:
         extra.append("--no-baseline")
     if args.shard:
         extra += ["--shard", args.shard]
+    if args.jobs:
+        extra += ["--jobs", args.jobs]
+    if args.warm_only:
+        _warm_only(args, extra)
+        return
     cold, warm = [], []
     warm_rendered: list[int] = []
     with tempfile.TemporaryDirectory(prefix="run-speed-") as tmp:
@@ -107,6 +125,28 @@ def main() -> None:
     print(_stats("cold (empty caches)", cold))
     print(_stats("warm", warm))
     print(f"{'warm runs rendered':<24} {warm_rendered} reference passes (issue 14: must be 0)")
+    total = sum(sizes.values())
+    print(f"{'run folder':<24} {total / 1e6:.1f} MB: "
+          + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in sizes.items()))
+
+
+def _warm_only(args: argparse.Namespace, extra: list[str]) -> None:
+    warm: list[float] = []
+    rendered: list[int] = []
+    with tempfile.TemporaryDirectory(prefix="run-speed-") as tmp:
+        for i in range(args.runs):
+            t, data = _run(args.scenes, args.cache_dir, Path(tmp) / f"warm{i}", extra)
+            warm.append(t)
+            rendered.append(_rendered(data)[0])
+            print(f"run {i + 1}/{args.runs}: warm {t:.2f} s ({rendered[-1]} rendered, "
+                  f"{_rendered(data)[1]} cache hits)", flush=True)
+        sizes = folder_size(Path(tmp) / f"warm{args.runs - 1}")
+        scenes = len(data["scenes"])
+    print()
+    print(f"validate run over {scenes} scenes ({' '.join(extra)}), cache {args.cache_dir}, "
+          f"{sys.executable}")
+    print(_stats("warm", warm))
+    print(f"{'warm runs rendered':<24} {rendered} reference passes (issue 14: must be 0)")
     total = sum(sizes.values())
     print(f"{'run folder':<24} {total / 1e6:.1f} MB: "
           + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in sizes.items()))

@@ -2,7 +2,9 @@
 
 Each worker is a fresh process (``spawn``: nothing of the parent's GL context or Dr.Jit state is
 inherited) with its own headless GL context and its own handle on the reference cache (the
-cache's atomic writes and per-key locks already serve several processes). ``RunJobs`` hands the
+cache's atomic writes and per-key locks already serve several processes). llvmpipe gets the
+worker's share of the CPUs as rasteriser threads (``LP_NUM_THREADS``, unless set): N workers
+with one thread per CPU each would put N threads on every CPU. ``RunJobs`` hands the
 scenes and the sweeps to the workers at once and gives the results back in the order they were
 given, so a run's results.json is the same whatever the number of workers: every scene's
 images come from the same deterministic renders, only its timings differ (scenes that run side
@@ -83,11 +85,15 @@ class SweepOutcome:
 _worker: dict[str, Any] = {}
 
 
-def _init_worker(settings: RunSettings, references: Any, cube_root: Any) -> None:
+def _init_worker(settings: RunSettings, references: Any, cube_root: Any,
+                 raster_threads: int) -> None:
     from rt_shading import cubecache
 
     # the raster's cube-face cache (and the error models beside it) as the parent has it
     cubecache.configure(None if cube_root is None else cube_root.parent)
+    # llvmpipe starts one rasteriser thread per CPU in every process: N workers share the CPUs
+    # (before the worker's GL context exists; a value the user set is kept)
+    os.environ.setdefault("LP_NUM_THREADS", str(raster_threads))
     _worker.update(settings=settings, references=references)
 
 
@@ -160,7 +166,8 @@ class RunJobs:
         return ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
-            initargs=(self.settings, self.references, cubecache.root()))
+            initargs=(self.settings, self.references, cubecache.root(),
+                      max(1, (os.cpu_count() or 1) // workers)))
 
     def _start(self) -> None:
         self._pool = self._new_pool(self.jobs)
@@ -210,10 +217,13 @@ class RunJobs:
             yield outcome if outcome is not None else SweepOutcome(
                 error="the worker process running this sweep died (a crash in the GL driver "
                       "or Mitsuba); run it with --jobs 1 to see the crash", bug=True)
+        self.close()  # everything is in: the workers wind down while the caller writes
 
     def close(self) -> None:
+        """Cancel what has not started and let the workers exit, without waiting for them
+        (the interpreter joins them at exit)."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
 
     def __enter__(self) -> RunJobs:
