@@ -1,6 +1,8 @@
-"""Time ``validate compare`` on two 1024 x 1024 EXRs, metric by metric.
+"""Time ``validate compare`` on two EXRs, metric by metric, and as a whole process against
+OpenImageIO's ``idiff`` on the same pair.
 
     .venv/bin/python benchmarks/bench_compare.py [--size 1024] [--repeats 3]
+        [--process-size 256] [--process-runs 9]
 
 The pair is render-like: a shaded disc with a specular highlight on a black background
 (35 % of the pixels; black backgrounds set HDR-FLIP's exposure range, hence its cost) and a
@@ -8,6 +10,11 @@ test image with 1 % noise and a shifted highlight. Each metric's time is the med
 ``--repeats`` runs of ``compare_images`` (its own per-metric clock); "load" reads both EXRs;
 "whole CLI" is the ``validate compare`` command in-process (load + metrics + JSON), with and
 without HDR-FLIP.
+"Whole process" starts ``validate compare A B`` (non-FLIP metrics, its default) and
+``idiff A B`` as separate processes on a ``--process-size`` pair, in turn (A B A B ...), and
+prints the median wall time of each and the median of the pair-by-pair ratios: start-up and
+imports included, which is what a user waits for. ``idiff`` comes from the OpenImageIO wheel
+(``pip install -e .[bench]``); without it that part is skipped.
 Times on a shared machine are noisy: compare the ratios within one run.
 """
 
@@ -16,7 +23,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -49,11 +59,58 @@ def make_pair(n: int) -> tuple[np.ndarray, np.ndarray]:
     return ref.astype(np.float32), np.clip(test, 0.0, None).astype(np.float32)
 
 
+def _tool(name: str) -> str | None:
+    """A console script beside this interpreter (the venv's bin/), else on PATH."""
+    here = Path(sys.executable).parent / name
+    return str(here) if here.is_file() else shutil.which(name)
+
+
+def whole_process(size: int, runs: int) -> None:
+    """validate compare vs idiff as whole processes, in turn, on a size x size pair."""
+    validate, idiff = _tool("validate"), _tool("idiff")
+    if validate is None:
+        print("whole process: no 'validate' console script found; skipped")
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        ref_path, test_path = Path(tmp) / "ref.exr", Path(tmp) / "test.exr"
+        ref, test = make_pair(size)
+        imageio.write_exr(ref_path, ref)
+        imageio.write_exr(test_path, test)
+        commands = {"validate compare": [validate, "compare", str(ref_path), str(test_path)]}
+        if idiff is not None:
+            commands["idiff"] = [idiff, str(ref_path), str(test_path)]
+        times: dict[str, list[float]] = {name: [] for name in commands}
+        for i in range(runs + 1):  # the first round warms the file caches, untimed
+            for name, cmd in commands.items():
+                start = time.perf_counter()
+                subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               check=False)
+                if i:
+                    times[name].append(time.perf_counter() - start)
+    print(f"whole process on two {size}x{size} EXRs (median of {runs}, run in turn)")
+    for name, values in times.items():
+        print(f"  {name:<28} {statistics.median(values) * 1e3:9.1f} ms "
+              f"(min {min(values) * 1e3:.1f}, max {max(values) * 1e3:.1f})")
+    if idiff is None:
+        print("  idiff: not installed (pip install -e .[bench]); no ratio")
+        return
+    ratios = [a / b for a, b in zip(times["validate compare"], times["idiff"], strict=True)]
+    print(f"  validate compare / idiff: median {statistics.median(ratios):.2f} "
+          f"(min {min(ratios):.2f}, max {max(ratios):.2f}; aim: within 1.5)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=1024)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--process-size", type=int, default=256)
+    ap.add_argument("--process-runs", type=int, default=9)
+    ap.add_argument("--process-only", action="store_true",
+                    help="only the whole-process timing against idiff")
     args = ap.parse_args()
+    whole_process(args.process_size, args.process_runs)
+    if args.process_only:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         ref_path, test_path = Path(tmp) / "ref.exr", Path(tmp) / "test.exr"
         ref, test = make_pair(args.size)

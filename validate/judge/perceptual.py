@@ -1,4 +1,4 @@
-"""Perceptual image metrics: NVIDIA's FLIP (through ``flip-evaluator``) and SSIM (scikit-image).
+"""Perceptual image metrics: NVIDIA's FLIP (through ``flip-evaluator``) and SSIM (scikit-image's).
 
 FLIP
 ----
@@ -22,8 +22,9 @@ values are linear and >= 0, with a reference peak luminance of at least
 
 SSIM
 ----
-scikit-image's ``structural_similarity`` on the sRGB display encoding (values in [0, 1],
-``data_range = 1``), 7 x 7 uniform window, per channel then averaged: the classic definition
+scikit-image's ``structural_similarity`` (ported to numpy in ``validate.judge.ssim``: the same
+values, without importing scikit-image and scipy.ndimage) on the sRGB display encoding (values
+in [0, 1], ``data_range = 1``), 7 x 7 uniform window, per channel then averaged: the classic definition
 of Wang et al. 2004 for 8-bit-like display images. Linear HDR data has no fixed data range, so
 SSIM is computed on what a viewer sees at exposure 0 (values above 1 clip).
 """
@@ -172,7 +173,7 @@ class SsimResult:
 def ssim(reference_srgb: np.ndarray, test_srgb: np.ndarray,
          mask: np.ndarray | None = None) -> SsimResult:
     """SSIM of two (H, W, 3) sRGB-encoded images with values in [0, 1]."""
-    from skimage.metrics import structural_similarity
+    from validate.judge.ssim import structural_similarity
 
     ref = np.asarray(reference_srgb, dtype=np.float64)
     tst = np.asarray(test_srgb, dtype=np.float64)
@@ -184,8 +185,7 @@ def ssim(reference_srgb: np.ndarray, test_srgb: np.ndarray,
                               f"{ref.shape[1]}x{ref.shape[0]}")
     if not (np.all(np.isfinite(ref)) and np.all(np.isfinite(tst))):
         raise ComparisonError("SSIM: images contain non-finite values")
-    mean, smap = structural_similarity(ref, tst, win_size=SSIM_WINDOW, data_range=1.0,
-                                       channel_axis=-1, full=True)
+    mean, smap = structural_similarity(ref, tst, win_size=SSIM_WINDOW, data_range=1.0)
     masked: int | None = None
     value = float(mean)
     if mask is not None and not np.all(mask):
