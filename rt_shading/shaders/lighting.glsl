@@ -43,9 +43,13 @@ const float DISCONTINUITY_EPS = 1e-5;
 const float GRAZING_COS = 0.05;   // n.v below this: within ~3 degrees of a grazing view
 float g_near_discontinuity = 0.0;
 
-void mark_if_near(float x, float threshold) {
-    if (abs(x - threshold) < DISCONTINUITY_EPS) g_near_discontinuity = 1.0;
-}
+// Branch-free on purpose, here and below: llvmpipe runs both sides of every non-uniform `if`
+// under an execution mask and keeps each variable an `if` assigns in memory (a load, select
+// and store per write), while a select costs one instruction. The selects pick exactly the
+// values the branches did (benchmarks/bench_raster.py measures the frame).
+void mark(bool near) { g_near_discontinuity = near ? 1.0 : g_near_discontinuity; }
+
+void mark_if_near(float x, float threshold) { mark(abs(x - threshold) < DISCONTINUITY_EPS); }
 
 #if NORMAL_MAP > 0 || BUMP_MAP > 0
 // A perturbed normal is less certain than a hit point: the renderers' float32 uv differ, so
@@ -54,7 +58,7 @@ void mark_if_near(float x, float threshold) {
 // are uncertain by that on top of DISCONTINUITY_EPS.
 float g_normal_uncertainty = 0.0;
 void mark_if_near_perturbed(float cosine) {
-    if (abs(cosine) < DISCONTINUITY_EPS + g_normal_uncertainty) g_near_discontinuity = 1.0;
+    mark(abs(cosine) < DISCONTINUITY_EPS + g_normal_uncertainty);
 }
 #endif
 
@@ -82,11 +86,9 @@ bool light_at_point(vec3 light_world, vec3 p) {
     vec3 d = light_world - p;
     float r_min = SINGULAR_ULPS * FLT_EPS * (coordinate_scale_world + max_abs(light_world));
     float dist2 = dot(d, d);
-    if (dist2 < FLT_MIN_NORMAL || dist2 <= r_min * r_min) {
-        g_near_discontinuity = 1.0;
-        return true;
-    }
-    return false;
+    bool singular = any(bvec2(dist2 < FLT_MIN_NORMAL, dist2 <= r_min * r_min));
+    mark(singular);
+    return singular;
 }
 
 // f_cos * E per channel without 0 * inf: a channel with f_cos = 0 (the light is below the
@@ -97,8 +99,8 @@ vec3 light_term(vec3 f_cos, vec3 e) {
 
 // x^shininess for x = max(cos, 0) >= 0, with x^0 = 1 (GLSL's pow(0, 0) is undefined).
 float specular_lobe(float x) {
-    if (shininess == 0.0) return 1.0;
-    return x > 0.0 ? pow(x, shininess) : 0.0;
+    float lobe = x > 0.0 ? pow(x, shininess) : 0.0;
+    return shininess == 0.0 ? 1.0 : lobe;
 }
 
 // f * cos for one light: kd/pi * (n.l) + ks * S * lobe. Zero where n.l <= 0 (both terms),
@@ -114,7 +116,6 @@ vec3 brdf_cos(vec3 n, vec3 n_base, vec3 l, vec3 v, vec3 kd_eff) {
 #elif HAS_SPECULAR
     mark_if_near(n_dot_l, 0.0);   // the specular term jumps to zero here
 #endif
-    if (n_dot_l <= 0.0 || dot(n_base, l) <= 0.0) return vec3(0.0);
     vec3 value = kd_eff * (n_dot_l / PI);
 #if HAS_SPECULAR
 #if MODEL_BLINN
@@ -126,7 +127,7 @@ vec3 brdf_cos(vec3 n, vec3 n_base, vec3 l, vec3 v, vec3 kd_eff) {
 #endif
     value += ks * (specular_norm * specular_lobe(x));
 #endif
-    return value;
+    return any(bvec2(n_dot_l <= 0.0, dot(n_base, l) <= 0.0)) ? vec3(0.0) : value;
 }
 
 // Sum over the delta lights (and the ambient term) at world position p, shading normal n
@@ -142,9 +143,9 @@ vec3 shade(vec3 p, vec3 n, vec3 n_base, vec3 v, vec3 kd_eff) {
         bool singular = light_at_point(point_position_world[i], p);
         float inv_dist = inversesqrt(dot(d, d));
         vec3 l = d * inv_dist;
-        if (!singular)
-            radiance += light_term(brdf_cos(n, n_base, l, v, kd_eff),
-                                   point_intensity[i] * (inv_dist * inv_dist));
+        vec3 term = light_term(brdf_cos(n, n_base, l, v, kd_eff),
+                               point_intensity[i] * (inv_dist * inv_dist));
+        radiance += singular ? vec3(0.0) : term;
     }
 #endif
 #if NUM_SPOT > 0
@@ -155,17 +156,16 @@ vec3 shade(vec3 p, vec3 n, vec3 n_base, vec3 v, vec3 kd_eff) {
         vec3 l = d * inv_dist;
         // Mitsuba's falloff: 1 inside the beam, linear in ANGLE to 0 at the cutoff
         float cos_theta = dot(-l, spot_axis_world[i]);
-        float falloff = 0.0;
-        if (spot_cos_beam[i] <= spot_cos_cutoff[i])
-            mark_if_near(cos_theta, spot_cos_cutoff[i]);   // a hard edge (beam = cutoff)
-        if (cos_theta > spot_cos_cutoff[i]) {
-            falloff = cos_theta >= spot_cos_beam[i]
-                ? 1.0
-                : (spot_cutoff_rad[i] - acos_accurate(cos_theta)) * spot_inv_transition_rad[i];
-        }
-        if (falloff > 0.0 && !singular)
-            radiance += light_term(brdf_cos(n, n_base, l, v, kd_eff),
-                                   spot_intensity[i] * (falloff * (inv_dist * inv_dist)));
+        // (a hard edge, beam = cutoff, is a discontinuity)
+        mark(all(bvec2(spot_cos_beam[i] <= spot_cos_cutoff[i],
+                       abs(cos_theta - spot_cos_cutoff[i]) < DISCONTINUITY_EPS)));
+        float ramp = (spot_cutoff_rad[i] - acos_accurate(cos_theta)) * spot_inv_transition_rad[i];
+        float falloff = cos_theta > spot_cos_cutoff[i]
+            ? (cos_theta >= spot_cos_beam[i] ? 1.0 : ramp)
+            : 0.0;
+        vec3 term = light_term(brdf_cos(n, n_base, l, v, kd_eff),
+                               spot_intensity[i] * (falloff * (inv_dist * inv_dist)));
+        radiance += all(bvec2(falloff > 0.0, !singular)) ? term : vec3(0.0);
     }
 #endif
 #if NUM_DIRECTIONAL > 0

@@ -16,7 +16,11 @@ float asin_small(float x) {   // |x| <= 0.5
              + 7.4953002686e-2) * z + 1.6666752422e-1) * z * x + x;
 }
 float acos_accurate(float x) {
-    return x > 0.5 ? 2.0 * asin_small(sqrt(0.5 * (1.0 - x))) : 0.5 * PI - asin_small(x);
+    // one polynomial, its argument and result chosen by selects (the same values as
+    // evaluating only the branch taken; llvmpipe would evaluate both)
+    bool reduced = x > 0.5;
+    float a = asin_small(reduced ? sqrt(0.5 * (1.0 - x)) : x);
+    return reduced ? 2.0 * a : 0.5 * PI - a;
 }
 
 // acos for x in [-1, 1] (clamped), from acos_accurate: acos(-x) = pi - acos(x).
