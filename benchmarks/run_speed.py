@@ -4,8 +4,9 @@ size, split into view data, EXRs, PNGs and the rest.
 
 Each run is a fresh process (`python -m validate.cli run ...`), so its time includes Python,
 Mitsuba and GL start-up: what a user waits for. A cold run starts with an empty reference cache
-(references and cube faces) and an empty variant-probe cache ($VALIDATE_CACHE_DIR points at the
-same fresh folder); the warm run after it reuses that folder. Cold and warm runs alternate, so
+(references and cube faces), an empty variant-probe cache ($VALIDATE_CACHE_DIR points at the
+same fresh folder) and an empty Dr.Jit kernel cache (a fresh $HOME; --keep-drjit-cache keeps
+it); the warm run after it reuses that folder and Dr.Jit's kernels. Cold and warm runs alternate, so
 both see the same machine load. Quote the medians, measured on a quiet machine in one sitting;
 run the baseline commit the same way in the same sitting for "before" (the machine is shared
 and absolute times vary with other load).
@@ -38,10 +39,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _run(scenes: list[str], cache: Path, out: Path, extra: list[str]) -> tuple[float, dict]:  # type: ignore[type-arg]
+def _run(scenes: list[str], cache: Path, out: Path, extra: list[str],
+         drjit_home: Path | None = None) -> tuple[float, dict]:  # type: ignore[type-arg]
     cmd = [sys.executable, "-m", "validate.cli", "run", *scenes, "--cache-dir", str(cache),
            "--out", str(out), "-q", *extra]
     env = {**os.environ, "VALIDATE_CACHE_DIR": str(cache)}
+    if drjit_home is not None:
+        # Dr.Jit keeps its compiled kernels in $HOME/.drjit: a fresh HOME empties that cache.
+        # Mesa's shader cache and matplotlib's font cache stay where they were (XDG_CACHE_HOME,
+        # MPLCONFIGDIR), so "cold" means what issue 14 says: no references, no Dr.Jit kernels.
+        home = Path(os.environ.get("HOME", str(Path.home())))
+        env.setdefault("XDG_CACHE_HOME", str(home / ".cache"))
+        env.setdefault("MPLCONFIGDIR", str(home / ".config" / "matplotlib"))
+        drjit_home.mkdir(parents=True, exist_ok=True)
+        env["HOME"] = str(drjit_home)
     start = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False, env=env)
     wall = time.perf_counter() - start
@@ -87,6 +98,9 @@ def main() -> None:
                         help="time warm runs only, against --cache-dir")
     parser.add_argument("--cache-dir", default=None, type=Path,
                         help="with --warm-only: the filled cache folder to run against")
+    parser.add_argument("--keep-drjit-cache", action="store_true",
+                        help="cold runs keep Dr.Jit's kernel cache ($HOME/.drjit); by default "
+                             "each cold run starts with an empty one")
     args = parser.parse_args()
     if args.warm_only != (args.cache_dir is not None):
         parser.error("--warm-only and --cache-dir go together")
@@ -108,7 +122,8 @@ def main() -> None:
         last_out = None
         for i in range(args.runs):
             cache = Path(tmp) / f"cache{i}"
-            t_cold, d_cold = _run(args.scenes, cache, Path(tmp) / f"cold{i}", extra)
+            home = None if args.keep_drjit_cache else Path(tmp) / f"home{i}"
+            t_cold, d_cold = _run(args.scenes, cache, Path(tmp) / f"cold{i}", extra, home)
             last_out = Path(tmp) / f"warm{i}"
             t_warm, d_warm = _run(args.scenes, cache, last_out, extra)
             cold.append(t_cold)
@@ -122,7 +137,8 @@ def main() -> None:
         scenes = len(d_warm["scenes"])
     print()
     print(f"validate run over {scenes} scenes ({' '.join(extra)}), {sys.executable}")
-    print(_stats("cold (empty caches)", cold))
+    what = "empty reference cache" + ("" if args.keep_drjit_cache else " and Dr.Jit kernel cache")
+    print(_stats("cold", cold) + f"  [{what}]")
     print(_stats("warm", warm))
     print(f"{'warm runs rendered':<24} {warm_rendered} reference passes (issue 14: must be 0)")
     total = sum(sizes.values())
