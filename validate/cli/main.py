@@ -4,11 +4,10 @@ Exit codes of ``run``: 0 every scene passed and nothing regressed against the ba
 scene failed or regressed; 2 bad input or an error; 3 no scene failed or regressed, but some
 stochastic reference was too noisy to decide (raise its ``[reference] spp``). A scene whose
 ``verdict`` is "warn" (a quality warning: within its bound but close to it, or passing only
-under an approximation's relaxed bounds) passes: it does not change the exit status.
+under an approximation's relaxed bounds) passes: it does not change the exit status. Scenes
+"not applicable" to a renderer under test (``--shader``, ``--renderer-cmd``) change none of
+these; a user shader that does not compile and an external command that fails are exit 2.
 ``selfcheck`` exits 0 when every closed-form case is within its bound, 1 otherwise.
-stochastic reference was too noisy to decide (raise its ``[reference] spp``). Scenes "not
-applicable" to a renderer under test (``--shader``, ``--renderer-cmd``) change none of these;
-a user shader that does not compile and an external command that fails are exit 2.
 ``baseline`` (without ``--update``) exits 1 when a scene regressed; ``refs --verify`` exits 1
 when a cache entry is corrupt. ``merge`` exits as the merged run would have (``run``'s codes), or
 2 when its folders are not the shards of one run.
