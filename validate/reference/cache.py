@@ -29,6 +29,10 @@ Safety:
   misplaced entry is detected, reported (``messages``, and the ``validate.reference.cache`` logger) and
   re-rendered.
 
+Shared launches (``validate.reference.shared_launch``): the first miss of a deterministic pass
+renders all of the scene's missing deterministic passes in one Mitsuba launch; each still has
+its own entry and key.
+
 Entry layout: MAGIC | SHA-256 of the rest (32 bytes) | header length (uint32 LE) | header JSON |
 payload (``numpy.savez``: rgb, and variance / noise_sample for stochastic passes).
 
@@ -62,7 +66,8 @@ import numpy as np
 
 from validate.devices import package_versions
 from validate.errors import ValidateError
-from validate.reference.mitsuba.adapter import ReferenceImage
+from validate.reference.mitsuba.adapter import ReferenceImage, batchable
+from validate.reference.shared_launch import render_shared
 from validate.scene.model import Scene
 from validate.scene.passes import PassSpec
 
@@ -293,7 +298,8 @@ def _write_all(f: io.BufferedWriter | Any, data: bytes) -> None:
 @dataclass
 class CacheStats:
     hits: int = 0
-    rendered: int = 0
+    rendered: int = 0  # passes rendered
+    launches: int = 0  # Mitsuba launches ``get`` took for them (shared: shared_launch)
     corrupt: int = 0
     waited_s: float = 0.0  # time spent waiting for another process's render of the same key
 
@@ -312,16 +318,22 @@ class ReferenceCache:
 
     update : re-render every pass once in this process even if an entry exists (the explicit
              ``validate refs --update`` / ``--rt-update-refs``), replacing it atomically.
+    share_launches : render a scene's missing deterministic passes in one launch on the first
+             miss of one of them (``validate.reference.shared_launch``); with the default
+             renderer only (a custom ``render`` renders one pass at a time).
     """
 
     root: Path
     variant: str | None = None
     update: bool = False
     render: Renderer | None = None  # default validate.reference.mitsuba.adapter.render_pass
+    share_launches: bool = True
     stats: CacheStats = field(default_factory=CacheStats, init=False)
     messages: list[str] = field(default_factory=list, init=False)  # corrupt entries found
     _refreshed: set[str] = field(default_factory=set, init=False)
     _reported: set[Path] = field(default_factory=set, init=False)
+    # rendered by a shared launch of this process, not yet handed out (by key)
+    _produced: dict[str, ReferenceImage] = field(default_factory=dict, init=False)
 
     @classmethod
     def open(cls, cache_dir: str | os.PathLike[str] | None = None, **kwargs: Any
@@ -355,12 +367,19 @@ class ReferenceCache:
 
         key = self.key(scene, spec, spp)
         path = self.path(key.digest)
+        produced = self._produced.pop(key.digest, None)
+        if produced is not None:  # rendered in this run by another pass's shared launch
+            return produced, False
         fresh = not self.update or key.digest in self._refreshed
         if fresh:
             hit = self._read(path, key.digest, scene, spec)
             if hit is not None:
                 self.stats.hits += 1
                 return hit, True
+        if self.share_launches and self.render is None and batchable(scene, spec, spp):
+            shared = render_shared(self, scene, spec)
+            if shared is not None:
+                return shared, False
         path.parent.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         with FileLock(str(path) + ".lock"):
@@ -378,6 +397,7 @@ class ReferenceCache:
             write_entry_atomic(path, encode_entry(key, ref))
         self._refreshed.add(key.digest)
         self.stats.rendered += 1
+        self.stats.launches += 1
         return ref, False
 
     def get_timed(self, scene: Scene, spec: PassSpec, measure: Measurement, *,

@@ -14,7 +14,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from validate.reference.mitsuba.adapter import ReferenceImage, render_pass
+from validate.reference.mitsuba.adapter import (
+    ReferenceImage,
+    batch_specs,
+    batchable,
+    render_pass,
+    render_passes,
+)
 from validate.scene.model import Scene
 from validate.scene.passes import PassSpec, model_passes
 
@@ -28,13 +34,26 @@ class ReferenceSource(Protocol):
 
 
 class DirectReferences:
-    """Render every reference pass with Mitsuba, every time."""
+    """Render every reference pass with Mitsuba, every time: a scene's deterministic passes in
+    one shared launch on the first request of one of them (``share_launches``), each handed out
+    once; a pass asked for again is rendered again."""
 
-    def __init__(self, variant: str | None = None) -> None:
+    def __init__(self, variant: str | None = None, share_launches: bool = True) -> None:
         self.variant = variant
+        self.share_launches = share_launches
+        self._scene: Scene | None = None  # the scene of ``_pending``
+        self._pending: dict[str, ReferenceImage] = {}  # its shared launch's passes not handed out
 
     def get(self, scene: Scene, spec: PassSpec, *, spp: int | None = None) -> tuple[ReferenceImage, bool]:
-        return render_pass(scene, spec, variant=self.variant, spp=spp), False
+        if not (self.share_launches and batchable(scene, spec, spp)):
+            return render_pass(scene, spec, variant=self.variant, spp=spp), False
+        if self._scene is not scene or spec.name not in self._pending:
+            specs = batch_specs(scene)
+            if spec not in specs:
+                specs.append(spec)
+            self._scene = scene
+            self._pending = render_passes(scene, specs, variant=self.variant)
+        return self._pending.pop(spec.name), False
 
 
 def timed_reference(source: Any, scene: Scene, spec: PassSpec,

@@ -47,7 +47,7 @@ from validate.scene.model import (
     SceneObject,
     SpotLight,
 )
-from validate.scene.passes import PassSpec
+from validate.scene.passes import PassSpec, deviation_passes, model_passes
 
 
 @dataclass
@@ -404,3 +404,45 @@ def render_pass(
             "variance": "rgb moments, two independent halves" if variance is not None else None,
         },
     )
+
+
+# -- several passes in one launch (validate.reference.mitsuba.aov_passes) ----------------
+BATCHABLE_KINDS = ("delta", "shadow", "ambient", "reflection", "background", "parallax")
+
+
+def batchable(scene: Scene, spec: PassSpec, spp: int | None = None) -> bool:
+    """Whether ``spec`` can share a launch with the scene's other deterministic passes: a
+    deterministic kind, no spp override, no supersampling (a supersampled pass is stochastic)."""
+    return (spec.kind in BATCHABLE_KINDS and spp is None and not spec.info.stochastic
+            and scene.reference.supersample == 1)
+
+
+def batch_specs(scene: Scene) -> list[PassSpec]:
+    """The passes of ``scene`` that a shared launch renders: its batchable model and deviation
+    passes (what ``validate run`` asks for), in that order."""
+    return [s for s in (*model_passes(scene), *deviation_passes(scene)) if batchable(scene, s)]
+
+
+def shares_launches(variant: str | None = None) -> bool:
+    """Shared launches need a JIT variant (a Python integrator in a scalar variant runs per
+    sample; there each pass keeps its own launch)."""
+    return variants.activate(variant).variant.startswith(("llvm_", "cuda_"))
+
+
+def render_passes(scene: Scene, specs: list[PassSpec], *, variant: str | None = None
+                  ) -> dict[str, ReferenceImage]:
+    """Render ``specs`` (all ``batchable``): pass name -> image, in as few Mitsuba launches as
+    the film allows (``aov_passes.MAX_PASSES_PER_LAUNCH`` passes each); one launch per pass
+    where the variant cannot share them (``shares_launches``)."""
+    bad = [s.name for s in specs if not batchable(scene, s)]
+    if bad:
+        raise MitsubaError(f"{scene.file}: passes {bad} cannot share a launch")
+    if not shares_launches(variant):
+        return {s.name: render_pass(scene, s, variant=variant) for s in specs}
+    from validate.reference.mitsuba import aov_passes
+
+    out: dict[str, ReferenceImage] = {}
+    step = aov_passes.MAX_PASSES_PER_LAUNCH
+    for i in range(0, len(specs), step):
+        out.update(aov_passes.render_launch(scene, specs[i:i + step], variant=variant))
+    return out
