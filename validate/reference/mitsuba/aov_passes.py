@@ -202,48 +202,41 @@ class RtPasses(mi.SamplingIntegrator):
         return dr.fma(mi.Spectrum(1.0), ds.emitter.eval(si, active) * mis, mi.Spectrum(0.0))
 
     def _parallax(self, scene, sampler, ray, si, valid, bsdf, emitter, active):  # type: ignore[no-untyped-def]
+        # path.cpp's loop, a symbolic loop as there (one copy of the body in the kernel). Its
+        # emitter sampling and Russian roulette are left out: every BSDF is delta only (checked
+        # by _check_flags) and rr_depth = max_depth. Delta BSDFs ignore their samples.
         max_depth = adapter.PARALLAX_MAX_DEPTH
         ray = mi.Ray3f(ray)
-        throughput = mi.Spectrum(1.0)
-        result = mi.Spectrum(0.0)
-        eta = mi.Float(1.0)
-        depth = mi.UInt32(0)
-        valid_ray = mi.Bool(False)  # hide_emitters: the camera ray's environment is hidden
-        prev_si = dr.zeros(mi.Interaction3f)
-        prev_pdf = mi.Float(1.0)
-        prev_delta = mi.Bool(True)
-        act = mi.Bool(active)
-        pi: Any = None  # the next vertex's preliminary intersection (the camera's: ``si``)
-        for bounce in range(max_depth):
-            if bounce > 0:
-                si = pi.compute_surface_interaction(ray, mi.RayFlags.All, act)
+        state = (ray, scene.ray_intersect_preliminary(ray, coherent=True, active=active),
+                 mi.Spectrum(1.0), mi.Spectrum(0.0), mi.Float(1.0), mi.UInt32(0),
+                 mi.Bool(False),  # valid_ray: hide_emitters hides the camera ray's environment
+                 dr.zeros(mi.Interaction3f), mi.Float(1.0), mi.Bool(True), mi.Bool(active))
+
+        def body(ray, pi, throughput, result, eta, depth, valid_ray, prev_si, prev_pdf,  # type: ignore[no-untyped-def]
+                 prev_delta, act):
+            si = pi.compute_surface_interaction(ray, mi.RayFlags.All)
             ds = mi.DirectionSample3f(scene, si, prev_si)
-            em_pdf = scene.pdf_emitter_direction(prev_si, ds, act & ~prev_delta)
+            em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_delta)
             mis = _mis_weight(prev_pdf, em_pdf)
-            result = dr.select(act, dr.fma(throughput, ds.emitter.eval(si, act & (prev_pdf > 0))
-                                           * mis, result), result)
+            result = dr.fma(throughput, ds.emitter.eval(si, prev_pdf > 0) * mis, result)
             active_next = (depth + 1 < max_depth) & si.is_valid()
-            if bounce == max_depth - 1:
-                break
-            here = si.bsdf(mi.RayDifferential3f(ray)) if bounce > 0 else bsdf
-            s1 = sampler.next_1d(act)
-            s2 = sampler.next_2d(act)
-            bs, weight = here.sample(_context(MIRROR), si, s1, s2, act & active_next)
-            next_ray = si.spawn_ray(si.to_world(bs.wo))
-            throughput = dr.select(act, throughput * weight, throughput)
-            eta = dr.select(act, eta * bs.eta, eta)
-            valid_ray |= act & si.is_valid() & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null)
-            prev_si = dr.select(act, mi.Interaction3f(si), prev_si)
-            prev_pdf = dr.select(act, bs.pdf, prev_pdf)
-            prev_delta = dr.select(act, mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta),
-                                   prev_delta)
-            depth = dr.select(act & si.is_valid(), depth + 1, depth)
-            throughput_max = dr.max(throughput)
-            # (rr_depth = max_depth: Russian roulette never starts)
-            ray = dr.select(act, next_ray, ray)
-            act = act & active_next & (throughput_max != 0.0)
+            bs, weight = si.bsdf(mi.RayDifferential3f(ray)).sample(
+                _context(MIRROR), si, mi.Float(0.5), mi.Point2f(0.5))
+            ray = si.spawn_ray(si.to_world(bs.wo))
+            throughput = throughput * weight
+            eta = eta * bs.eta
+            valid_ray |= si.is_valid() & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null)
+            prev_si = mi.Interaction3f(si)
+            prev_pdf = bs.pdf
+            prev_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            depth = dr.select(si.is_valid(), depth + 1, depth)
+            act = active_next & (dr.max(throughput) != 0.0)
             pi = scene.ray_intersect_preliminary(ray, coherent=False, active=act)
-        return dr.select(valid_ray, result, 0.0)
+            return (ray, pi, throughput, result, eta, depth, valid_ray, prev_si, prev_pdf,
+                    prev_delta, act)
+
+        state = dr.while_loop(state, lambda *s: s[-1], body)
+        return dr.select(state[6], state[3], 0.0)
 
 
 _registered: set[str] = set()
