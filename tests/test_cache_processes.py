@@ -16,6 +16,7 @@ import numpy as np
 
 from tests.conftest import REFERENCE_SCENES, ROOT
 from validate.reference import cache as c
+from validate.reference.mitsuba.adapter import batch_specs
 from validate.scene import imageio
 from validate.scene.loader import load_scene
 from validate.scene.passes import model_passes
@@ -84,7 +85,8 @@ def test_kill_mid_write_leaves_no_entry_and_the_next_run_recovers(tmp_path, mits
     ref, cached = cache.get(scene, spec)
     assert not cached
     assert not list(entry.parent.glob("*.tmp"))
-    assert cache.verify() == [] and len(cache.entries()) == 1
+    # (the pass's shared launch rendered the scene's other deterministic passes too)
+    assert cache.verify() == [] and len(cache.entries()) == len(batch_specs(scene))
     again, cached = c.ReferenceCache.open(root).get(scene, spec)
     assert cached and np.array_equal(again.rgb, ref.rgb)
 
