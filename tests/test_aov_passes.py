@@ -151,3 +151,31 @@ def test_direct_references_hand_each_pass_out_once(scene) -> None:  # type: igno
     assert not source._pending
     again = source.get(scene, specs[0])[0]  # rendered again
     np.testing.assert_array_equal(again.rgb, first.rgb)
+
+
+def test_a_launch_whose_shortcut_does_not_hold_falls_back_to_one_launch_a_pass(  # type: ignore[no-untyped-def]
+        scene, monkeypatch) -> None:
+    from validate.reference.mitsuba import aov_passes
+
+    def refuse(mi_scene, specs):  # type: ignore[no-untyped-def]
+        raise aov_passes.NotShareable("test")
+
+    monkeypatch.setattr(aov_passes, "_check_flags", refuse)
+    specs = adapter.batch_specs(scene)[:2]
+    out = adapter.render_passes(scene, specs)
+    assert sorted(out) == sorted(s.name for s in specs)
+    assert all("launch" not in ref.meta for ref in out.values())  # each its own launch
+
+
+def test_other_renders_work_while_a_shared_launch_s_scene_is_alive(scene) -> None:  # type: ignore[no-untyped-def]
+    """Dr.Jit traces a virtual call for every live BSDF of the variant: a plain render must not
+    trip over a live ``rt_select`` (it is traced with the default context there)."""
+    import mitsuba as mi
+
+    from validate.reference.mitsuba import aov_passes
+
+    aov_passes.register()
+    specs = adapter.batch_specs(scene)[:3]
+    alive = mi.load_dict(aov_passes.build(scene, specs)[0])  # noqa: F841 (kept alive)
+    for spec in (specs[0], COVERAGE):
+        assert np.isfinite(adapter.render_pass(scene, spec).rgb).all()

@@ -444,5 +444,11 @@ def render_passes(scene: Scene, specs: list[PassSpec], *, variant: str | None = 
     out: dict[str, ReferenceImage] = {}
     step = aov_passes.MAX_PASSES_PER_LAUNCH
     for i in range(0, len(specs), step):
-        out.update(aov_passes.render_launch(scene, specs[i:i + step], variant=variant))
+        chunk = specs[i:i + step]
+        try:
+            out.update(aov_passes.render_launch(scene, chunk, variant=variant))
+            continue
+        except aov_passes.NotShareable:
+            pass  # (rendering inside the handler, with the refused launch alive, fails)
+        out.update({s.name: render_pass(scene, s, variant=variant) for s in chunk})
     return out

@@ -83,9 +83,13 @@ class RtSelect(mi.BSDF):
         self.m_components = [flags]
 
     def _pick(self, ctx: Any) -> tuple[Any, Any]:
+        """The slot's BSDF and the default context. A call with another component comes from a
+        render of ANOTHER scene while this one is alive: Dr.Jit traces a virtual call for every
+        live instance of the variant, not only for those the scene holds. Its result is never
+        used (no sample points at this BSDF), but it must trace: it gets the first slot."""
         bsdf = self.slots.get(int(ctx.component))
         if bsdf is None:
-            raise MitsubaError(f"rt_select: no BSDF in slot {ctx.component}")
+            bsdf = self.slots[min(self.slots)]
         return bsdf, _context()
 
     def eval(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
@@ -296,18 +300,23 @@ def build(scene: Scene, specs: list[PassSpec]) -> tuple[dict[str, Any], RtPasses
     return d, integrator
 
 
+class NotShareable(MitsubaError):
+    """A pass's shortcut does not hold for this scene (``adapter.render_passes`` then renders
+    each pass of the launch on its own)."""
+
+
 def _check_flags(mi_scene: Any, specs: list[PassSpec]) -> None:
     """The passes' shortcuts hold: model BSDFs smooth (direct samples the light), mirror BSDFs
-    delta only (path samples no emitter)."""
+    delta only (path samples no emitter); else ``NotShareable``."""
     kinds = {s.kind for s in specs}
     for shape in mi_scene.shapes():
         sel = shape.bsdf()
         for slot, bsdf in sel.slots.items():
             smooth = mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             if slot == MODEL and "shadow" in kinds and not smooth:
-                raise MitsubaError(f"shadow pass: BSDF {bsdf} is not smooth")
+                raise NotShareable(f"shadow pass: BSDF {bsdf} is not smooth")
             if slot == MIRROR and "parallax" in kinds and smooth:
-                raise MitsubaError(f"parallax pass: BSDF {bsdf} is not delta only")
+                raise NotShareable(f"parallax pass: BSDF {bsdf} is not delta only")
 
 
 def render_launch(scene: Scene, specs: list[PassSpec], *, variant: str | None = None
