@@ -5,7 +5,7 @@ size, split into view data, EXRs, PNGs and the rest.
 Each run is a fresh process (`python -m validate.cli run ...`), so its time includes Python,
 Mitsuba and GL start-up: what a user waits for. A cold run starts with an empty reference cache
 (references and cube faces), an empty variant-probe cache ($VALIDATE_CACHE_DIR points at the
-same fresh folder) and an empty Dr.Jit kernel cache (a fresh $HOME; --keep-drjit-cache keeps
+same fresh folder) and an empty Dr.Jit kernel cache (DRJIT_CACHE_DIR; --keep-drjit-cache keeps
 it); the warm run after it reuses that folder and Dr.Jit's kernels. Cold and warm runs alternate, so
 both see the same machine load. Quote the medians, measured on a quiet machine in one sitting;
 run the baseline commit the same way in the same sitting for "before" (the machine is shared
@@ -45,14 +45,10 @@ def _run(scenes: list[str], cache: Path, out: Path, extra: list[str],
            "--out", str(out), "-q", *extra]
     env = {**os.environ, "VALIDATE_CACHE_DIR": str(cache)}
     if drjit_home is not None:
-        # Dr.Jit keeps its compiled kernels in $HOME/.drjit: a fresh HOME empties that cache.
-        # Mesa's shader cache and matplotlib's font cache stay where they were (XDG_CACHE_HOME,
-        # MPLCONFIGDIR), so "cold" means what issue 14 says: no references, no Dr.Jit kernels.
-        home = Path(os.environ.get("HOME", str(Path.home())))
-        env.setdefault("XDG_CACHE_HOME", str(home / ".cache"))
-        env.setdefault("MPLCONFIGDIR", str(home / ".config" / "matplotlib"))
+        # Dr.Jit keeps its compiled kernels in $HOME/.drjit unless DRJIT_CACHE_DIR names another
+        # folder: an empty one makes "cold" what issue 14 says (no references, no kernels)
         drjit_home.mkdir(parents=True, exist_ok=True)
-        env["HOME"] = str(drjit_home)
+        env["DRJIT_CACHE_DIR"] = str(drjit_home)
     start = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False, env=env)
     wall = time.perf_counter() - start
@@ -99,8 +95,8 @@ def main() -> None:
     parser.add_argument("--cache-dir", default=None, type=Path,
                         help="with --warm-only: the filled cache folder to run against")
     parser.add_argument("--keep-drjit-cache", action="store_true",
-                        help="cold runs keep Dr.Jit's kernel cache ($HOME/.drjit); by default "
-                             "each cold run starts with an empty one")
+                        help="cold runs keep Dr.Jit's kernel cache; by default each cold run "
+                             "starts with an empty one (DRJIT_CACHE_DIR)")
     args = parser.parse_args()
     if args.warm_only != (args.cache_dir is not None):
         parser.error("--warm-only and --cache-dir go together")
@@ -122,7 +118,7 @@ def main() -> None:
         last_out = None
         for i in range(args.runs):
             cache = Path(tmp) / f"cache{i}"
-            home = None if args.keep_drjit_cache else Path(tmp) / f"home{i}"
+            home = None if args.keep_drjit_cache else Path(tmp) / f"kernels{i}"
             t_cold, d_cold = _run(args.scenes, cache, Path(tmp) / f"cold{i}", extra, home)
             last_out = Path(tmp) / f"warm{i}"
             t_warm, d_warm = _run(args.scenes, cache, last_out, extra)
