@@ -178,3 +178,62 @@ def test_jobs_are_a_positive_number_or_auto(tmp_path: Path, monkeypatch, capsys)
     monkeypatch.setenv(JOBS_VAR, "many")
     with pytest.raises(ValidateError, match="'many'"):
         default_jobs(RunSettings())
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_workers_write_the_folder_the_parent_would(tmp_path: Path) -> None:
+    """Each worker writes its own scene's files into the staging folder: the scenes' files are
+    byte for byte those the parent writes afterwards (``write_run``), results.json is the
+    same apart from timings, the folder names are the parent's (unique, in run order), and
+    the results come back without their images; a scene whose worker died has no files."""
+    from validate.report.results import RunFolder, write_run
+
+    red = _small("point_plane_red.toml")
+    scenes = [red, _small("spot_plane_cone.toml"), dataclasses.replace(red, name="point plane?"),
+              dataclasses.replace(red, name="point_plane_red"),
+              dataclasses.replace(red, name="crash")]
+    settings = RunSettings(timing_frames=0, warmup_frames=0, renderer=CrashOn(crash="crash"))
+    references = ReferenceCache.open(tmp_path / "cache")
+    with RunJobs(scenes[:-1], [], settings, references, jobs=1) as work:
+        kept = list(work.scenes())
+    write_run(tmp_path / "parent", kept, settings)
+    with RunFolder(tmp_path / "workers", [s.name for s in scenes]) as folder:
+        with RunJobs(scenes, [], settings, references, jobs=2, folder=folder) as work:
+            light = list(work.scenes())
+        assert len(work.files) == len(scenes)
+        assert work.files[-1] == ({}, None) and "worker process" in light[-1].error
+        folder.finish(light[:-1], settings, None, (), work.files[:-1])
+    assert light[0].raster.rgb is None and light[0].reference_rgb is None
+    assert all(p.raster_rgb is None and p.reference.rgb is None
+               for p in light[0].passes.values())
+    parent, workers = _files(tmp_path / "parent"), _files(tmp_path / "workers")
+    scene_files = sorted(k for k in parent if k.startswith("scenes/"))
+    assert {k.split("/")[1] for k in scene_files} == {
+        "point_plane_red", "spot_plane_cone", "point_plane", "point_plane_red-2"}
+    assert scene_files == sorted(k for k in workers if k.startswith("scenes/"))
+    assert all(parent[k] == workers[k] for k in scene_files)
+    assert not list((tmp_path / "workers" / "scenes").glob("crash*"))
+    assert _results_diff().diff(_results(tmp_path / "parent"), _results(tmp_path / "workers")) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache", "parent", "workers"]
+
+
+def test_an_error_leaves_no_staging_folder(tmp_path: Path) -> None:
+    """The staging folder exists from the start of the run; an error (here: a scene's files
+    cannot be written) removes it, waits for the workers, and keeps the previous folder."""
+    from validate.report.results import RunFolder
+
+    scenes = [_small("point_plane_red.toml"), _small("spot_plane_cone.toml")]
+    settings = RunSettings(timing_frames=0, warmup_frames=0)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "old.txt").write_text("previous run")
+    for jobs in (1, 2):
+        with pytest.raises(ValidateError, match="exrs"):
+            with RunFolder(tmp_path / "out", [s.name for s in scenes], exrs="some") as folder:
+                with RunJobs(scenes, [], settings, None, jobs=jobs, folder=folder) as work:
+                    list(work.scenes())
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["out"], jobs
+        assert [p.name for p in (tmp_path / "out").iterdir()] == ["old.txt"]

@@ -86,63 +86,66 @@ def cmd_run(args: argparse.Namespace) -> int:
     jobs = getattr(args, "jobs", None)
     jobs = default_jobs(settings) if jobs is None else jobs
     out = []
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TimeElapsedColumn(), console=console, transient=False,
-                  disable=args.quiet) as progress, \
-            RunJobs(scenes, sweep_specs, settings, references, jobs=jobs,
-                    retime=args.retime) as work:
-        task = progress.add_task("rendering", total=len(scenes))
-        for scene, r in zip(scenes, work.scenes(), strict=True):
-            progress.update(task, description=f"{esc(scene.name):<36}")
-            out.append(r)
-            progress.advance(task)
+    # the run folder is staged from the start: each scene's and sweep's files are written into
+    # it as the item finishes (by its worker); results.json and the page last, then the swap
+    with results.RunFolder(args.out, [s.name for s in scenes]) as folder:
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TimeElapsedColumn(), console=console, transient=False,
+                      disable=args.quiet) as progress, \
+                RunJobs(scenes, sweep_specs, settings, references, jobs=jobs,
+                        retime=args.retime, folder=folder) as work:
+            task = progress.add_task("rendering", total=len(scenes))
+            for scene, r in zip(scenes, work.scenes(), strict=True):
+                progress.update(task, description=f"{esc(scene.name):<36}")
+                out.append(r)
+                progress.advance(task)
+                if not args.quiet:
+                    _print_scene(progress.console, r)
+            sweep_out = _collect_sweeps(sweep_specs, work, args, progress)
+        extra: dict = {}  # type: ignore[type-arg]
+        if scene_errors:
+            extra["scene_errors"] = [{"file": e.file, "key": e.key, "message": e.message}
+                                     for e in scene_errors]
+        regressed = 0
+        if renderer is not None:
+            # the baseline holds rt_shading's accepted metrics: it does not judge another renderer
+            extra["renderer"] = renderer.describe()
+        if not args.no_baseline and renderer is None:
+            path_b = baseline_path(args, whole_run)
+            if shard_record is not None:
+                shard_record["baseline"] = {"path": _portable(path_b), "strict": bool(args.strict)}
+            regression = baselines.compare(baselines.load(path_b), path_b,
+                                           {r.scene.name: baselines.record(r) for r in out},
+                                           strict=args.strict)
+            extra["regression"] = regression
+            regressed = regression["summary"]["regressed"]
             if not args.quiet:
-                _print_scene(progress.console, r)
-        sweep_out = _collect_sweeps(sweep_specs, work, args, progress)
-    extra: dict = {}  # type: ignore[type-arg]
-    if scene_errors:
-        extra["scene_errors"] = [{"file": e.file, "key": e.key, "message": e.message}
-                                 for e in scene_errors]
-    regressed = 0
-    if renderer is not None:
-        # the baseline holds rt_shading's accepted metrics: it does not judge another renderer
-        extra["renderer"] = renderer.describe()
-    if not args.no_baseline and renderer is None:
-        path_b = baseline_path(args, whole_run)
+                print_regression(console, regression)
         if shard_record is not None:
-            shard_record["baseline"] = {"path": _portable(path_b), "strict": bool(args.strict)}
-        regression = baselines.compare(baselines.load(path_b), path_b,
-                                       {r.scene.name: baselines.record(r) for r in out},
-                                       strict=args.strict)
-        extra["regression"] = regression
-        regressed = regression["summary"]["regressed"]
-        if not args.quiet:
-            print_regression(console, regression)
-    if shard_record is not None:
-        extra["shard"] = shard_record
-    cache = cache_summary(references)
-    if cache is not None:
-        extra["cache"] = cache
-        if not args.quiet:
-            console.print(f"reference cache {esc(cache['dir'])}: {cache['hits']} hits, "
-                          f"{cache['rendered']} rendered, {cache['corrupt']} corrupt")
-    path = results.write_run(args.out, out, settings, extra, sweeps=sweep_out)
-    failed = sum(r.status == "fail" for r in out)
-    noisy = sum(r.status == "too_noisy" for r in out)
-    inapplicable = sum(r.status == "not_applicable" for r in out)
-    sweeps_failed = sum(isinstance(s, sweeps.SweepFailure) for s in sweep_out)
-    verdict, code = run_verdict(out, regressed, sweeps_failed, len(scene_errors))
-    console.print(f"{verdict.upper().replace('_', ' ')}: "
-                  f"{len(out) - failed - noisy - inapplicable}/{len(out)} scenes passed"
-                  + (f", {noisy} too noisy to decide" if noisy else "")
-                  + (f", {inapplicable} not applicable" if inapplicable else "")
-                  + (f", {regressed} regressed" if regressed else "")
-                  + (f", {len(scene_errors)} scene file(s) did not load" if scene_errors
-                     else "")
-                  + (f"; {len(sweep_out) - sweeps_failed}/{len(sweep_out)} sweeps ran"
-                     if sweep_out else "")
-                  + f"; wrote {path} and {Path(args.out) / 'index.html'} (exit {code})")
-    return code
+            extra["shard"] = shard_record
+        cache = cache_summary(references)
+        if cache is not None:
+            extra["cache"] = cache
+            if not args.quiet:
+                console.print(f"reference cache {esc(cache['dir'])}: {cache['hits']} hits, "
+                              f"{cache['rendered']} rendered, {cache['corrupt']} corrupt")
+        path = folder.finish(out, settings, extra, sweep_out, work.files, work.sweep_entries)
+        failed = sum(r.status == "fail" for r in out)
+        noisy = sum(r.status == "too_noisy" for r in out)
+        inapplicable = sum(r.status == "not_applicable" for r in out)
+        sweeps_failed = sum(isinstance(s, sweeps.SweepFailure) for s in sweep_out)
+        verdict, code = run_verdict(out, regressed, sweeps_failed, len(scene_errors))
+        console.print(f"{verdict.upper().replace('_', ' ')}: "
+                      f"{len(out) - failed - noisy - inapplicable}/{len(out)} scenes passed"
+                      + (f", {noisy} too noisy to decide" if noisy else "")
+                      + (f", {inapplicable} not applicable" if inapplicable else "")
+                      + (f", {regressed} regressed" if regressed else "")
+                      + (f", {len(scene_errors)} scene file(s) did not load" if scene_errors
+                         else "")
+                      + (f"; {len(sweep_out) - sweeps_failed}/{len(sweep_out)} sweeps ran"
+                         if sweep_out else "")
+                      + f"; wrote {path} and {Path(args.out) / 'index.html'} (exit {code})")
+        return code
 
 
 def _portable(path: Path) -> str:

@@ -36,7 +36,7 @@ from validate.scene.energy import energy_warnings
 
 SCHEMA_VERSION = 1
 
-__all__ = ["SCHEMA_VERSION", "dumps", "json_safe", "run_summary", "scene_entry",
+__all__ = ["SCHEMA_VERSION", "RunFolder", "dumps", "json_safe", "run_summary", "scene_entry",
            "write_image_set", "write_run", "write_scene_files", "write_scene_images"]
 
 
@@ -246,48 +246,126 @@ def write_scene_images(folder: Path, r: SceneResult) -> dict[str, str]:
     return write_scene_files(folder, r)[0]
 
 
+class RunFolder:
+    """A run folder being built: the staging folder beside ``out_dir`` (hidden, removed on any
+    error), each scene's folder name fixed up front (unique, in run order), then results.json,
+    the summary and index.html, and the swap into place (``finish``).
+
+    The scenes' and the sweeps' files go in as each item finishes (``write_scene``,
+    ``write_sweep``), so ``validate run --jobs N`` has every worker write its own item's files
+    into the staging folder (the object is sent to the workers); the bytes are those the parent
+    would write. Used as a context manager, an exception (or a run that never calls ``finish``)
+    leaves no trace: the previous ``out_dir`` stays as it was.
+    """
+
+    def __init__(self, out_dir: str | os.PathLike[str], scene_names: Sequence[str],
+                 exrs: str = "main") -> None:
+        self.out_dir = Path(out_dir)
+        self._made_parent = not self.out_dir.parent.exists()
+        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        self.staging = Path(tempfile.mkdtemp(prefix=f".{self.out_dir.name}.",
+                                             dir=self.out_dir.parent))
+        self.exrs = exrs
+        taken: set[str] = set()
+        self.scene_dirs = [_safe_dirname(name, taken) for name in scene_names]
+        self.done = False
+        try:
+            os.chmod(self.staging, imageio.default_mode(directory=True))
+        except BaseException:
+            self.discard()
+            raise
+
+    def scene_folder(self, index: int) -> Path:
+        return self.staging / "scenes" / self.scene_dirs[index]
+
+    def write_scene(self, index: int, r: SceneResult
+                    ) -> tuple[dict[str, str], dict[str, Any] | None]:
+        """Scene ``index``'s files (``write_scene_files``) into its folder: (images, flip)."""
+        return write_scene_files(self.scene_folder(index), r, self.exrs)
+
+    def write_sweep(self, s: Any) -> dict[str, Any]:
+        """A sweep's files (a ``SweepResult``) and its results.json entry (a ``SweepFailure``:
+        name, file and error only)."""
+        return _write_sweeps(self.staging, [s])[0]
+
+    def clear_scene(self, index: int) -> None:
+        """Remove what a scene's folder holds (a worker died while writing it)."""
+        shutil.rmtree(self.scene_folder(index), ignore_errors=True)
+
+    def clear_sweep(self, name: str) -> None:
+        from validate.sweeps.outputs import safe_name
+
+        shutil.rmtree(self.staging / "sweeps" / safe_name(name), ignore_errors=True)
+
+    def finish(self, results: list[SceneResult], settings: RunSettings,
+               extra: dict[str, Any] | None = None, sweeps: Sequence[Any] = (),
+               scene_files: Sequence[tuple[dict[str, str], dict[str, Any] | None]] | None = None,
+               sweep_entries: Sequence[dict[str, Any] | None] | None = None) -> Path:
+        """results.json, index.html, the swap into place; returns out_dir/results.json.
+
+        ``scene_files``: each scene's (images, flip) as ``write_scene`` returned them, in order;
+        None: the scenes' files are written now (in ``WRITE_WORKERS`` threads). ``sweep_entries``:
+        each sweep's entry as ``write_sweep`` returned it (None: written now)."""
+        from validate.report import page as report
+
+        try:
+            if scene_files is None:
+                # every scene's EXRs, PNGs and FLIP map in a worker pool (each its own folder)
+                scene_files = in_pool(lambda ir: self.write_scene(*ir), list(enumerate(results)))
+            entries = [scene_entry(r, images, flip)
+                       for r, (images, flip) in zip(results, scene_files, strict=True)]
+            given = list(sweep_entries) if sweep_entries is not None else [None] * len(sweeps)
+            sweep_out = [e if e is not None else self.write_sweep(s)
+                         for s, e in zip(sweeps, given, strict=True)]
+            data = {
+                "schema": SCHEMA_VERSION,
+                "summary": run_summary(results, (extra or {}).get("regression"), sweep_out,
+                                       len((extra or {}).get("scene_errors") or [])),
+                "provenance": provenance(results, settings),
+                "scenes": entries,
+                "sweeps": sweep_out,
+                **(extra or {}),
+            }
+            (self.staging / "results.json").write_text(dumps(data))
+            report.write_report(self.staging, self.out_dir.resolve() / "results.json")
+            _swap_in(self.staging, self.out_dir)
+            self.done = True
+        except BaseException:
+            self.discard()
+            raise
+        return self.out_dir / "results.json"
+
+    def discard(self) -> None:
+        """Remove the staging folder (and the destination's parent if this made it, empty)."""
+        if self.done:
+            return
+        shutil.rmtree(self.staging, ignore_errors=True)
+        if self._made_parent:
+            try:
+                self.out_dir.parent.rmdir()
+            except OSError:
+                pass
+
+    def __enter__(self) -> RunFolder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.discard()  # nothing once finished; else the run failed or stopped: no trace
+
+
 def write_run(out_dir: str | os.PathLike[str], results: list[SceneResult],
               settings: RunSettings, extra: dict[str, Any] | None = None,
               sweeps: Sequence[Any] = (), exrs: str = "main") -> Path:
     """Write results.json, images, the sweeps (``SweepResult`` or ``SweepFailure``; files in
-    sweeps/<name>/) and index.html into ``out_dir``, replacing it atomically.
+    sweeps/<name>/) and index.html into ``out_dir``, replacing it atomically (``RunFolder``).
 
     ``extra``: further top-level keys of results.json (``regression``, ``cache``). ``exrs``: which
     EXRs each scene gets (``write_image_set``). The report is
     rendered from the staged folder alone (results.json and the files it names, plus any
     ``sweeps/*/sweep.json``), so ``validate report DIR`` can re-render it later.
     """
-    from validate.report import page as report
-
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
-        os.chmod(staging, imageio.default_mode(directory=True))
-        taken: set[str] = set()
-        folders = [staging / "scenes" / _safe_dirname(r.scene.name, taken) for r in results]
-        # every scene's EXRs, PNGs and FLIP map in a worker pool (each scene its own folder)
-        written = in_pool(lambda fr: write_scene_files(*fr, exrs),
-                          list(zip(folders, results, strict=True)))
-        entries = [scene_entry(r, images, flip)
-                   for r, (images, flip) in zip(results, written, strict=True)]
-        sweep_entries = _write_sweeps(staging, sweeps)
-        data = {
-            "schema": SCHEMA_VERSION,
-            "summary": run_summary(results, (extra or {}).get("regression"), sweep_entries,
-                                   len((extra or {}).get("scene_errors") or [])),
-            "provenance": provenance(results, settings),
-            "scenes": entries,
-            "sweeps": sweep_entries,
-            **(extra or {}),
-        }
-        (staging / "results.json").write_text(dumps(data))
-        report.write_report(staging, out_dir.resolve() / "results.json")
-        _swap_in(staging, out_dir)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return out_dir / "results.json"
+    with RunFolder(out_dir, [r.scene.name for r in results], exrs) as folder:
+        return folder.finish(results, settings, extra, sweeps)
 
 
 def run_summary(results: Sequence[Any], regression: dict[str, Any] | None,
