@@ -3,8 +3,9 @@
 Each worker is a fresh process (``spawn``: nothing of the parent's GL context or Dr.Jit state is
 inherited) with its own headless GL context and its own handle on the reference cache (the
 cache's atomic writes and per-key locks already serve several processes). llvmpipe gets the
-worker's share of the CPUs as rasteriser threads (``LP_NUM_THREADS``, unless set): N workers
-with one thread per CPU each would put N threads on every CPU. ``RunJobs`` hands the
+worker's share of the CPUs as rasteriser threads (``LP_NUM_THREADS``, unless set), and so does
+OpenMP (``OMP_NUM_THREADS``: FLIP): N workers with one thread per CPU each would put N threads
+on every CPU. ``RunJobs`` hands the
 scenes and the sweeps to the workers at once and gives the results back in the order they were
 given, so a run's results.json is the same whatever the number of workers: every scene's
 images come from the same deterministic renders, only its timings differ (scenes that run side
@@ -153,6 +154,9 @@ def _init_worker(settings: RunSettings, references: Any, cube_root: Any,
     # llvmpipe starts one rasteriser thread per CPU in every process: N workers share the CPUs
     # (before the worker's GL context exists; a value the user set is kept)
     os.environ.setdefault("LP_NUM_THREADS", str(raster_threads))
+    # the same for OpenMP (FLIP, flip-evaluator, as the worker writes its scene's files):
+    # idle OpenMP threads spin, and N workers' spinning threads would take each other's CPUs
+    os.environ.setdefault("OMP_NUM_THREADS", str(raster_threads))
     _worker.update(settings=settings, references=references, folder=folder)
 
 
