@@ -103,7 +103,12 @@ def test_the_cache_counts_add_up_over_the_workers(runs) -> None:  # type: ignore
     root, _ = runs
     cold, serial, warm = (_results(root / n)["cache"] for n in ("cold2", "serial", "warm2"))
     assert cold["rendered"] > 0
-    assert cold["rendered"] + cold["hits"] == serial["hits"] == warm["hits"]
+    # every request of a warm run is a hit, whatever the worker count
+    assert serial["hits"] == warm["hits"]
+    # a cold run renders every requested pass it did not find; a shared launch may also render
+    # a deterministic pass of the same scene that no caller asks for (a sweep's scene has
+    # deviation passes the sweep never reads: validate.reference.shared_launch), so >=
+    assert cold["rendered"] + cold["hits"] >= serial["hits"]
     assert serial["rendered"] == warm["rendered"] == 0  # a warm run renders no reference
 
 
