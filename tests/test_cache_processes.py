@@ -106,7 +106,8 @@ _RUNNER = textwrap.dedent("""
     while not pathlib.Path(go).exists():
         time.sleep(0.001)
     start = time.time()
-    code = cli.main(["run", *scenes, "--cache-dir", cache_dir, "--out", out, "--frames", "0",
+    code = cli.main(["run", *scenes, "--cache-dir", cache_dir, "--out", out, "--exrs", "main",
+                     "--frames", "0",
                      "--no-baseline", "-q"])
     pathlib.Path(log).write_text(json.dumps({"start": start, "end": time.time(), "code": code}))
     """)

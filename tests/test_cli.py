@@ -51,7 +51,8 @@ def scene_dir(tmp_path: Path, **scenes: str) -> Path:
 def test_run_writes_the_contract(tmp_path: Path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     folder = scene_dir(tmp_path, small_plane="")
     out = tmp_path / "report"
-    assert main(["run", str(folder), "--out", str(out), "--frames", "2", "-q"]) == 0
+    assert main(["run", str(folder), "--out", str(out), "--frames", "2", "-q", "--exrs",
+                 "main"]) == 0
     data = json.loads((out / "results.json").read_text())
     entry = data["scenes"][0]
     for key in ("name", "passed", "metrics", "raster_ms", "reference_s"):
@@ -204,3 +205,18 @@ def test_help_and_console_script() -> None:
     with pytest.raises(SystemExit) as info:
         main(["frobnicate"])
     assert info.value.code == 2
+
+
+def test_run_keeps_the_exrs_of_scenes_that_did_not_pass_only(tmp_path: Path, gl_context,  # type: ignore[no-untyped-def]
+                                                           mitsuba_variant) -> None:
+    # default --exrs failed: a passing scene keeps its PNGs and view data, no float32 EXR;
+    # a failing one (a bound it cannot meet) keeps raster.exr and reference.exr
+    folder = scene_dir(tmp_path, good="", bad="[expect]\nrel_mae = 1e-30\nmax_rel = 1e-30\n")
+    out = tmp_path / "report"
+    assert main(["run", str(folder), "--out", str(out), "--frames", "0", "-q"]) == 1
+    entries = {e["name"]: e for e in json.loads((out / "results.json").read_text())["scenes"]}
+    assert entries["good"]["passed"] and not entries["bad"]["passed"]
+    assert not any(k.endswith("_exr") for k in entries["good"]["images"])
+    assert not list((out / "scenes" / "good").glob("*.exr"))
+    for key in ("raster_exr", "reference_exr"):
+        assert (out / entries["bad"]["images"][key]).is_file()

@@ -88,7 +88,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = []
     # the run folder is staged from the start: each scene's and sweep's files are written into
     # it as the item finishes (by its worker); results.json and the page last, then the swap
-    with results.RunFolder(args.out, [s.name for s in scenes]) as folder:
+    with results.RunFolder(args.out, [s.name for s in scenes], args.exrs) as folder:
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=console, transient=False,
                       disable=args.quiet) as progress, \
@@ -240,6 +240,11 @@ def add_parser(sub: Any) -> None:
                    help="when scene files do not load, run the others and list the broken "
                         "files in the report (exit 2); default: name them all and stop "
                         "before rendering anything")
+    p.add_argument("--exrs", choices=("failed", "main", "all", "none"), default="failed",
+                   help="which float32 EXRs the run folder keeps (the page shows half-float "
+                        "view data and PNGs, never an EXR): failed (default) raster.exr and "
+                        "reference.exr of each scene that did not pass; main: those of every "
+                        "scene; all: also each deviation pass and the FLIP map; none")
     p.add_argument("--no-sweeps", action="store_true",
                    help="skip the default sweeps (DIR/sweeps/*.toml of each scene folder)")
     p.add_argument("--shard", default=None, metavar="K/N",

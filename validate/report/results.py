@@ -156,6 +156,9 @@ def _safe_dirname(name: str, taken: set[str]) -> str:
 
 
 EXR_SETS = ("none", "main", "all")  # main: raster.exr, reference.exr; all: + deviations, flip.exr
+# what a run folder may ask for per scene: an EXR_SETS member, or "failed" ("main" for a scene
+# that did not pass, "none" for one that did: validate run's default, issue 14)
+SCENE_EXRS = (*EXR_SETS, "failed")
 
 
 def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
@@ -232,9 +235,11 @@ def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
 def write_scene_files(folder: Path, r: SceneResult, exrs: str = "main"
                       ) -> tuple[dict[str, str], dict[str, Any] | None]:
     """EXR + display PNGs (+ FLIP map) + view data of one scene into ``folder``:
-    ``write_image_set``."""
+    ``write_image_set``; ``exrs`` one of ``SCENE_EXRS``."""
     if r.raster is None:
         return {}, None
+    if exrs == "failed":
+        exrs = "none" if r.verdict.status == "pass" else "main"
     interior = r.interior if r.interior is not None else r.raster.interior
     return write_image_set(folder, r.raster.rgb, interior, r.reference_rgb, r.deviation_images,
                            exrs)
