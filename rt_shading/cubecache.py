@@ -34,7 +34,8 @@ import numpy as np
 
 from validate.scene import imageio
 
-__all__ = ["FACE_CODE", "configure", "entry_path", "face_key", "load_or_build", "root"]
+__all__ = ["FACE_CODE", "code_digest", "configure", "entry_path", "face_key", "load_or_build",
+           "read_entry", "root", "write_entry"]
 
 FORMAT = 1  # bump when the entry layout or the key material changes meaning
 ENV_VAR = "VALIDATE_CACHE_DIR"
@@ -74,9 +75,11 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _code_digest() -> str:
+def code_digest(names: tuple[str, ...]) -> str:
+    """SHA-256 over the source of the modules ``names`` (each by importable name, its file's
+    bytes): the ``code`` of an entry's key."""
     h = hashlib.sha256()
-    for name in FACE_CODE:
+    for name in names:
         spec = importlib.util.find_spec(name)
         assert spec is not None and spec.origin is not None, name
         h.update(name.encode() + b"\0" + Path(spec.origin).read_bytes())
@@ -88,7 +91,7 @@ def face_key(files: tuple[Path, ...], cube_size: int, built: str) -> str:
     ``cube_size`` from the environment ``files`` (their bytes, not their names)."""
     material = {"format": FORMAT, "files": [_file_sha256(Path(p)) for p in files],
                 "cube_size": cube_size, "built": built, "numpy": np.__version__,
-                "code": _code_digest()}
+                "code": code_digest(FACE_CODE)}
     text = json.dumps(material, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -97,17 +100,41 @@ def entry_path(folder: Path, key: str) -> Path:
     return folder / key[:2] / f"{key}.npz"
 
 
-def _read(path: Path, key: str, size: int) -> np.ndarray | None:
+def read_entry(path: Path, key: str, field: str) -> np.ndarray | None:
+    """The array ``field`` of the .npz entry at ``path`` if it is readable, holds ``key`` and
+    its bytes match the stored SHA-256; None otherwise (the caller rebuilds it)."""
     try:
         raw = path.read_bytes()
         with np.load(io.BytesIO(raw), allow_pickle=False) as data:
-            faces = np.array(data["faces"])
+            value = np.array(data[field])
             stored_key = str(data["key"])
             digest = str(data["sha256"])
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
         return None  # missing or unreadable: rebuilt
-    if (stored_key != key or faces.shape != (6, size, size, 3) or faces.dtype != np.float32
-            or hashlib.sha256(faces.tobytes()).hexdigest() != digest):
+    if stored_key != key or hashlib.sha256(value.tobytes()).hexdigest() != digest:
+        return None
+    return value
+
+
+def write_entry(path: Path, key: str, field: str, value: np.ndarray, cache: str,
+                consequence: str) -> None:
+    """Write ``value`` (C-contiguous) as the .npz entry ``field`` with ``key`` and its SHA-256,
+    atomically; a folder that cannot be written costs the next run a rebuild, no more: a
+    RuntimeWarning names the ``cache``, the path and the ``consequence``."""
+    buf = io.BytesIO()
+    np.savez(buf, **{field: value}, key=np.array(key),
+             sha256=np.array(hashlib.sha256(value.tobytes()).hexdigest()))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        imageio.write_bytes_atomic(path, buf.getvalue())
+    except OSError as err:
+        warnings.warn(f"{cache} {path}: cannot write ({err.strerror or err}); {consequence}",
+                      RuntimeWarning, stacklevel=3)
+
+
+def _read(path: Path, key: str, size: int) -> np.ndarray | None:
+    faces = read_entry(path, key, "faces")
+    if faces is None or faces.shape != (6, size, size, 3) or faces.dtype != np.float32:
         return None
     return faces
 
@@ -125,13 +152,6 @@ def load_or_build(files: tuple[Path, ...], cube_size: int, built: str,
     if faces is not None:
         return faces, True
     faces = np.ascontiguousarray(build(), np.float32)
-    buf = io.BytesIO()
-    np.savez(buf, faces=faces, key=np.array(key),
-             sha256=np.array(hashlib.sha256(faces.tobytes()).hexdigest()))
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        imageio.write_bytes_atomic(path, buf.getvalue())
-    except OSError as err:  # a read-only or full folder costs the next run a rebuild, no more
-        warnings.warn(f"cube-face cache {path}: cannot write ({err.strerror or err}); the "
-                      "faces will be converted again next time", RuntimeWarning, stacklevel=2)
+    write_entry(path, key, "faces", faces, "cube-face cache",
+                "the faces will be converted again next time")
     return faces, False

@@ -9,7 +9,7 @@ Changing any input's content, or any of that code, selects another entry; file n
 ``os.stat`` times play no part.
 
 Entry: ``<root>/models/<key[:2]>/<key>.npz`` holding ``value`` (the array), ``key`` and the
-SHA-256 of the value's bytes; written to a temporary file and renamed (``imageio``'s atomic
+SHA-256 of the value's bytes, read and written by ``rt_shading.cubecache``'s entry I/O: written to a temporary file and renamed (``imageio``'s atomic
 write), so concurrent runs see a whole entry or none. An entry that fails its checks (unreadable,
 another key, a checksum mismatch) is ignored and rewritten.
 
@@ -22,17 +22,13 @@ then computed every time.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
-import io
 import json
-import warnings
-import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from validate.scene import imageio
+from rt_shading import cubecache
 
 __all__ = ["entry_path", "load_or_build", "model_key", "root"]
 
@@ -42,19 +38,8 @@ Input = np.ndarray | int | float | str
 
 def root() -> Path | None:
     """The folder entries live under, or None when the disk cache is off."""
-    from rt_shading import cubecache
-
     faces = cubecache.root()
     return None if faces is None else faces.parent / "models"
-
-
-def _code_digest(code: tuple[str, ...]) -> str:
-    h = hashlib.sha256()
-    for name in code:
-        spec = importlib.util.find_spec(name)
-        assert spec is not None and spec.origin is not None, name
-        h.update(name.encode() + b"\0" + Path(spec.origin).read_bytes())
-    return h.hexdigest()
 
 
 def _describe(value: Input) -> object:
@@ -71,27 +56,13 @@ def model_key(name: str, inputs: Mapping[str, Input], code: tuple[str, ...]) -> 
     """The entry's key (hex SHA-256) of model ``name`` on ``inputs``, computed by ``code``."""
     material = {"format": FORMAT, "model": name, "numpy": np.__version__,
                 "inputs": {k: _describe(v) for k, v in sorted(inputs.items())},
-                "code": _code_digest(code)}
+                "code": cubecache.code_digest(code)}
     text = json.dumps(material, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 def entry_path(folder: Path, key: str) -> Path:
     return folder / key[:2] / f"{key}.npz"
-
-
-def _read(path: Path, key: str) -> np.ndarray | None:
-    try:
-        raw = path.read_bytes()
-        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
-            value = np.array(data["value"])
-            stored_key = str(data["key"])
-            digest = str(data["sha256"])
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
-        return None  # missing or unreadable: rebuilt
-    if stored_key != key or hashlib.sha256(value.tobytes()).hexdigest() != digest:
-        return None
-    return value
 
 
 def load_or_build(name: str, inputs: Mapping[str, Input], code: tuple[str, ...],
@@ -103,18 +74,10 @@ def load_or_build(name: str, inputs: Mapping[str, Input], code: tuple[str, ...],
         return np.ascontiguousarray(build()), False
     key = model_key(name, inputs, code)
     path = entry_path(folder, key)
-    value = _read(path, key)
+    value = cubecache.read_entry(path, key, "value")
     if value is not None:
         return value, True
     value = np.ascontiguousarray(build())
-    buf = io.BytesIO()
-    np.savez(buf, value=value, key=np.array(key),
-             sha256=np.array(hashlib.sha256(value.tobytes()).hexdigest()))
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        imageio.write_bytes_atomic(path, buf.getvalue())
-    except OSError as err:  # a read-only or full folder costs the next run a rebuild, no more
-        warnings.warn(f"error-model cache {path}: cannot write ({err.strerror or err}); the "
-                      f"model {name} will be computed again next time", RuntimeWarning,
-                      stacklevel=2)
+    cubecache.write_entry(path, key, "value", value, "error-model cache",
+                          f"the model {name} will be computed again next time")
     return value, False
