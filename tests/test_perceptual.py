@@ -156,3 +156,70 @@ def test_ssim_mask_averages_the_map_inside_the_window_border() -> None:
     assert perceptual.ssim(ref, test, mask=left).mean == pytest.approx(1.0, rel=1e-12)
     with pytest.raises(ComparisonError, match="7x7"):
         perceptual.ssim(ref[:6], test[:6])
+
+
+# -- SSIM: the numpy implementation against scikit-image, the oracle ---------------------
+# perceptual.ssim_map sums each 7 x 7 window directly; scipy.ndimage.uniform_filter (under
+# scikit-image) keeps a running sum along each line, which drifts by up to one float64 rounding
+# (2^-53 of a value <= 1) per step: at most L * 1.1e-16 after a line of L <= 256 pixels, about
+# 3e-14 in a local mean. A variance mean(x x) - mu^2 then carries ~6e-14, and SSIM's terms
+# divide it by C2 = 9e-4 (the smallest denominator term): a map entry moves by at most
+# ~4 * 6e-14 / 9e-4 ~ 3e-10, and its mean by no more. Measured: ~3e-12. Hence 1e-9 absolute.
+SSIM_ORACLE_ABS = 1e-9
+CONFORMANCE = Path(__file__).parent / "conformance"
+TEXTURES = Path(__file__).parent.parent / "reference_scenes" / "textures"
+
+
+def _ssim_pairs() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(reference, test) display-encoded (H, W, 3) float pairs in [0, 1]."""
+    rng = np.random.default_rng(11)
+    noise = rng.random((37, 53, 3))
+    ref_hdr, test_hdr = _pair(5, (64, 80))
+    pairs = {
+        "random": (noise, rng.random((37, 53, 3))),
+        "random, correlated": (noise, np.clip(noise + 0.05 * rng.standard_normal(noise.shape),
+                                              0.0, 1.0)),
+        "constant": (np.full((16, 16, 3), 0.3), np.full((16, 16, 3), 0.55)),
+        "constant, equal": (np.full((9, 7, 3), 0.7), np.full((9, 7, 3), 0.7)),
+        "constant vs random": (np.full((37, 53, 3), 0.5), noise),
+        "black vs white": (np.zeros((8, 8, 3)), np.ones((8, 8, 3))),
+        "HDR pair, display encoding": (imageio.linear_to_srgb(ref_hdr),
+                                        imageio.linear_to_srgb(test_hdr)),
+    }
+    # real renders (the conformance cases' expected images) and real textures, 256 x 256
+    c1 = ic.load_image(CONFORMANCE / "c1_rotation_order.expected.exr").display_srgb
+    c3 = ic.load_image(CONFORMANCE / "c3_defaults_spot_blinn.expected.exr").display_srgb
+    pairs["renders c1 vs c3"] = (c1, c3)
+    pairs["render c3 vs itself + 1 % noise"] = (
+        c3, np.clip(c3 * (1 + 0.01 * rng.standard_normal(c3.shape)), 0.0, 1.0))
+    pairs["textures brick vs checker"] = (
+        ic.load_image(TEXTURES / "brick_albedo.png").display_srgb,
+        ic.load_image(TEXTURES / "checker_marked.png").display_srgb)
+    return pairs
+
+
+@pytest.mark.parametrize("name", list(_ssim_pairs()))
+def test_ssim_equals_scikit_image(name: str) -> None:
+    """Mean and interior map equal skimage.metrics.structural_similarity's (what ssim
+    documents it computes) to float64 round-off; a mask's mean equals the oracle map's."""
+    from skimage.metrics import structural_similarity
+
+    ref, test = (np.asarray(a, np.float64) for a in _ssim_pairs()[name])
+    want_mean, want_map = structural_similarity(ref, test, win_size=7, data_range=1.0,
+                                                channel_axis=-1, full=True)
+    pad = (perceptual.SSIM_WINDOW - 1) // 2
+    got_map = perceptual.ssim_map(ref, test)
+    got = perceptual.ssim(ref, test)
+    print(f"{name}: mean {got.mean!r} vs skimage {want_mean!r}, largest map difference "
+          f"{np.max(np.abs(got_map - want_map[pad:-pad, pad:-pad])):.3g}")
+    np.testing.assert_allclose(got_map, want_map[pad:-pad, pad:-pad], rtol=0,
+                               atol=SSIM_ORACLE_ABS)
+    assert got.mean == pytest.approx(float(want_mean), rel=0, abs=SSIM_ORACLE_ABS)
+    mask = np.zeros(ref.shape[:2], bool)
+    mask[1::2, ::3] = True  # reaches into the border too: only the interior counts
+    inner = np.zeros_like(mask)
+    inner[pad:-pad, pad:-pad] = True
+    masked = perceptual.ssim(ref, test, mask=mask)
+    assert masked.masked_pixels == np.count_nonzero(mask & inner)
+    assert masked.mean == pytest.approx(float(want_map[mask & inner].mean()), rel=0,
+                                        abs=SSIM_ORACLE_ABS)

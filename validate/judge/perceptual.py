@@ -1,4 +1,4 @@
-"""Perceptual image metrics: NVIDIA's FLIP (through ``flip-evaluator``) and SSIM (scikit-image).
+"""Perceptual image metrics: NVIDIA's FLIP (through ``flip-evaluator``) and SSIM (numpy).
 
 FLIP
 ----
@@ -22,14 +22,18 @@ values are linear and >= 0, with a reference peak luminance of at least
 
 SSIM
 ----
-scikit-image's ``structural_similarity`` on the sRGB display encoding (values in [0, 1],
-``data_range = 1``), 7 x 7 uniform window, per channel then averaged: the classic definition
-of Wang et al. 2004 for 8-bit-like display images. Linear HDR data has no fixed data range, so
-SSIM is computed on what a viewer sees at exposure 0 (values above 1 clip).
+SSIM on the sRGB display encoding (values in [0, 1], ``data_range = 1``), 7 x 7 uniform
+window, per channel then averaged: the classic definition of Wang et al. 2004 for 8-bit-like
+display images. Linear HDR data has no fixed data range, so SSIM is computed on what a viewer
+sees at exposure 0 (values above 1 clip). ``ssim`` computes exactly what scikit-image's
+``structural_similarity(ref, test, win_size=7, data_range=1, channel_axis=-1, full=True)``
+does, in numpy (its derivation is in ``ssim``'s docstring); scikit-image stays the tests'
+oracle (``tests/test_perceptual.py``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -43,6 +47,15 @@ FLT_EPSILON = 2.0**-23  # float32 machine epsilon: flip-evaluator's floor on the
 HDR_MIN_PEAK_LUMINANCE = 2.0 * FLT_EPSILON
 LUMINANCE_WEIGHTS = (0.2126, 0.7152, 0.0722)  # Rec. 709 / sRGB primaries, linear RGB -> Y
 SSIM_WINDOW = 7  # scikit-image's default window (uniform 7 x 7)
+SSIM_K1, SSIM_K2 = 0.01, 0.03  # Wang et al. 2004 (and scikit-image's defaults)
+SSIM_DATA_RANGE = 1.0  # sRGB display values in [0, 1]
+# SSIM works in bands of rows whose float64 arrays stay near this size (at least
+# SSIM_BAND_MIN_ROWS output rows). Whole-image temporaries are fresh memory each time (glibc
+# maps large blocks anew and gives them back on free): on a 256 x 256 pair their page faults
+# cost more than the arithmetic. Bands of 128 - 384 KiB reuse the memory the last band freed,
+# and stay in cache: measured equally fast, 3x faster than whole images in a fresh process.
+SSIM_BAND_BYTES = 256 * 1024
+SSIM_BAND_MIN_ROWS = 8
 
 DynamicRange = Literal["LDR", "HDR"]
 
@@ -156,8 +169,9 @@ def flip(reference: Any, test: Any, dynamic_range: DynamicRange, *,
 
 @dataclass(frozen=True)
 class SsimResult:
-    """mean: SSIM averaged over channels and over the mask (scikit-image's mean when no mask),
-    excluding the (window - 1) / 2 pixel border where the window leaves the image."""
+    """mean: SSIM averaged over channels and over the mask (each channel's mean, then their
+    mean, when no mask), excluding the (window - 1) / 2 pixel border where the window leaves
+    the image."""
 
     mean: float
     window: int
@@ -169,13 +183,106 @@ class SsimResult:
                 "space": "sRGB display encoding at exposure 0", "masked_pixels": self.masked_pixels}
 
 
+def _window_sums(a: np.ndarray, axis: int) -> np.ndarray:
+    """Sums of ``SSIM_WINDOW`` consecutive entries of ``a`` along ``axis`` ('valid': the
+    axis shrinks by ``SSIM_WINDOW - 1``), as pairs, then quadruples, then the rest: each
+    output is a sum of 7 values in 3 rounding steps deep, with no running-sum drift."""
+    assert SSIM_WINDOW == 7  # the adds below spell out 7 = 4 + 2 + 1
+    n = a.shape[axis]
+
+    def part(x: np.ndarray, start: int, length: int) -> np.ndarray:
+        index = [slice(None)] * x.ndim
+        index[axis] = slice(start, start + length)
+        return x[tuple(index)]
+
+    pairs = part(a, 0, n - 1) + part(a, 1, n - 1)  # a[i] + a[i+1]
+    sums = part(pairs, 0, n - 6) + part(pairs, 2, n - 6)  # a[i .. i+3]
+    sums += part(pairs, 4, n - 6)  # + a[i+4] + a[i+5]
+    sums += part(a, 6, n - 6)  # + a[i+6]
+    return sums
+
+
+def _window_map(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(h - 6, w - 6, C) float64 SSIM of each 7 x 7 window inside (h, w, C) float64 ``x``
+    (reference) and ``y`` (test): ``ssim``'s formula. ``x x + y y`` is filtered as one field
+    (only var_x + var_y enters): four box filters, not five."""
+    window = SSIM_WINDOW * SSIM_WINDOW
+
+    def local_mean(field: np.ndarray) -> np.ndarray:
+        means = _window_sums(_window_sums(field, 1), 0)
+        means *= 1.0 / window
+        return means
+
+    mu_x, mu_y = local_mean(x), local_mean(y)
+    cov_norm = window / (window - 1)  # sample covariance (use_sample_covariance=True)
+    mu_xy = mu_x * mu_y
+    mu_sq = mu_x * mu_x
+    mu_sq += mu_y * mu_y  # mu_x^2 + mu_y^2
+    var_sum = cov_norm * (local_mean(x * x + y * y) - mu_sq)  # var_x + var_y
+    cov_xy = cov_norm * (local_mean(x * y) - mu_xy)
+    c1, c2 = (SSIM_K1 * SSIM_DATA_RANGE) ** 2, (SSIM_K2 * SSIM_DATA_RANGE) ** 2
+    numerator = (2.0 * mu_xy + c1) * (2.0 * cov_xy + c2)
+    denominator = (mu_sq + c1) * (var_sum + c2)
+    return numerator / denominator
+
+
+def _map_bands(x: np.ndarray, y: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+    """``(first row, rows of the SSIM map)``, band by band, of (H, W, C) float arrays: each band
+    reads its output rows plus the window's 6 more, made float64 there; its arrays are about
+    ``SSIM_BAND_BYTES`` each."""
+    h, w, channels = x.shape
+    edge = SSIM_WINDOW - 1
+    rows = max(SSIM_BAND_MIN_ROWS, SSIM_BAND_BYTES // (8 * w * channels) - edge)
+    for top in range(0, h - edge, rows):
+        band = slice(top, min(top + rows, h - edge) + edge)
+        yield top, _window_map(x[band].astype(np.float64), y[band].astype(np.float64))
+
+
+def ssim_map(reference_srgb: np.ndarray, test_srgb: np.ndarray) -> np.ndarray:
+    """(H - 6, W - 6, C) float64: the SSIM of each 7 x 7 window that lies inside the image,
+    per channel; entry [i, j] belongs to pixel (row i + 3, column j + 3). Inputs: (H, W, C)
+    float, finite, H and W >= 7 (``ssim`` checks all of that, and takes its means band by
+    band instead)."""
+    h, w, channels = np.shape(reference_srgb)
+    edge = SSIM_WINDOW - 1
+    out = np.empty((h - edge, w - edge, channels))
+    for top, band in _map_bands(reference_srgb, test_srgb):
+        out[top:top + len(band)] = band
+    return out
+
+
 def ssim(reference_srgb: np.ndarray, test_srgb: np.ndarray,
          mask: np.ndarray | None = None) -> SsimResult:
-    """SSIM of two (H, W, 3) sRGB-encoded images with values in [0, 1]."""
-    from skimage.metrics import structural_similarity
+    """SSIM of two (H, W, 3) sRGB-encoded images with values in [0, 1].
 
-    ref = np.asarray(reference_srgb, dtype=np.float64)
-    tst = np.asarray(test_srgb, dtype=np.float64)
+    What scikit-image's ``structural_similarity(ref, test, win_size=7, data_range=1.0,
+    channel_axis=-1, full=True)`` computes (as scikit-image 0.26 reads), per channel: with
+    ``mean_7(f)`` the mean of f over the 7 x 7 window around a pixel,
+    ``mu_x = mean_7(x)``, ``var_x = n / (n - 1) (mean_7(x x) - mu_x^2)`` (sample covariance,
+    ``n = 49``; likewise ``var_y``, ``cov_xy`` with ``mean_7(x y) - mu_x mu_y``),
+    ``C1 = (K1 R)^2``, ``C2 = (K2 R)^2`` with ``R = 1``, ``K1 = 0.01``, ``K2 = 0.03``, the map is
+    ``(2 mu_x mu_y + C1)(2 cov_xy + C2) / ((mu_x^2 + mu_y^2 + C1)(var_x + var_y + C2))``; the
+    result is the map's mean over the image less its ``(7 - 1) / 2``-pixel border, per channel,
+    then the mean of the channels. With a mask, the mean is taken over the mask within that
+    interior.
+
+    scikit-image filters the whole image (``scipy.ndimage.uniform_filter``, 'reflect' at the
+    edges) and then crops the border; every pixel of the interior has its whole window inside
+    the image, so the boundary mode never reaches it and a 'valid' box filter (``ssim_map``)
+    gives the same interior, and the border is never read (the mask path reads only the
+    interior too). The values agree to float64 round-off, not to the bit: scipy's filter is a
+    running sum (each mean drifts by about one rounding per step along a line), these are
+    direct sums of 7 + 7 values, ``x x + y y`` is filtered as one field, and the means are
+    summed band by band (``SSIM_BAND_BYTES``); the tests hold map and mean within an absolute
+    1e-9 of scikit-image's (measured: about 1e-12).
+
+    Why not scikit-image itself: importing ``skimage.metrics`` imports ``scipy.ndimage``, which
+    alone takes about twice as long as OpenImageIO's whole ``idiff`` run on a 256 x 256 pair
+    (``benchmarks/bench_compare.py``), and the box filter is a few lines of numpy.
+    """
+    ref, tst = np.asarray(reference_srgb), np.asarray(test_srgb)
+    if not (np.issubdtype(ref.dtype, np.floating) and np.issubdtype(tst.dtype, np.floating)):
+        ref, tst = ref.astype(np.float64), tst.astype(np.float64)
     if ref.shape != tst.shape or ref.ndim != 3:
         raise ComparisonError(f"SSIM: image shapes differ or are not (H, W, C): {ref.shape}, "
                               f"{tst.shape}")
@@ -184,15 +291,22 @@ def ssim(reference_srgb: np.ndarray, test_srgb: np.ndarray,
                               f"{ref.shape[1]}x{ref.shape[0]}")
     if not (np.all(np.isfinite(ref)) and np.all(np.isfinite(tst))):
         raise ComparisonError("SSIM: images contain non-finite values")
-    mean, smap = structural_similarity(ref, tst, win_size=SSIM_WINDOW, data_range=1.0,
-                                       channel_axis=-1, full=True)
-    masked: int | None = None
-    value = float(mean)
+    pad = (SSIM_WINDOW - 1) // 2
+    h, w, channels = ref.shape
+    sel = None  # the mask within the interior, if it leaves something out
     if mask is not None and not np.all(mask):
-        pad = (SSIM_WINDOW - 1) // 2
-        inner = np.zeros(ref.shape[:2], bool)
-        inner[pad:ref.shape[0] - pad, pad:ref.shape[1] - pad] = True
-        sel = np.asarray(mask, bool) & inner
+        sel = np.asarray(mask, bool)[pad:h - pad, pad:w - pad]
+    channel_sums = np.zeros(channels)
+    masked_sum = 0.0
+    for top, band in _map_bands(ref, tst):
+        if sel is None:
+            channel_sums += band.sum(axis=(0, 1))
+        else:
+            masked_sum += float(band[sel[top:top + len(band)]].sum())
+    masked: int | None = None
+    if sel is None:  # as scikit-image: each channel's mean, then the mean of those
+        value = float(np.mean(channel_sums / ((h - 2 * pad) * (w - 2 * pad))))
+    else:
         masked = int(np.count_nonzero(sel))
-        value = float(smap[sel].mean(dtype=np.float64)) if masked else float("nan")
-    return SsimResult(value, SSIM_WINDOW, 1.0, masked)
+        value = masked_sum / (masked * channels) if masked else float("nan")
+    return SsimResult(value, SSIM_WINDOW, SSIM_DATA_RANGE, masked)
