@@ -107,3 +107,26 @@ def test_spot_floor_formula() -> None:
     assert compare.spot_floor(light) == pytest.approx(expected)
     hard = SpotLight("lights[0]", (0, 1, 0), (0, 0, 0), (1, 1, 1), 30.0, 30.0)
     assert compare.spot_floor(hard) == 0.0
+
+
+def test_tau_is_the_scene_models_tau() -> None:
+    """metrics.TAU repeats validate.scene.classes.TAU (so that ``validate compare`` need not
+    import the scene model): the two must not drift apart."""
+    from validate.scene.classes import TAU
+
+    assert m.TAU == TAU
+
+
+def test_relative_error_is_the_one_compute_uses() -> None:
+    """compute_with_relative_error's array is relative_error's, zero denominators and
+    non-finite entries included, and its metrics are compute's."""
+    ref = _img([1.0, 0.0, 0.0, np.nan, np.inf, 0.25])
+    test = _img([1.5, 0.0, 2e-3, 0.5, np.inf, -0.25])
+    for peak in (1.0, 0.0):  # tau P > 0, and P = 0 (every |r| <= 0 floor: 0/0 and d/0)
+        r = ref * peak if peak else np.where(np.isfinite(ref), 0.0, ref)
+        mask = np.ones((1, 6), bool)
+        metrics, rel = m.compute_with_relative_error(test, r, mask)
+        want, _ = m.relative_error(test, r, mask)
+        np.testing.assert_array_equal(rel, want)
+        assert metrics == m.compute(test, r, mask)
+        assert np.isnan(rel[0, 3]).all() and np.isnan(rel[0, 4]).all()

@@ -96,10 +96,34 @@ class InputImage:
                 "has_interior_mask": self.interior is not None, "values": self.values}
 
 
+SRGB_LINEAR_MAX = 0.0031308  # IEC 61966-2-1: the encoding is linear up to here, a power above
+
+
+SRGB_CHUNK = 32768  # values encoded at a time (perceptual.SSIM_BAND_BYTES says why)
+
+
 def _srgb_encode(linear: np.ndarray) -> np.ndarray:
-    lin = np.asarray(linear, dtype=np.float64)
-    out = imageio.linear_to_srgb(lin)
-    return np.where(np.isnan(lin), np.nan, out).astype(np.float32)
+    """(H, W, 3) float32 sRGB encoding of clip(linear, 0, 1); NaN stays NaN.
+
+    The same bits as ``validate.scene.imageio.linear_to_srgb`` (float64 inside, rounded to
+    float32; tests/test_imagecompare.py compares them) in a third of its time: the power is
+    taken only where it is used (a render's black background needs none), in place, a chunk
+    at a time. Here, not in imageio: a change to validate.scene's source re-keys every cached
+    reference (validate.reference.cache).
+    """
+    flat = np.ascontiguousarray(linear).reshape(-1)
+    out = np.empty(flat.shape, np.float32)
+    for start in range(0, flat.size, SRGB_CHUNK):
+        c = np.clip(flat[start:start + SRGB_CHUNK], 0.0, 1.0).astype(np.float64)  # NaN stays
+        encoded = c * 12.92
+        curve = c > SRGB_LINEAR_MAX  # False for NaN, and 12.92 NaN is NaN
+        high = c[curve]
+        np.power(high, 1.0 / 2.4, out=high)
+        high *= 1.055
+        high -= 0.055
+        encoded[curve] = high
+        out[start:start + SRGB_CHUNK] = encoded  # rounded to float32, as astype rounds
+    return out.reshape(np.shape(linear))
 
 
 def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage:
@@ -367,8 +391,10 @@ def compare_images(reference: InputImage, test: InputImage, *,
     finite = np.isfinite(r) & np.isfinite(t)
     sel3 = np.broadcast_to(sel2[..., None], r.shape) & finite
 
-    # -- DESIGN.md's metrics (rel_mae, max_rel over the mask; rmse, psnr over the image)
-    design = timed("rel_mae+max_rel+rmse+psnr", lambda: m.compute(t, r, sel2))
+    # -- DESIGN.md's metrics (rel_mae, max_rel over the mask; rmse, psnr over the image), and
+    # the relative error they come from (the thresholds count over it)
+    design, rel = timed("rel_mae+max_rel+rmse+psnr",
+                        lambda: m.compute_with_relative_error(t, r, sel2))
 
     # -- relMSE
     def _rel_mse() -> float:
@@ -376,13 +402,20 @@ def compare_images(reference: InputImage, test: InputImage, *,
             return 0.0
         # over the selection only: non-finite pixels (counted and failed elsewhere) never
         # enter the arithmetic, nor its warnings
-        d2 = (t[sel3] - r[sel3]) ** 2 / (r[sel3] * r[sel3] + REL_MSE_EPSILON)
+        r_sel = r[sel3]
+        d2 = t[sel3]  # (t - r)^2 / (r^2 + epsilon), in place
+        d2 -= r_sel
+        d2 *= d2
+        r_sel *= r_sel
+        r_sel += REL_MSE_EPSILON
+        d2 /= r_sel
         return float(d2.mean())
     rel_mse = timed("rel_mse", _rel_mse)
 
     # -- max / mean absolute error
     with np.errstate(invalid="ignore"):  # inf - inf: a non-finite pixel, excluded by sel3
-        abs_err = np.abs(t - r)
+        abs_err = np.subtract(t, r)
+        np.abs(abs_err, out=abs_err)
     def _max_abs() -> tuple[MaxAbsError | None, float]:
         if not sel3.any():
             return None, 0.0
@@ -396,9 +429,11 @@ def compare_images(reference: InputImage, test: InputImage, *,
 
     # -- thresholds
     def _counts() -> tuple[int, int]:
-        rel, _ = m.relative_error(t, r, sel2)
-        return (_count_over(abs_err, rel, sel2, thresholds.fail, thresholds.fail_relative),
-                _count_over(abs_err, rel, sel2, thresholds.warn, thresholds.warn_relative))
+        th = thresholds
+        n_fail = _count_over(abs_err, rel, sel2, th.fail, th.fail_relative)
+        if (th.warn, th.warn_relative) == (th.fail, th.fail_relative):  # (the defaults)
+            return n_fail, n_fail
+        return n_fail, _count_over(abs_err, rel, sel2, th.warn, th.warn_relative)
     n_fail, n_warn = timed("thresholds", _counts)
 
     # -- mean luminance difference
@@ -447,8 +482,9 @@ def compare_images(reference: InputImage, test: InputImage, *,
             notes["flip_hdr"] = "both inputs are 8-bit PNG (LDR): HDR-FLIP needs an EXR input"
 
     # -- PSNR with the stated peak (DESIGN.md's default: the reference's maximum)
-    finite_r = r[np.isfinite(r)]
-    psnr_peak = float(peak if peak is not None else finite_r.max() if finite_r.size else 0.0)
+    finite_r = np.isfinite(r)
+    psnr_peak = float(peak if peak is not None else
+                      np.max(r, where=finite_r, initial=-np.inf) if finite_r.any() else 0.0)
     psnr = (math.inf if design.rmse == 0.0 else -math.inf if psnr_peak <= 0.0
             else 20.0 * math.log10(psnr_peak / design.rmse))
 

@@ -16,9 +16,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from validate.scene.classes import TAU
+# The metric's floor (DESIGN.md). Its home is validate.scene.classes.TAU, where the loader's
+# bounds use it; it is repeated here so that ``validate compare`` does not import the scene
+# model (~15 ms of its start-up), and tests/test_metrics.py holds the two equal. (Moving it to a
+# lighter module of validate.scene would change that package's source, which keys every
+# reference cache entry: validate.reference.cache.REFERENCE_CODE.)
+TAU = 1e-3
 
-__all__ = ["TAU", "Metrics", "compute", "relative_error"]
+__all__ = ["TAU", "Metrics", "compute", "compute_with_relative_error", "relative_error"]
 
 
 @dataclass(frozen=True)
@@ -46,33 +51,53 @@ class Metrics:
 
 
 def _as3(a: np.ndarray) -> np.ndarray:
+    """(H, W, C) float64 view of ``a`` (a copy only when it is not float64): read, never
+    written, here."""
     a = np.asarray(a)
     if a.ndim == 2:
         a = a[..., None]
-    return a.astype(np.float64)
+    return a.astype(np.float64, copy=False)
+
+
+def _relative_error(t: np.ndarray, r: np.ndarray, mask: np.ndarray, finite: np.ndarray,
+                    tau: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """``relative_error`` of float64 (H, W, C) arrays whose finite entries are ``finite``, and
+    |t - r| (a new array; NaN or inf where an entry is not finite)."""
+    sel = mask[..., None] & finite
+    denom = np.abs(r)
+    peak = float(np.max(denom, where=sel, initial=0.0)) if sel.any() else 0.0
+    np.maximum(denom, tau * peak, out=denom)  # max(|r|, tau P)
+    # non-finite entries (inf - inf) end up NaN and are counted, not computed with: no warnings
+    with np.errstate(invalid="ignore", divide="ignore"):
+        diff = np.subtract(t, r)
+        np.abs(diff, out=diff)
+        rel = diff / denom
+    zero = ~(denom > 0)  # (or NaN): 0 / 0 is no error, d / 0 an infinite one
+    if zero.any():
+        rel[zero] = np.where(diff[zero] > 0, np.inf, 0.0)
+    rel[~finite] = np.nan
+    return rel, peak, diff
 
 
 def relative_error(test: np.ndarray, ref: np.ndarray, mask: np.ndarray,
                    tau: float = TAU) -> tuple[np.ndarray, float]:
     """(per pixel-channel relative error (H, W, C) float64, P). Non-finite entries give NaN."""
     t, r = _as3(test), _as3(ref)
-    finite = np.isfinite(t) & np.isfinite(r)
-    sel = mask[..., None] & finite
-    peak = float(np.max(np.abs(r), where=sel, initial=0.0)) if sel.any() else 0.0
-    floor = tau * peak
-    denom = np.maximum(np.abs(r), floor)
-    # non-finite entries (inf - inf) end up NaN and are counted, not computed with: no warnings
-    with np.errstate(invalid="ignore", divide="ignore"):
-        diff = np.abs(t - r)
-        rel = diff / denom
-    rel = np.where(denom > 0, rel, np.where(diff > 0, np.inf, 0.0))
-    rel[~finite] = np.nan
+    rel, peak, _ = _relative_error(t, r, mask, np.isfinite(t) & np.isfinite(r), tau)
     return rel, peak
 
 
 def compute(test: np.ndarray, ref: np.ndarray, mask: np.ndarray | None = None,
             tau: float = TAU) -> Metrics:
     """Metrics of ``test`` against ``ref`` over ``mask`` (all pixels when None)."""
+    return compute_with_relative_error(test, ref, mask, tau)[0]
+
+
+def compute_with_relative_error(test: np.ndarray, ref: np.ndarray,
+                                mask: np.ndarray | None = None,
+                                tau: float = TAU) -> tuple[Metrics, np.ndarray]:
+    """``compute``, and the (H, W, C) float64 ``relative_error`` array it was computed from
+    (``validate compare``'s thresholds count over it too)."""
     t, r = _as3(test), _as3(ref)
     if t.shape != r.shape:
         from validate.errors import ComparisonError
@@ -80,16 +105,20 @@ def compute(test: np.ndarray, ref: np.ndarray, mask: np.ndarray | None = None,
         raise ComparisonError(f"image sizes differ: reference {r.shape}, test {t.shape}")
     if mask is None:
         mask = np.ones(t.shape[:2], bool)
-    nonfinite_t = int(np.count_nonzero(~np.isfinite(t)))
-    nonfinite_r = int(np.count_nonzero(~np.isfinite(r)))
-    rel, peak = relative_error(t, r, mask, tau)
+    finite_t, finite_r = np.isfinite(t), np.isfinite(r)
+    nonfinite_t = t.size - int(np.count_nonzero(finite_t))
+    nonfinite_r = r.size - int(np.count_nonzero(finite_r))
+    both = finite_t & finite_r
+    rel, peak, diff = _relative_error(t, r, mask, both, tau)
     sel = mask[..., None] & ~np.isnan(rel)
     sel = np.broadcast_to(sel, rel.shape)
     pixels = int(np.count_nonzero(mask))
     if np.any(sel):
-        values = rel[sel]
+        # every entry selected (no mask, all finite): the same values in the same order, uncopied
+        everything = bool(sel.all())
+        values = rel.reshape(-1) if everything else rel[sel]
         rel_mae = float(values.mean())
-        masked = np.where(sel, rel, -1.0)
+        masked = rel if everything else np.where(sel, rel, -1.0)
         flat = int(np.argmax(masked))
         y, x, c = np.unravel_index(flat, rel.shape)
         max_rel = float(masked[y, x, c])
@@ -97,19 +126,20 @@ def compute(test: np.ndarray, ref: np.ndarray, mask: np.ndarray | None = None,
         at: tuple[float, float] | None = (float(r[y, x, c]), float(t[y, x, c]))
     else:
         rel_mae, max_rel, where, at = 0.0, 0.0, None, None
-    both = np.isfinite(t) & np.isfinite(r)
-    with np.errstate(invalid="ignore", over="ignore"):  # non-finite entries are excluded
-        diff2 = np.where(both, (t - r) ** 2, 0.0)
+    diff2 = diff  # (t - r)^2 where both are finite, else 0: in place, diff is not used again
+    with np.errstate(over="ignore"):
+        np.multiply(diff, diff, out=diff2)
+    diff2[~both] = 0.0
     n = int(np.count_nonzero(both))
     rmse = float(math.sqrt(diff2.sum() / n)) if n else 0.0
-    ref_peak = float(np.max(np.where(np.isfinite(r), r, -np.inf))) if n else 0.0
+    ref_peak = float(np.max(r, where=finite_r, initial=-np.inf)) if n else 0.0
     if rmse == 0.0:
         psnr = math.inf
     elif ref_peak <= 0.0:
         psnr = -math.inf
     else:
         psnr = 20.0 * math.log10(ref_peak / rmse)
-    return Metrics(
+    metrics = Metrics(
         pixels=pixels,
         rel_mae=rel_mae,
         max_rel=max_rel,
@@ -121,3 +151,4 @@ def compute(test: np.ndarray, ref: np.ndarray, mask: np.ndarray | None = None,
         nonfinite_test=nonfinite_t,
         nonfinite_reference=nonfinite_r,
     )
+    return metrics, rel
