@@ -245,3 +245,64 @@ def test_peak_option_and_idiff_mode_ignore_the_stored_mask(
     assert _json(capsys, files["ref"], files["big_masked"])["mask"]["pixels"] == 128
     assert _json(capsys, files["ref"], files["big_masked"], "--idiff")["mask"]["pixels"] == 256
     assert run(files["ref"], files["big"], "--peak", "0") == 4
+
+
+def test_a_comparison_imports_only_what_it_uses(files: dict[str, Path]) -> None:
+    """``validate compare`` on two EXRs leaves out what it does not use (whole-process time is
+    its cost; benchmarks/bench_compare.py): scikit-image and scipy (SSIM is numpy), rich
+    (plain text when stdout is no terminal), logging (nothing it imports logs), the scene
+    model, the other commands, PIL (no PNG), matplotlib and FLIP (not asked for)."""
+    script = (
+        "import sys\n"
+        "from validate.cli.main import main\n"
+        f"code = main(['compare', {str(files['ref'])!r}, {str(files['small'])!r}])\n"
+        "modules = sorted(sys.modules)\n"
+        "import json\n"
+        "print(json.dumps(modules), file=sys.stderr)\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    assert "FAIL (exit 2)" in proc.stdout, proc.stderr
+    modules = set(json.loads(proc.stderr.strip().splitlines()[-1]))
+    unwanted = {"scipy", "skimage", "rich", "logging", "validate.scene.classes",
+                "validate.scene.model", "validate.cli.run", "validate.cli.baseline",
+                "validate.reference", "PIL", "matplotlib", "flip_evaluator", "json"}
+    assert not unwanted & modules, sorted(unwanted & modules)
+
+
+@pytest.mark.parametrize("args", [("ref", "small"), ("ref", "same"), ("ref", "big", "--warn",
+                                                                       "0.001", "--fail", "1"),
+                                  ("ref", "big_masked"), ("png", "ref"), ("png", "png", "--idiff")])
+def test_plain_report_is_what_rich_prints(files: dict[str, Path],
+                                          capsys: pytest.CaptureFixture[str],
+                                          monkeypatch: pytest.MonkeyPatch,
+                                          args: tuple[str, ...]) -> None:
+    """With no terminal, the report is printed without rich: the same text as rich's (the
+    rich path taken on a terminal, here forced onto the captured, non-terminal stdout)."""
+    from validate.cli import compare
+
+    argv = [str(files[a]) if a in files else a for a in args]
+    code = run(*argv)
+    plain = capsys.readouterr().out
+    monkeypatch.setattr(compare, "_rich_would_style", lambda stream: True)
+    assert run(*argv) == code
+    assert capsys.readouterr().out == plain
+    assert "SSIM (sRGB display)" in plain and f"(exit {code})" in plain
+
+
+def test_markup_and_emoji_like_paths_go_through_rich(tmp_path: Path,
+                                                     files: dict[str, Path],
+                                                     capsys: pytest.CaptureFixture[str],
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """A path that rich would not print as it is (``:name:``, a backslash, a control
+    character) makes the report go through rich, as before, even without a terminal."""
+    from validate.cli import compare
+
+    odd = tmp_path / "a:smile:b[red]\\x.exr"
+    odd.write_bytes(files["small"].read_bytes())
+    calls: list[bool] = []
+    real = compare._report_lines
+    monkeypatch.setattr(compare, "_report_lines",
+                        lambda *a, **k: calls.append(k["esc"] is not str) or real(*a, **k))
+    run(files["ref"], odd)
+    assert calls == [False, True]  # the plain lines were refused, rich printed
+    assert "FAIL (exit 2)" in capsys.readouterr().out

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from validate.errors import SceneError, ValidateError
 
@@ -43,6 +44,19 @@ def make_console():  # type: ignore[no-untyped-def]
     from rich.console import Console
 
     return Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+class LazyConsole:
+    """``make_console()``'s console, made at its first ``print``: a command that writes nothing
+    to stderr does not import rich (~15 ms of start-up)."""
+
+    def __init__(self) -> None:
+        self._console: Any = None
+
+    def print(self, *objects: object, **kwargs: Any) -> None:
+        if self._console is None:
+            self._console = make_console()
+        self._console.print(*objects, **kwargs)
 
 
 class SceneFilesError(ValidateError):

@@ -7,9 +7,14 @@ read (or the arguments are invalid).
 from __future__ import annotations
 
 import argparse
+import builtins
+import os
+import re
+import sys
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from validate.cli.common import esc, make_console
+from validate.cli.common import LazyConsole, esc
 
 if TYPE_CHECKING:
     from validate.judge.imagecompare import ImageComparison
@@ -27,19 +32,20 @@ def _fmt_value(value: object, digits: int = 6) -> str:
     return str(value)
 
 
-def _print_comparison(result: ImageComparison, code: int) -> None:
-    from rich.console import Console
-
-    out = Console(highlight=False, soft_wrap=True)
+def _report_lines(result: ImageComparison, code: int, esc: Callable[[object], str],
+                  styled: Callable[[str, str], str]) -> list[str]:
+    """The text report, one string a line. ``esc(text)`` quotes text that comes from the inputs
+    (paths, messages) and ``styled(style, text)`` styles a part: rich markup (``esc`` escapes
+    it, ``styled`` adds ``[style]...[/]``) or plain text (both leave the text as it is)."""
     mt = result.metrics
     w, h = result.reference.size
-    out.print(f"Comparing {esc(result.reference.path)} (reference) and {esc(result.test.path)}")
-    out.print(f"  size {w}x{h}, mask: {esc(result.mask_source)} ({result.mask_pixels} pixels)")
+    lines = [f"Comparing {esc(result.reference.path)} (reference) and {esc(result.test.path)}",
+             f"  size {w}x{h}, mask: {esc(result.mask_source)} ({result.mask_pixels} pixels)"]
     spaces = {result.reference.values, result.test.values}
     pngs = [i for i in (result.reference, result.test) if i.format == "png"]
     values = ("PNG code values / max code (idiff's)" if "png code values" in spaces else
               "linear light (PNG sRGB-decoded)" if pngs else "linear light")
-    out.print(f"  values compared: {values}")
+    lines.append(f"  values compared: {values}")
     rows: list[tuple[str, str]] = [
         ("RMSE", _fmt_value(mt.rmse)),
         (f"PSNR (dB, peak {result.psnr_peak:.6g}: "
@@ -69,32 +75,76 @@ def _print_comparison(result: ImageComparison, code: int) -> None:
         rows.append(("non-finite values", f"reference {mt.nonfinite_reference}, test "
                                           f"{mt.nonfinite_test}"))
     for label, value in rows:
-        out.print(f"  {label:<32} {esc(value)}")
+        lines.append(f"  {label:<32} {esc(value)}")
     n = max(result.mask_pixels, 1)
     th = result.thresholds
-    out.print(f"  {result.pixels_failing} pixels ({100 * result.pixels_failing / n:.3g}%) over fail "
-              f"threshold abs {th.fail:g} / rel {th.fail_relative:g}")
-    out.print(f"  {result.pixels_warning} pixels ({100 * result.pixels_warning / n:.3g}%) over warn "
-              f"threshold abs {th.warn:g} / rel {th.warn_relative:g}")
+    lines.append(f"  {result.pixels_failing} pixels ({100 * result.pixels_failing / n:.3g}%) over "
+                 f"fail threshold abs {th.fail:g} / rel {th.fail_relative:g}")
+    lines.append(f"  {result.pixels_warning} pixels ({100 * result.pixels_warning / n:.3g}%) over "
+                 f"warn threshold abs {th.warn:g} / rel {th.warn_relative:g}")
     for name, why in result.notes.items():
-        out.print(f"  [dim]{esc(name)}: {esc(why)}[/]")
+        lines.append("  " + styled("dim", f"{esc(name)}: {esc(why)}"))
     colour = {"pass": "green", "warn": "yellow", "fail": "red"}[result.verdict]
-    out.print(f"[{colour}]{result.verdict.upper()}[/] (exit {code})")
+    lines.append(f"{styled(colour, result.verdict.upper())} (exit {code})")
     for reason in result.reasons:
-        out.print(f"  [{colour}]{esc(reason)}[/]")
+        lines.append("  " + styled(colour, esc(reason)))
+    return lines
+
+
+# What rich would not print as it is (with no terminal): control characters (it strips some and
+# expands tabs), ``:name:`` (an emoji code), a backslash (markup escapes; kept to rich to be
+# safe)
+_NOT_PLAIN = re.compile(r"[\x00-\x1f\x7f\\]|:\S*:")
+
+
+def _rich_would_style(stream: Any) -> bool:
+    """Whether rich might write more than the plain text to ``stream``: a terminal, the
+    environment variables that make it act as one (``FORCE_COLOR``, ``TTY_COMPATIBLE``,
+    ``TTY_INTERACTIVE``), or an IPython / Jupyter session (rich.console.Console.is_terminal)."""
+    if any(k in os.environ for k in ("FORCE_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE")):
+        return True
+    if hasattr(builtins, "get_ipython"):
+        return True
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or a closed file
+        return False
+
+
+def _print_comparison(result: ImageComparison, code: int) -> None:
+    """The text report on stdout: through rich (colour) on a terminal, else the same text
+    printed plainly, which is what rich prints there (importing rich costs a 256 x 256
+    comparison more than all its metrics)."""
+    stdout = sys.stdout
+    if not _rich_would_style(stdout):
+        lines = _report_lines(result, code, esc=str, styled=lambda _style, text: text)
+        if not any(_NOT_PLAIN.search(line) for line in lines):
+            try:
+                stdout.write("".join(line + "\n" for line in lines))
+                stdout.flush()
+            except BrokenPipeError:  # as rich.console.Console.on_broken_pipe
+                os.dup2(os.open(os.devnull, os.O_WRONLY), stdout.fileno())
+                raise SystemExit(1) from None
+            return
+    from rich.console import Console
+
+    out = Console(highlight=False, soft_wrap=True)
+    for line in _report_lines(result, code, esc=esc, styled=lambda style, text:
+                              f"[{style}]{text}[/]"):
+        out.print(line)
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from validate.errors import ComparisonError, ImageError, ImageMismatchError
-    from validate.jsonio import dumps
     from validate.judge import imagecompare as ic
-    from validate.scene import imageio
 
-    console = make_console()
+    console = LazyConsole()  # stderr: rich is imported only if something goes there
 
     def refuse(code: int, message: str, **extra: object) -> int:
         """Exit 3 / 4: one message on stderr (and a JSON document with --json)."""
         if args.json:
+            from validate.jsonio import dumps
+
             print(dumps({"verdict": "mismatch" if code == COMPARE_EXIT_MISMATCH else "error",
                          "exit_code": code, "reasons": [message], **extra}))
         console.print(f"[red]error:[/] {esc(message)}")
@@ -125,11 +175,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return refuse(COMPARE_EXIT_UNREADABLE, str(err))
     code = COMPARE_EXIT[result.verdict]
     if args.heatmap:
+        from validate.scene import imageio
+
         try:
             imageio.write_png(args.heatmap, ic.heatmap(result, args.heatmap_metric))
         except (ComparisonError, ImageError, OSError) as err:
             return refuse(COMPARE_EXIT_UNREADABLE, f"heatmap {args.heatmap}: {err}")
     if args.json:
+        from validate.jsonio import dumps
+
         doc = result.to_dict()
         doc["exit_code"] = code
         if args.heatmap:
@@ -253,6 +307,8 @@ def add_parser(sub: Any) -> None:
                    help="with --flip, skip HDR-FLIP, the slowest metric: one LDR-FLIP per "
                         "exposure stop, and a black background widens the exposure range to ~25 "
                         "stops")
-    p.set_defaults(func=cmd_compare)
+    # library_log False: nothing compare imports logs (validate.reference does), so main need
+    # not import logging (tests/test_cli_compare.py checks what a comparison imports)
+    p.set_defaults(func=cmd_compare, library_log=False)
 
 

@@ -18,35 +18,26 @@ Exit codes of ``compare`` (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel m
 from __future__ import annotations
 
 import argparse
-import logging
+import importlib
 import sys
 import warnings
 from collections.abc import Sequence
 
-from validate.cli import (
-    baseline,
-    compare,
-    merge,
-    refs,
-    render,
-    report_page,
-    run,
-    scenes,
-    selfcheck,
-    sweep,
-)
 from validate.cli.common import (
     EXIT_ERROR,
+    LazyConsole,
     UsageError,
     _ArgumentParser,
     esc,
-    make_console,
 )
 from validate.cli.compare import COMPARE_EXIT_UNREADABLE
 from validate.errors import ValidateError
 
-# The commands in the order ``validate --help`` lists them; each module adds its sub-parser.
-COMMANDS = (run, merge, refs, baseline, sweep, render, compare, report_page, scenes, selfcheck)
+# The commands in the order ``validate --help`` lists them, each with its module under
+# validate.cli (which adds its sub-parser); a module is imported only when its parser is built.
+COMMANDS = (("run", "run"), ("merge", "merge"), ("refs", "refs"), ("baseline", "baseline"),
+            ("sweep", "sweep"), ("render", "render"), ("compare", "compare"),
+            ("report", "report_page"), ("scenes", "scenes"), ("selfcheck", "selfcheck"))
 
 
 def version() -> str:
@@ -74,7 +65,13 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``validate`` parser; with ``command`` (a command line's first word) one of COMMANDS,
+    only that command's sub-parser is added and only its module imported. Nothing else changes
+    for such a command line: the top-level usage names the commands only as COMMAND, and the
+    list of commands is printed only for ``validate --help`` or an unknown command."""
+    modules = dict(COMMANDS)
+    chosen = [modules[command]] if command in modules else list(modules.values())
     parser = _ArgumentParser(
         prog="validate",
         description="Render scenes with the real-time renderer rt_shading and with Mitsuba 3 "
@@ -82,15 +79,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for command in COMMANDS:
-        command.add_parser(sub)
+    for module in chosen:
+        importlib.import_module(f"validate.cli.{module}").add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    """Run the command line ``argv`` (default: this program's, ``sys.argv[1:]``); the exit
+    status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    out = make_console()
+    parser = build_parser(argv[0] if argv else None)
+    out = LazyConsole()
     try:
         args = parser.parse_args(argv)
     except UsageError as err:
@@ -105,9 +104,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from validate.reference.mitsuba import targets
 
         targets.request(args.reference_target)
-    handler = _ConsoleLogHandler(out)
-    library_log = logging.getLogger("validate")
-    library_log.addHandler(handler)
+    # Library warnings (validate.reference's: a corrupt cache entry, ...) are printed for the
+    # user. A command that imports no module that logs (compare) says so (``library_log``
+    # False): logging is ~5 ms of its start-up.
+    remove_handler = _log_to(out) if getattr(args, "library_log", True) else None
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
@@ -129,18 +129,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_ERROR
         raise
     finally:
-        library_log.removeHandler(handler)
+        if remove_handler is not None:
+            remove_handler()
 
 
-class _ConsoleLogHandler(logging.Handler):
-    """Library warnings (a corrupt cache entry, ...) printed for the user."""
+def _log_to(console: LazyConsole):  # type: ignore[no-untyped-def]
+    """Print the ``validate`` logger's warnings on ``console``; returns what undoes it."""
+    import logging
 
-    def __init__(self, console) -> None:  # type: ignore[no-untyped-def]
-        super().__init__(logging.WARNING)
-        self.console = console
+    class ConsoleLogHandler(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            console.print(f"[yellow]warning:[/] {esc(record.getMessage())}")
 
-    def emit(self, record: logging.LogRecord) -> None:
-        self.console.print(f"[yellow]warning:[/] {esc(record.getMessage())}")
+    handler = ConsoleLogHandler(logging.WARNING)
+    library_log = logging.getLogger("validate")
+    library_log.addHandler(handler)
+    return lambda: library_log.removeHandler(handler)
 
 
 if __name__ == "__main__":
