@@ -306,3 +306,22 @@ def test_markup_and_emoji_like_paths_go_through_rich(tmp_path: Path,
     run(files["ref"], odd)
     assert calls == [False, True]  # the plain lines were refused, rich printed
     assert "FAIL (exit 2)" in capsys.readouterr().out
+
+
+def test_whole_process_exit_codes_and_output(files: dict[str, Path]) -> None:
+    """``python -m validate.cli compare`` (which ends its process at once after a comparison)
+    prints everything and returns each code; --json and --heatmap too."""
+    cases = [((files["ref"], files["same"]), 0, "PASS (exit 0)"),
+             ((files["ref"], files["big"]), 2, "FAIL (exit 2)"),
+             ((files["ref"], files["wide"]), 3, ""), ((files["ref"], files["junk"]), 4, ""),
+             ((files["ref"], files["big"], "--json"), 2, '"exit_code": 2')]
+    for args, code, text in cases:
+        proc = subprocess.run([sys.executable, "-m", "validate.cli", "compare",
+                               *map(str, args)], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == code, proc.stderr
+        assert text in proc.stdout and proc.stdout.endswith("\n" if text else "")
+    heat = files["ref"].with_name("heat.png")
+    proc = subprocess.run([sys.executable, "-m", "validate.cli", "compare", str(files["ref"]),
+                           str(files["big"]), "--heatmap", str(heat)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and heat.is_file() and "wrote" in proc.stderr

@@ -134,9 +134,37 @@ def _print_comparison(result: ImageComparison, code: int) -> None:
         out.print(line)
 
 
+# glibc's mallopt parameters (malloc.h), and the values compare sets (see _keep_freed_memory)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD = 32 << 20  # glibc's own ceiling for its moving threshold
+_TRIM_THRESHOLD = 1 << 30
+
+
+def _keep_freed_memory() -> None:
+    """Let this process reuse the memory its numpy temporaries free (glibc only; elsewhere
+    nothing changes). By default glibc gives a freed block of more than 128 KiB (one channel
+    plane of a 256 x 256 image is 512 KiB) back to the system and maps fresh, zeroed pages
+    for the next one: a 256 x 256 comparison then spends about a third of its arithmetic's
+    time in page faults (measured: 7500 faults, 3400 with this). A ``validate compare``
+    process is short-lived, so keeping what it freed until it exits costs nothing. Only for
+    that process (``args.whole_process``): not when ``main`` is called in a process that lives
+    on (pytest, a tool), nor in the library."""
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError, TypeError):  # not glibc (macOS, Windows, ...)
+        return
+    mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+    mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from validate.errors import ComparisonError, ImageError, ImageMismatchError
     from validate.judge import imagecompare as ic
+
+    if getattr(args, "whole_process", False):
+        _keep_freed_memory()
 
     console = LazyConsole()  # stderr: rich is imported only if something goes there
 
@@ -308,7 +336,8 @@ def add_parser(sub: Any) -> None:
                         "exposure stop, and a black background widens the exposure range to ~25 "
                         "stops")
     # library_log False: nothing compare imports logs (validate.reference does), so main need
-    # not import logging (tests/test_cli_compare.py checks what a comparison imports)
-    p.set_defaults(func=cmd_compare, library_log=False)
+    # not import logging (tests/test_cli_compare.py checks what a comparison imports);
+    # exit_at_once: it leaves nothing open, so its process may skip the interpreter's teardown
+    p.set_defaults(func=cmd_compare, library_log=False, exit_at_once=True)
 
 

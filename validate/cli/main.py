@@ -87,11 +87,13 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default: this program's, ``sys.argv[1:]``); the exit
     status."""
+    whole_process = argv is None  # the process is this command (commands may tune it)
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
     out = LazyConsole()
     try:
         args = parser.parse_args(argv)
+        args.whole_process = whole_process
     except UsageError as err:
         command = next((a for a in argv if not a.startswith("-")), "")
         if command != "compare":  # argparse's own behaviour: usage, message, exit status 2
@@ -114,6 +116,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = int(args.func(args))
         for w in caught:
             out.print(f"[yellow]warning:[/] {esc(w.message)}")
+        if whole_process and getattr(args, "exit_at_once", False):
+            _exit_at_once(code)
         return code
     except ValidateError as err:
         out.print(f"[red]error:[/] {esc(err)}")
@@ -131,6 +135,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if remove_handler is not None:
             remove_handler()
+
+
+def _exit_at_once(code: int) -> None:
+    """End this process with ``code`` now, without the interpreter's teardown (module by
+    module, numpy's included: ~12 ms, a tenth of a ``validate compare`` run), when there is
+    nothing to tear down: the command says so (``exit_at_once``: it leaves no file open), no
+    exit handler is registered (matplotlib, logging, ``weakref.finalize`` register one), no
+    other Python thread runs, and no profiler or tracer (cProfile, coverage) waits to report
+    at exit. Otherwise, or if stdout or stderr cannot be flushed, it returns and the process
+    exits as usual."""
+    import atexit
+    import os
+
+    monitoring = getattr(sys, "monitoring", None)  # Python 3.12+ (coverage's sysmon core)
+    handlers = getattr(atexit, "_ncallbacks", None)  # CPython's; elsewhere: the usual exit
+    if (handlers is None or handlers() or sys.getprofile() is not None
+            or sys.gettrace() is not None
+            or ("threading" in sys.modules and sys.modules["threading"].active_count() > 1)
+            or (monitoring is not None
+                and any(monitoring.get_tool(i) for i in range(6)))):
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a closed pipe or file: the usual exit reports it
+        return
+    os._exit(code)
 
 
 def _log_to(console: LazyConsole):  # type: ignore[no-untyped-def]
