@@ -13,16 +13,21 @@ without HDR-FLIP.
 "Whole process" starts ``validate compare A B`` (non-FLIP metrics, its default) and
 ``idiff A B`` as separate processes on a ``--process-size`` pair, in turn (A B A B ...), and
 prints the median wall time of each and the median of the pair-by-pair ratios: start-up and
-imports included, which is what a user waits for. ``idiff`` comes from the OpenImageIO wheel
-(``pip install -e .[bench]``); without it that part is skipped.
+imports included, which is what a user waits for. ``validate`` runs as ``python -m
+validate.cli`` with this checkout first on PYTHONPATH (its code, whatever an editable install
+points at), byte-compiled first as an installed package is (with PYTHONDONTWRITEBYTECODE set,
+every run would otherwise compile validate's modules again). ``idiff`` comes from the
+OpenImageIO wheel (``pip install -e .[bench]``); without it that part is skipped.
 Times on a shared machine are noisy: compare the ratios within one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
 import contextlib
 import io
+import os
 import shutil
 import statistics
 import subprocess
@@ -36,6 +41,8 @@ import numpy as np
 from validate.cli import main as cli
 from validate.judge import imagecompare as ic
 from validate.scene import imageio
+
+REPO = Path(__file__).resolve().parent.parent  # the checkout whose validate is timed
 
 
 def make_pair(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -67,16 +74,21 @@ def _tool(name: str) -> str | None:
 
 def whole_process(size: int, runs: int) -> None:
     """validate compare vs idiff as whole processes, in turn, on a size x size pair."""
-    validate, idiff = _tool("validate"), _tool("idiff")
-    if validate is None:
-        print("whole process: no 'validate' console script found; skipped")
-        return
+    idiff = _tool("idiff")
+    # Bytecode for this checkout's modules, as an installed package (pip compiles it) or any
+    # first run has: with PYTHONDONTWRITEBYTECODE set and none cached, every run would compile
+    # validate's modules again (about 10 ms of a 256 x 256 comparison), which no user waits for.
+    compiled = compileall.compile_dir(REPO / "validate", quiet=1)
+    # this checkout's code, whatever the environment's editable install points at
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    validate = [sys.executable, "-m", "validate.cli"]
     with tempfile.TemporaryDirectory() as tmp:
         ref_path, test_path = Path(tmp) / "ref.exr", Path(tmp) / "test.exr"
         ref, test = make_pair(size)
         imageio.write_exr(ref_path, ref)
         imageio.write_exr(test_path, test)
-        commands = {"validate compare": [validate, "compare", str(ref_path), str(test_path)]}
+        commands = {"validate compare": [*validate, "compare", str(ref_path), str(test_path)]}
         if idiff is not None:
             commands["idiff"] = [idiff, str(ref_path), str(test_path)]
         times: dict[str, list[float]] = {name: [] for name in commands}
@@ -84,10 +96,11 @@ def whole_process(size: int, runs: int) -> None:
             for name, cmd in commands.items():
                 start = time.perf_counter()
                 subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               check=False)
+                               check=False, env=env)
                 if i:
                     times[name].append(time.perf_counter() - start)
-    print(f"whole process on two {size}x{size} EXRs (median of {runs}, run in turn)")
+    print(f"whole process on two {size}x{size} EXRs (median of {runs}, run in turn; "
+          f"{REPO / 'validate'} {'byte-compiled' if compiled else 'NOT byte-compiled'})")
     for name, values in times.items():
         print(f"  {name:<28} {statistics.median(values) * 1e3:9.1f} ms "
               f"(min {min(values) * 1e3:.1f}, max {max(values) * 1e3:.1f})")
