@@ -18,35 +18,26 @@ Exit codes of ``compare`` (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel m
 from __future__ import annotations
 
 import argparse
-import logging
+import importlib
 import sys
 import warnings
 from collections.abc import Sequence
 
-from validate.cli import (
-    baseline,
-    compare,
-    merge,
-    refs,
-    render,
-    report_page,
-    run,
-    scenes,
-    selfcheck,
-    sweep,
-)
 from validate.cli.common import (
     EXIT_ERROR,
+    LazyConsole,
     UsageError,
     _ArgumentParser,
     esc,
-    make_console,
 )
 from validate.cli.compare import COMPARE_EXIT_UNREADABLE
 from validate.errors import ValidateError
 
-# The commands in the order ``validate --help`` lists them; each module adds its sub-parser.
-COMMANDS = (run, merge, refs, baseline, sweep, render, compare, report_page, scenes, selfcheck)
+# The commands in the order ``validate --help`` lists them, each with its module under
+# validate.cli (which adds its sub-parser); a module is imported only when its parser is built.
+COMMANDS = (("run", "run"), ("merge", "merge"), ("refs", "refs"), ("baseline", "baseline"),
+            ("sweep", "sweep"), ("render", "render"), ("compare", "compare"),
+            ("report", "report_page"), ("scenes", "scenes"), ("selfcheck", "selfcheck"))
 
 
 def version() -> str:
@@ -74,7 +65,13 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``validate`` parser; with ``command`` (a command line's first word) one of COMMANDS,
+    only that command's sub-parser is added and only its module imported. Nothing else changes
+    for such a command line: the top-level usage names the commands only as COMMAND, and the
+    list of commands is printed only for ``validate --help`` or an unknown command."""
+    modules = dict(COMMANDS)
+    chosen = [modules[command]] if command in modules else list(modules.values())
     parser = _ArgumentParser(
         prog="validate",
         description="Render scenes with the real-time renderer rt_shading and with Mitsuba 3 "
@@ -82,17 +79,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for command in COMMANDS:
-        command.add_parser(sub)
+    for module in chosen:
+        importlib.import_module(f"validate.cli.{module}").add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    """Run the command line ``argv`` (default: this program's, ``sys.argv[1:]``); the exit
+    status."""
+    whole_process = argv is None  # the process is this command (commands may tune it)
     argv = list(sys.argv[1:] if argv is None else argv)
-    out = make_console()
+    parser = build_parser(argv[0] if argv else None)
+    out = LazyConsole()
     try:
         args = parser.parse_args(argv)
+        args.whole_process = whole_process
     except UsageError as err:
         command = next((a for a in argv if not a.startswith("-")), "")
         if command != "compare":  # argparse's own behaviour: usage, message, exit status 2
@@ -105,15 +106,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         from validate.reference.mitsuba import targets
 
         targets.request(args.reference_target)
-    handler = _ConsoleLogHandler(out)
-    library_log = logging.getLogger("validate")
-    library_log.addHandler(handler)
+    # Library warnings (validate.reference's: a corrupt cache entry, ...) are printed for the
+    # user. A command that imports no module that logs (compare) says so (``library_log``
+    # False): logging is ~5 ms of its start-up.
+    remove_handler = _log_to(out) if getattr(args, "library_log", True) else None
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
             code = int(args.func(args))
         for w in caught:
             out.print(f"[yellow]warning:[/] {esc(w.message)}")
+        if whole_process and getattr(args, "exit_at_once", False):
+            _exit_at_once(code)
         return code
     except ValidateError as err:
         out.print(f"[red]error:[/] {esc(err)}")
@@ -129,18 +133,49 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_ERROR
         raise
     finally:
-        library_log.removeHandler(handler)
+        if remove_handler is not None:
+            remove_handler()
 
 
-class _ConsoleLogHandler(logging.Handler):
-    """Library warnings (a corrupt cache entry, ...) printed for the user."""
+def _exit_at_once(code: int) -> None:
+    """End this process with ``code`` now, without the interpreter's teardown (module by
+    module, numpy's included: ~12 ms, a tenth of a ``validate compare`` run), when there is
+    nothing to tear down: the command says so (``exit_at_once``: it leaves no file open), no
+    exit handler is registered (matplotlib, logging, ``weakref.finalize`` register one), no
+    other Python thread runs, and no profiler or tracer (cProfile, coverage) waits to report
+    at exit. Otherwise, or if stdout or stderr cannot be flushed, it returns and the process
+    exits as usual."""
+    import atexit
+    import os
 
-    def __init__(self, console) -> None:  # type: ignore[no-untyped-def]
-        super().__init__(logging.WARNING)
-        self.console = console
+    monitoring = getattr(sys, "monitoring", None)  # Python 3.12+ (coverage's sysmon core)
+    handlers = getattr(atexit, "_ncallbacks", None)  # CPython's; elsewhere: the usual exit
+    if (handlers is None or handlers() or sys.getprofile() is not None
+            or sys.gettrace() is not None
+            or ("threading" in sys.modules and sys.modules["threading"].active_count() > 1)
+            or (monitoring is not None
+                and any(monitoring.get_tool(i) for i in range(6)))):
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a closed pipe or file: the usual exit reports it
+        return
+    os._exit(code)
 
-    def emit(self, record: logging.LogRecord) -> None:
-        self.console.print(f"[yellow]warning:[/] {esc(record.getMessage())}")
+
+def _log_to(console: LazyConsole):  # type: ignore[no-untyped-def]
+    """Print the ``validate`` logger's warnings on ``console``; returns what undoes it."""
+    import logging
+
+    class ConsoleLogHandler(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            console.print(f"[yellow]warning:[/] {esc(record.getMessage())}")
+
+    handler = ConsoleLogHandler(logging.WARNING)
+    library_log = logging.getLogger("validate")
+    library_log.addHandler(handler)
+    return lambda: library_log.removeHandler(handler)
 
 
 if __name__ == "__main__":
