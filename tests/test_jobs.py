@@ -242,3 +242,33 @@ def test_an_error_leaves_no_staging_folder(tmp_path: Path) -> None:
                     list(work.scenes())
         assert sorted(p.name for p in tmp_path.iterdir()) == ["out"], jobs
         assert [p.name for p in (tmp_path / "out").iterdir()] == ["old.txt"]
+
+
+def test_a_killed_runs_hidden_folders_are_removed_by_the_next_run(tmp_path: Path) -> None:
+    """A run killed outright (SIGKILL: no cleanup runs) leaves its staging folder (and maybe the
+    renamed previous folder) beside the destination; the next run into the same destination
+    removes those of dead processes on this host, and keeps a live process's and another
+    host's (a shared disk: that run may be writing)."""
+    import subprocess
+    import sys
+
+    from validate.report.results import RunFolder, owned_prefix, remove_abandoned
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    dead = child.pid  # its process is gone (a reused pid would only keep its folder)
+    out = tmp_path / "run"
+    abandoned = [tmp_path / f"{owned_prefix('run', dead)}k3x9_a", tmp_path / f"{owned_prefix('run', dead)}old"]
+    kept = [tmp_path / f"{owned_prefix('run')}live",              # this (live) process
+            tmp_path / f".run.other-host-{dead}.q1",               # another machine's
+            tmp_path / f"{owned_prefix('run.x', dead)}z7"]        # another destination's
+    for folder in abandoned + kept:
+        (folder / "scenes").mkdir(parents=True)
+    assert sorted(remove_abandoned(out)) == sorted(abandoned)
+    assert sorted(p for p in tmp_path.iterdir()) == sorted(kept)
+
+    abandoned[0].mkdir()
+    with RunFolder(out, []) as folder:
+        assert not abandoned[0].exists()
+        assert folder.staging.name.startswith(owned_prefix("run"))
+    assert sorted(p for p in tmp_path.iterdir()) == sorted(kept)

@@ -188,7 +188,9 @@ def merge_runs(folders: Sequence[str | os.PathLike[str]], out_dir: str | os.Path
     sweeps = _collect(paths, runs, "sweeps")
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    run_folder.remove_abandoned(out_dir)
+    staging = Path(tempfile.mkdtemp(prefix=run_folder.owned_prefix(out_dir.name),
+                                    dir=out_dir.parent))
     try:
         os.chmod(staging, imageio.default_mode(directory=True))
         taken: set[str] = set()

@@ -268,7 +268,8 @@ class RunFolder:
         self.out_dir = Path(out_dir)
         self._made_parent = not self.out_dir.parent.exists()
         self.out_dir.parent.mkdir(parents=True, exist_ok=True)
-        self.staging = Path(tempfile.mkdtemp(prefix=f".{self.out_dir.name}.",
+        remove_abandoned(self.out_dir)
+        self.staging = Path(tempfile.mkdtemp(prefix=owned_prefix(self.out_dir.name),
                                              dir=self.out_dir.parent))
         self.exrs = exrs
         taken: set[str] = set()
@@ -414,11 +415,52 @@ def _write_sweeps(folder: Path, sweeps: Sequence[Any]) -> list[dict[str, Any]]:
     return out
 
 
+def owned_prefix(name: str, pid: int | None = None) -> str:
+    """The start of a hidden folder that this process makes beside the run folder ``name``:
+    ``.NAME.HOST-PID.`` (the host too: a run folder may sit on a disk that several machines
+    share, and a process id means something only on its own machine)."""
+    host = platform.node().replace(".", "_") or "host"
+    return f".{name}.{host}-{os.getpid() if pid is None else pid}."
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # exists (another user's), or cannot tell: keep its folder
+    return True
+
+
+def remove_abandoned(out_dir: Path) -> list[Path]:
+    """Remove the staging and old folders beside ``out_dir`` that a run on THIS machine left
+    when it was killed (SIGKILL, out of memory: no ``discard`` ran): ``.NAME.HOST-PID.*``
+    whose process no longer exists. Folders of live processes and of other hosts are kept
+    (a run on another machine may be writing its own). Returns what was removed."""
+    host_prefix = owned_prefix(out_dir.name, 0)[:-2]  # ".NAME.HOST-"
+    removed = []
+    try:
+        entries = list(out_dir.parent.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        rest = entry.name[len(host_prefix):] if entry.name.startswith(host_prefix) else ""
+        pid_text = rest.split(".", 1)[0]
+        if not (pid_text.isdigit() and entry.is_dir() and not entry.is_symlink()):
+            continue
+        pid = int(pid_text)
+        if pid != os.getpid() and not _pid_alive(pid):
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
+
+
 def _swap_in(staging: Path, target: Path) -> None:
     """Replace ``target`` by ``staging`` (two renames; the old folder is removed afterwards)."""
     old = None
     if target.exists():
-        old = target.with_name(f".{target.name}.old-{os.getpid()}")
+        old = target.with_name(f"{owned_prefix(target.name)}old")
         os.replace(target, old)
     os.replace(staging, target)
     if old is not None:
