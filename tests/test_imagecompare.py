@@ -256,20 +256,24 @@ def test_png_and_exr_of_the_same_picture_agree(tmp_path: Path) -> None:
     assert exr.flip_hdr.mean == mixed.flip_hdr.mean  # identical linear data
 
 
-def test_display_encoding_is_imageios_bit_for_bit() -> None:
-    """load_image's sRGB encoding (chunked, the power only where it is used) gives
-    imageio.linear_to_srgb's float32 bits: around the linear segment's end, at and beyond 0
-    and 1, non-finite values, and more values than one chunk."""
+def test_display_encoding_is_the_formula_bit_for_bit() -> None:
+    """imageio.linear_to_srgb (chunked, the power only where it is used), which load_image
+    encodes with, gives the float32 bits of the formula evaluated on every value at once in
+    float64: around the linear segment's end, at and beyond 0 and 1, non-finite values, and
+    more values than one chunk."""
     rng = np.random.default_rng(5)
-    knee = ic.SRGB_LINEAR_MAX
+    knee = imageio.SRGB_LINEAR_MAX
     edges = np.array([0.0, -0.0, -1.0, 1.0, 1.0 + 2**-23, 7.5, np.nan, np.inf, -np.inf, knee,
                       np.nextafter(knee, 0), np.nextafter(knee, 1), np.float32(knee),
                       2.0**-149, 1e-30, 0.5], np.float64)
-    values = np.concatenate([edges, rng.random(3 * ic.SRGB_CHUNK + 7) * 1.2 - 0.1,
+    values = np.concatenate([edges, rng.random(3 * imageio.SRGB_CHUNK + 7) * 1.2 - 0.1,
                              10.0 ** rng.uniform(-8, 1, 5000)])
     linear = values[: values.size // 3 * 3].astype(np.float32).reshape(-1, 1, 3)
-    got = ic._srgb_encode(linear)
-    want = imageio.linear_to_srgb(linear)
+    got = imageio.linear_to_srgb(linear)
+    c = np.clip(linear.astype(np.float64), 0.0, 1.0)
+    with np.errstate(invalid="ignore"):
+        want = np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1.0 / 2.4) - 0.055)
+    want = want.astype(np.float32)
     assert got.dtype == np.float32 and got.shape == linear.shape
     np.testing.assert_array_equal(got, want)  # equal bits; NaN where NaN
     assert np.isnan(got.reshape(-1)[6]) and np.isnan(want.reshape(-1)[6])

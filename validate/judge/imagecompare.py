@@ -96,36 +96,6 @@ class InputImage:
                 "has_interior_mask": self.interior is not None, "values": self.values}
 
 
-SRGB_LINEAR_MAX = 0.0031308  # IEC 61966-2-1: the encoding is linear up to here, a power above
-
-
-SRGB_CHUNK = 32768  # values encoded at a time (perceptual.SSIM_BAND_BYTES says why)
-
-
-def _srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """(H, W, 3) float32 sRGB encoding of clip(linear, 0, 1); NaN stays NaN.
-
-    The same bits as ``validate.scene.imageio.linear_to_srgb`` (float64 inside, rounded to
-    float32; tests/test_imagecompare.py compares them) in a third of its time: the power is
-    taken only where it is used (a render's black background needs none), in place, a chunk
-    at a time. Here, not in imageio: a change to validate.scene's source re-keys every cached
-    reference (validate.reference.cache).
-    """
-    flat = np.ascontiguousarray(linear).reshape(-1)
-    out = np.empty(flat.shape, np.float32)
-    for start in range(0, flat.size, SRGB_CHUNK):
-        c = np.clip(flat[start:start + SRGB_CHUNK], 0.0, 1.0).astype(np.float64)  # NaN stays
-        encoded = c * 12.92
-        curve = c > SRGB_LINEAR_MAX  # False for NaN, and 12.92 NaN is NaN
-        high = c[curve]
-        np.power(high, 1.0 / 2.4, out=high)
-        high *= 1.055
-        high -= 0.055
-        encoded[curve] = high
-        out[start:start + SRGB_CHUNK] = encoded  # rounded to float32, as astype rounds
-    return out.reshape(np.shape(linear))
-
-
 def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage:
     """Read an EXR or PNG for comparison; ``ImageError`` if it cannot be read. A PNG's numeric
     values are linear light (``png_values="linear"``) or its code values / max code
@@ -147,7 +117,7 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
             interior = channels[INTERIOR_CHANNEL] > 0.5
         ignored = tuple(sorted(c for c in channels if c not in colour and c != INTERIOR_CHANNEL))
         linear = np.ascontiguousarray(linear, dtype=np.float32)
-        return InputImage(str(path), "exr", linear, _srgb_encode(linear), colour, ignored,
+        return InputImage(str(path), "exr", linear, imageio.linear_to_srgb(linear), colour, ignored,
                           interior)
     if suffix == ".png":
         data = imageio.read_png(path)

@@ -26,11 +26,31 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
+SRGB_LINEAR_MAX = 0.0031308  # IEC 61966-2-1: the encoding is linear up to here, a power above
+# Values encoded at a time: whole-image float64 temporaries are fresh memory each time (glibc
+# maps large blocks anew and returns them on free), and their page faults cost more than the
+# arithmetic; chunks reuse what the last one freed and stay in cache
+SRGB_CHUNK = 32768
+
+
 def linear_to_srgb(c: np.ndarray) -> np.ndarray:
-    """Encode linear values to sRGB in [0, 1]; input is clipped to [0, 1] first."""
-    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
-    out = np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1.0 / 2.4) - 0.055)
-    return out.astype(np.float32)
+    """Encode linear values to sRGB in [0, 1] (float32, the shape of ``c``); input is clipped to
+    [0, 1] first, NaN stays NaN. Float64 inside: ``12.92 c`` up to SRGB_LINEAR_MAX, else
+    ``1.055 c^(1/2.4) - 0.055``, rounded to float32 once. The power is taken only where it is
+    used (a render's black background needs none), a chunk at a time."""
+    flat = np.ascontiguousarray(c).reshape(-1)
+    out = np.empty(flat.shape, np.float32)
+    for start in range(0, flat.size, SRGB_CHUNK):
+        x = np.clip(flat[start:start + SRGB_CHUNK].astype(np.float64), 0.0, 1.0)  # NaN stays
+        encoded = x * 12.92
+        curve = x > SRGB_LINEAR_MAX  # False for NaN, and 12.92 NaN is NaN
+        high = x[curve]
+        np.power(high, 1.0 / 2.4, out=high)
+        high *= 1.055
+        high -= 0.055
+        encoded[curve] = high
+        out[start:start + SRGB_CHUNK] = encoded  # rounded to float32, as astype rounds
+    return out.reshape(np.shape(c))
 
 
 def to_srgb8(linear: np.ndarray, exposure_ev: float = 0.0) -> np.ndarray:
