@@ -415,12 +415,17 @@ def _write_sweeps(folder: Path, sweeps: Sequence[Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _host_prefix(name: str) -> str:
+    """``.NAME.HOST-``: the start of the hidden folders this machine's runs make beside the run
+    folder ``name`` (the host too: a run folder may sit on a disk that several machines share,
+    and a process id means something only on its own machine)."""
+    return f".{name}.{platform.node().replace('.', '_') or 'host'}-"
+
+
 def owned_prefix(name: str, pid: int | None = None) -> str:
-    """The start of a hidden folder that this process makes beside the run folder ``name``:
-    ``.NAME.HOST-PID.`` (the host too: a run folder may sit on a disk that several machines
-    share, and a process id means something only on its own machine)."""
-    host = platform.node().replace(".", "_") or "host"
-    return f".{name}.{host}-{os.getpid() if pid is None else pid}."
+    """The start of a hidden folder that process ``pid`` (default: this one) makes beside the
+    run folder ``name``: ``.NAME.HOST-PID.``."""
+    return f"{_host_prefix(name)}{os.getpid() if pid is None else pid}."
 
 
 def _pid_alive(pid: int) -> bool:
@@ -438,7 +443,7 @@ def remove_abandoned(out_dir: Path) -> list[Path]:
     when it was killed (SIGKILL, out of memory: no ``discard`` ran): ``.NAME.HOST-PID.*``
     whose process no longer exists. Folders of live processes and of other hosts are kept
     (a run on another machine may be writing its own). Returns what was removed."""
-    host_prefix = owned_prefix(out_dir.name, 0)[:-2]  # ".NAME.HOST-"
+    host_prefix = _host_prefix(out_dir.name)
     removed = []
     try:
         entries = list(out_dir.parent.iterdir())
@@ -446,8 +451,8 @@ def remove_abandoned(out_dir: Path) -> list[Path]:
         return removed
     for entry in entries:
         rest = entry.name[len(host_prefix):] if entry.name.startswith(host_prefix) else ""
-        pid_text = rest.split(".", 1)[0]
-        if not (pid_text.isdigit() and entry.is_dir() and not entry.is_symlink()):
+        pid_text, dot, _ = rest.partition(".")  # "PID.": what owned_prefix makes
+        if not (pid_text.isdigit() and dot and entry.is_dir() and not entry.is_symlink()):
             continue
         pid = int(pid_text)
         if pid != os.getpid() and not _pid_alive(pid):
