@@ -321,6 +321,54 @@ def test_spot_edges_on_pixel_centres(gl_context, mitsuba_variant) -> None:  # ty
             assert value == 0.0 or abs(value - full) <= FLOAT32 * full, (name, x, y, value, full)
 
 
+# -- a crease through pixel centres ------------------------------------------------------------
+CREASE_SCENE = """\
+[render]
+width = 65
+height = 49
+ssaa = 1
+[camera]
+position = [0.0, 0.0, 3.0]
+target = [0.0, 0.0, 0.0]
+fov = 40.0
+[[lights]]
+type = "point"
+position = [2.5, 1.0, 2.0]
+intensity = 10.0
+[materials.m]
+kd = [0.6, 0.5, 0.4]
+[[objects]]
+shape = "cube"
+material = "m"
+rotation = [0.0, 45.0, 0.0]
+"""
+
+
+@pytest.mark.xfail(strict=True, reason="creases within one object (a cube's edges, faces outside "
+                   "an OBJ smoothing group) are not flagged: a sample on one is judged as interior "
+                   "though the renderers may put it on either face (found by a probe scene)")
+def test_crease_through_pixel_centres_is_not_interior(gl_context, mitsuba_variant,  # type: ignore[no-untyped-def]
+                                                      make_scene) -> None:
+    # The cube's front vertical edge projects onto the centre column (x = 32.5 px of an odd
+    # width, ssaa 1: the pixel centres): the normal jumps there between a lit and an unlit face,
+    # so each renderer shows one face or the other, by round-off. Such pixels are not interior,
+    # as the spot's hard edge through pixel centres is not (test_spot_edges_on_pixel_centres).
+    scene = make_scene(CREASE_SCENE)
+    raster = _raster(scene)
+    mitsuba = _mitsuba(scene)
+    column = 32
+    rows = np.nonzero(raster.object_ids[:, column] > 0)[0]
+    assert len(rows) > 10
+    # the two faces differ: one is lit, the other black
+    lit = raster.rgb[rows, column + 2, 0]
+    unlit = raster.rgb[rows, column - 2, 0]
+    assert lit.min() > 0.1 and unlit.max() == 0.0
+    # which face a crease sample shows is round-off (measured: Mitsuba shows the black face at
+    # one of these rows, the raster at none), so none of those pixels may be judged as interior
+    assert np.isfinite(mitsuba[rows, column]).all()
+    assert not raster.interior[rows, column].any(), rows[raster.interior[rows, column]]
+
+
 # -- degenerate triangles, unnormalized and zero normals ---------------------------------------
 def _mesh_variant(tmp_path: Path, text: str) -> Scene:
     (tmp_path / "meshes").mkdir(exist_ok=True)
