@@ -258,19 +258,20 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
 
 def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config
                             ) -> None:
+    """The plugin's warnings, notes and cache statistics, in a section of their own (so that
+    they never read as part of the last failure's report)."""
     from validate.scene.energy import energy_warnings
 
-    for r in _scene_results(config):
-        for warning in energy_warnings(r.scene):
-            terminalreporter.write_line(f"rt_validate: warning: {warning}")
-    for note in config.stash.get(_NOTES, []):
-        terminalreporter.write_line(f"rt_validate: {note}")
+    lines = [f"rt_validate: warning: {warning}"
+             for r in _scene_results(config) for warning in energy_warnings(r.scene)]
+    lines += [f"rt_validate: {note}" for note in config.stash.get(_NOTES, [])]
     cache = config.stash.get(_CACHE, None)
-    if cache is None:
-        return
-    s = cache.stats
-    terminalreporter.write_line(
-        f"rt_validate: reference cache {cache.folder}: {s.rendered} rendered, {s.hits} cached, "
-        f"{s.corrupt} corrupt replaced")
-    for message in cache.messages:
-        terminalreporter.write_line(f"rt_validate: {message}")
+    if cache is not None:
+        s = cache.stats
+        lines.append(f"rt_validate: reference cache {cache.folder}: {s.rendered} rendered, "
+                     f"{s.hits} cached, {s.corrupt} corrupt replaced")
+        lines += [f"rt_validate: {message}" for message in cache.messages]
+    if lines:
+        terminalreporter.section("rt_validate")
+        for line in lines:
+            terminalreporter.write_line(line)
