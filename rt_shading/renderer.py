@@ -66,6 +66,7 @@ class RenderOptions:
     background: bool = True
     environment_lookup: Literal["cube", "latlong", "direction"] = "cube"
     surface_layers: bool = False  # also find where two surfaces cross (rt_shading.layers)
+    primitive_ids: bool = False  # also record each sample's triangle (RasterImage.primitive_ids)
     user_shader: UserShader | None = None
     flip_normal_map_green: bool = False  # diagnostics: the other normal-map green convention
 
@@ -105,6 +106,9 @@ class RasterImage:
                  NaN replaced by 0 (flag 8, counted in meta["nan_replaced_samples"]: a bug)
     flagged    : (H, W) bool, some sample is near a discontinuity of the model (flag 1), whatever
                  the pixel's coverage (silhouette pixels included)
+    primitive_ids : (kH, kW) int32 per sample, the index of the triangle in its object's mesh
+                 that the model's frame shows there, -1 where no object (only with
+                 options.primitive_ids; else shape (0, 0))
     """
 
     rgb: np.ndarray
@@ -119,6 +123,7 @@ class RasterImage:
     saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
     intersection: np.ndarray | None = None  # (H, W) bool, with options.surface_layers
     flagged: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    primitive_ids: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int32))
 
 
 # -- GPU resources -----------------------------------------------------------------------
@@ -283,15 +288,44 @@ def _object_draw(
     if not lights.has_ambient:
         uniforms.pop("ambient_radiance", None)
     program = programs.get(key)
-    if options.shader == "model" and obj.shading == "flat":
-        vao, nbytes = shading_modes.flat_vertex_array(ctx, mesh, program)
-    elif key.normal_map or key.bump_map:
-        tangent = normalmaps.gpu_tangent_mesh(ctx, mesh)
-        vao, nbytes = tangent.vao(ctx, program), tangent.vbo.size
-    else:
-        gpu = _gpu_mesh(ctx, mesh)
-        vao, nbytes = gpu.vao(ctx, program), gpu.vbo.size + gpu.ibo.size
+    vao, nbytes = _vertex_array(ctx, key, obj, options, program)
     return _Draw(program, vao, uniforms, bound, key, nbytes)
+
+
+def _vertex_array(ctx: moderngl.Context, key: ProgramKey, obj: SceneObject,
+                  options: RenderOptions, program: moderngl.Program
+                  ) -> tuple[moderngl.VertexArray, int]:
+    """(the vertex stream ``program`` draws ``obj`` from, its size in bytes)."""
+    mesh = shapes.object_mesh(obj)
+    if options.shader == "model" and obj.shading == "flat":
+        return shading_modes.flat_vertex_array(ctx, mesh, program)
+    if key.normal_map or key.bump_map:
+        tangent = normalmaps.gpu_tangent_mesh(ctx, mesh)
+        return tangent.vao(ctx, program), tangent.vbo.size
+    gpu = _gpu_mesh(ctx, mesh)
+    return gpu.vao(ctx, program), gpu.vbo.size + gpu.ibo.size
+
+
+def _primitive_ids(ctx: moderngl.Context, scene: Scene, options: RenderOptions,
+                   draws: Sequence[_Draw], fbo: moderngl.Framebuffer) -> np.ndarray:
+    """(kH, kW) int32: the triangle each sample of the model's frame shows (-1: no object).
+    Each draw again with its fragment stage replaced by primitive.frag: the same vertex stage
+    (the key's defines are unchanged) and vertex stream, the same order and depth test, so the
+    same fragment wins every sample."""
+    fbo.use()
+    ctx.enable(moderngl.DEPTH_TEST)
+    ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+    ctx.depth_func = "<"
+    fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+    for obj, draw in zip(scene.objects, draws, strict=True):
+        key = dataclasses.replace(draw.key, fragment="primitive.frag")
+        program = programs.get(key)
+        vao, _ = _vertex_array(ctx, key, obj, options, program)
+        _Draw(program, vao, draw.uniforms, [], key)()
+    kw, kh = fbo.size
+    info = np.frombuffer(fbo.read(components=2, dtype="f4", attachment=1), dtype=np.float32)
+    info = np.flipud(info.reshape(kh, kw, 2))
+    return np.where(info[..., 0] > 0.5, np.rint(info[..., 1]), -1).astype(np.int32)
 
 
 def _texture_bytes(tex: moderngl.Texture | moderngl.TextureCube) -> int:
@@ -435,6 +469,10 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         info = np.zeros_like(info)  # a user program writes radiance only: its coverage follows
     timing.readback_ms = (time.perf_counter() - t0) * 1e3
     rgb, cov = _downsample(radiance, info, k)
+    user_frame = options.user_shader is not None and options.shader == "model"
+    primitive_ids = (_primitive_ids(ctx, scene, options, draws, fbo)
+                     if options.primitive_ids and options.shader == "model" and not user_frame
+                     else np.zeros((0, 0), np.int32))
     interior = cov.same_object & ~cov.near_discontinuity & ~cov.saturated
     meta: dict[str, object] = dict(gl_info())
     meta.update({
@@ -458,7 +496,6 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     if env is not None:
         meta.update(env.meta)
     intersection = None
-    user_frame = options.user_shader is not None and options.shader == "model"
     if options.surface_layers and not user_frame:  # (a user frame takes the model's)
         from rt_shading.layers import surface_layers
 
@@ -484,6 +521,7 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
         saturated=cov.saturated,
         intersection=intersection,
         flagged=cov.near_discontinuity,
+        primitive_ids=primitive_ids,
     )
 
 

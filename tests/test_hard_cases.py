@@ -344,18 +344,23 @@ rotation = [0.0, 45.0, 0.0]
 """
 
 
-@pytest.mark.xfail(strict=True, reason="creases within one object (a cube's edges, faces outside "
-                   "an OBJ smoothing group) are not flagged: a sample on one is judged as interior "
-                   "though the renderers may put it on either face (found by a probe scene)")
-def test_crease_through_pixel_centres_is_not_interior(gl_context, mitsuba_variant,  # type: ignore[no-untyped-def]
-                                                      make_scene) -> None:
+def test_crease_through_pixel_centres_is_a_coverage_disagreement(gl_context, mitsuba_variant,  # type: ignore[no-untyped-def]
+                                                                 make_scene) -> None:
     # The cube's front vertical edge projects onto the centre column (x = 32.5 px of an odd
     # width, ssaa 1: the pixel centres): the normal jumps there between a lit and an unlit face,
-    # so each renderer shows one face or the other, by round-off. Such pixels are not interior,
-    # as the spot's hard edge through pixel centres is not (test_spot_edges_on_pixel_centres).
+    # so each renderer shows one face or the other, by round-off (measured on one machine:
+    # Mitsuba shows the black face at one of these rows, the raster at none). Each renderer
+    # says which triangle it shows; a pixel where they name faces either side of the crease is
+    # left out of the judged pixels (validate.judge.creases), one where they agree is judged,
+    # and the exact scene passes.
+    import rt_shading
+    from validate.judge.creases import smoothly_joined
+    from validate.reference.mitsuba.adapter import render_pass
+    from validate.scene import shapes
+    from validate.scene.passes import COVERAGE
+
     scene = make_scene(CREASE_SCENE)
-    raster = _raster(scene)
-    mitsuba = _mitsuba(scene)
+    raster = rt_shading.render(scene, rt_shading.RenderOptions(primitive_ids=True))
     column = 32
     rows = np.nonzero(raster.object_ids[:, column] > 0)[0]
     assert len(rows) > 10
@@ -363,10 +368,15 @@ def test_crease_through_pixel_centres_is_not_interior(gl_context, mitsuba_varian
     lit = raster.rgb[rows, column + 2, 0]
     unlit = raster.rgb[rows, column - 2, 0]
     assert lit.min() > 0.1 and unlit.max() == 0.0
-    # which face a crease sample shows is round-off (measured: Mitsuba shows the black face at
-    # one of these rows, the raster at none), so none of those pixels may be judged as interior
-    assert np.isfinite(mitsuba[rows, column]).all()
-    assert not raster.interior[rows, column].any(), rows[raster.interior[rows, column]]
+    coverage = render_pass(scene, COVERAGE).rgb
+    theirs = np.rint(coverage[rows, column, 2]).astype(np.int64)
+    ours = raster.primitive_ids[rows, column]
+    mesh = shapes.object_mesh(scene.objects[0])
+    across = ~smoothly_joined(mesh, ours, theirs)
+    result = run_scene(scene)
+    assert result.verdict.passed, result.verdict.reasons
+    assert not result.interior[rows[across], column].any()
+    assert result.interior[rows[~across], column].all()
 
 
 # -- degenerate triangles, unnormalized and zero normals ---------------------------------------

@@ -59,9 +59,11 @@ class BuiltinRaster:
     def full_frame(self, scene: Scene, timing_frames: int, warmup_frames: int) -> Any:
         import rt_shading
 
-        # surface_layers: where two surfaces cross within the depth budget (an edge reason)
+        # surface_layers: where two surfaces cross within the depth budget (an edge reason);
+        # primitive_ids: which triangle each sample shows (validate.judge.creases)
         return rt_shading.render(scene, self.options(rt_shading.RenderOptions(
-            timing_frames=timing_frames, warmup_frames=warmup_frames, surface_layers=True)))
+            timing_frames=timing_frames, warmup_frames=warmup_frames, surface_layers=True,
+            primitive_ids=True)))
 
     def pass_image(self, scene: Scene, spec: PassSpec) -> np.ndarray:
         import rt_shading
@@ -125,7 +127,8 @@ class ExternalCommand:
 
         # one scene's pass images at a time (the runner asks for each again after this)
         self._passes = {k: v for k, v in self._passes.items() if k[0] == scene.file}
-        coverage = rt_shading.render(scene, rt_shading.RenderOptions(surface_layers=True))
+        coverage = rt_shading.render(scene, rt_shading.RenderOptions(surface_layers=True,
+                                                                     primitive_ids=True))
         start = time.perf_counter()
         total = np.zeros((scene.render.height, scene.render.width, 3), np.float64)
         for spec in model_passes(scene):

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from validate.judge.creases import across_creases
 from validate.scene.model import Scene
 from validate.scene.passes import COVERAGE, PassSpec
 
@@ -85,8 +86,9 @@ class CoverageMasks:
 
 # Keys of the mask counts that are not reasons to leave a covered pixel unjudged (every other
 # key, e.g. "near_discontinuity", "saturated", is one: ``judged_fraction`` counts them all)
+# ("crease_disagreement" is a part of "coverage_disagreement", counted again on its own)
 NOT_EXCLUSIONS = frozenset({"interior", "covered", "judged_edges", "silhouette",
-                            "mixed_coverage"})
+                            "mixed_coverage", "crease_disagreement"})
 
 
 def coverage_masks(scene: Scene, raster: Any, references: Any,
@@ -99,6 +101,13 @@ def coverage_masks(scene: Scene, raster: Any, references: Any,
     mitsuba_ids = np.rint(cov.rgb[..., 0]).astype(np.int32)
     mitsuba_back = cov.rgb[..., 1] > 0.5
     same = (mitsuba_ids == raster.object_ids) & (mitsuba_back == raster.back_side)
+    raster_triangles = np.asarray(getattr(raster, "primitive_ids", np.zeros((0, 0))))
+    if raster_triangles.shape == mitsuba_ids.shape:
+        # the same object, but faces on either side of a crease (validate.judge.creases)
+        crease = across_creases(scene, raster.object_ids, raster_triangles, mitsuba_ids,
+                                np.rint(cov.rgb[..., 2]).astype(np.int64))
+        counts["crease_disagreement"] = int(crease.reshape(h, k, w, k).any(axis=(1, 3)).sum())
+        same &= ~crease
     disagreeing = 1.0 - same.reshape(h, k, w, k).mean(axis=(1, 3))
     agree = disagreeing == 0.0
     interior = raster.interior & agree

@@ -332,7 +332,8 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
         d["sensor"]["sampler"] = {"type": "stratified", "sample_count": 1, "jitter": False}
         # Each object's id (index + 1) / ID_SCALE is the "albedo" of its diffuse BSDF (exact in
         # float32, and a valid reflectance <= 1); depth > 0 marks hits.
-        d["integrator"] = {"type": "aov", "aovs": "id:albedo,t:depth,gn:geo_normal,p:position"}
+        d["integrator"] = {"type": "aov",
+                           "aovs": "id:albedo,t:depth,gn:geo_normal,p:position,pi:prim_index"}
         for obj in scene.objects:
             albedo = (obj.index + 1.0) / COVERAGE_ID_SCALE
             d[f"object_{obj.index}"] = object_shape(
@@ -344,12 +345,15 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
 
 def _coverage(scene: Scene, aov: np.ndarray) -> np.ndarray:
     """(kH, kW, 3) float32 per sample: [object index + 1 (0: nothing), 1 if the hit triangle is
-    seen from its back side (geometric normal away from the camera), 0]."""
+    seen from its back side (geometric normal away from the camera), the index of the hit
+    triangle in the object's mesh (exact in float32 below 2^24 triangles; 0 for an analytic
+    shape; -1: nothing)]."""
     hit = aov[..., 3] > 0.0
     ids = np.where(hit, np.rint(aov[..., 0] * COVERAGE_ID_SCALE), 0.0)
     to_camera = np.asarray(scene.camera.position, np.float64) - aov[..., 7:10]
     back = hit & (np.einsum("...i,...i->...", aov[..., 4:7].astype(np.float64), to_camera) < 0)
-    return np.stack([ids, back.astype(np.float64), np.zeros_like(ids)], axis=-1).astype(np.float32)
+    primitive = np.where(hit, np.rint(aov[..., 10]), -1.0)
+    return np.stack([ids, back.astype(np.float64), primitive], axis=-1).astype(np.float32)
 
 
 def render_pass(
