@@ -32,6 +32,7 @@ from validate.scene.errors import ValidateError
 from validate.scene.model import Material, Scene, SceneObject
 
 _VERSION = re.compile(r"^\s*#\s*version\s+(\d+)(\s+core)?\s*$")
+_COMMENT = re.compile(r"//[^\n]*|/\*.*?(?:\*/|\Z)", re.DOTALL)
 _PRAGMA = re.compile(r"^[ \t]*#[ \t]*pragma[ \t]+rt_features\b(.*)$", re.MULTILINE)
 # Mesa / most drivers: "0:12(5): error: ..."; NVIDIA: "0(12) : error ..."
 _LOG_LOCATION = re.compile(r"\b0:(\d+)\((\d+)\)|\b0\((\d+)\)")
@@ -90,23 +91,34 @@ def load_user_shader(fragment: str | Path, vertex: str | Path | None = None) -> 
                       frozenset(declared) if found else scene_features.DEFAULT_FEATURES)
 
 
+def _without_comments(source: str) -> str:
+    """``source`` with every comment's characters blanked (newlines kept): the same length and
+    the same offsets, so a position in it is the position in ``source``."""
+    return _COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group(0)), source)
+
+
 def _prepare(source: str, path: str, defines: dict[str, int]) -> str:
     """The text GL compiles: our #version and #defines, the interface's helper functions, then
-    the user's source with a #line so that the driver's line numbers are the file's."""
-    lines = source.split("\n")
-    first = next((i for i, line in enumerate(lines)
-                  if line.strip() and not line.strip().startswith("//")), None)
-    if first is not None and lines[first].lstrip().startswith("#version"):
-        match = _VERSION.match(lines[first])
+    the user's source with a #line so that the driver's line numbers are the file's. The
+    user's own ``#version`` (GLSL allows comments, ``//`` or ``/* */``, before it) is
+    commented out in place."""
+    bare = _without_comments(source)
+    start = len(bare) - len(bare.lstrip())
+    end = bare.find("\n", start)
+    directive = bare[start:end if end >= 0 else len(bare)]
+    if re.match(r"#\s*version\b", directive):
+        line = source.count("\n", 0, start) + 1
+        match = _VERSION.match(directive)
         if match is None or match.group(1) != "330":
-            raise UserShaderError(f"{path}:{first + 1}: the interface is GLSL 3.30: write "
+            raise UserShaderError(f"{path}:{line}: the interface is GLSL 3.30: write "
                                   f"'#version 330 core' (or no #version line), got "
-                                  f"{lines[first].strip()!r}")
-        lines[first] = "// " + lines[first]  # comment it out: the line numbers stay
+                                  f"{directive.strip()!r}")
+        stop = start + len(directive)  # blank the directive, not a comment after it
+        source = source[:start] + "".join(" " if b == c else c for b, c in zip(
+            bare[start:stop], source[start:stop], strict=True)) + source[stop:]
     header = "#version 330 core\n" + "".join(f"#define {k} {v}\n"
                                              for k, v in sorted(defines.items()))
-    return header + shader_source("user_interface.glsl") + "\n#line 1 0\n" + \
-        "\n".join(lines)
+    return header + shader_source("user_interface.glsl") + "\n#line 1 0\n" + source
 
 
 def _log_with_files(log: str, vertex_path: str, fragment_path: str) -> str:
@@ -158,9 +170,34 @@ class UserPrograms:
 user_programs = UserPrograms()
 
 
+def _output_locations(source: str) -> list[int | None]:
+    """The location of each ``out`` the fragment source declares at global scope (None: no
+    ``layout(location = N)``); a function's ``out`` parameter is not one."""
+    bare = _without_comments(source)
+    found: list[int | None] = []
+    for match in re.finditer(r"\bout\b", bare):
+        before = bare[:match.start()]
+        if before.count("(") != before.count(")") or before.count("{") != before.count("}"):
+            continue
+        statement = re.split(r"[;}]", before)[-1]
+        layout = re.search(r"\blayout\s*\(([^)]*)\)\s*$", statement)
+        location = re.search(r"\blocation\s*=\s*(\d+)", layout.group(1)) if layout else None
+        found.append(int(location.group(1)) if location else None)
+    return found
+
+
 def check_compiles(shader: UserShader) -> None:
-    """Compile ``shader`` once with every term off (raises ``UserShaderError`` with the log)."""
+    """Compile ``shader`` once with every term off (raises ``UserShaderError`` with the log),
+    and check that its fragment stage writes location 0: without an output there, what the
+    suite reads is undefined (garbage that differs between drivers), not a wrong shading."""
     user_programs.get(shader, {name: 0 for name in DEFINE_NAMES})
+    locations = _output_locations(shader.fragment_source)
+    if not locations or all(loc is not None and loc != 0 for loc in locations):
+        at = sorted({loc for loc in locations if loc is not None})
+        got = (f"its outputs are at location(s) {', '.join(map(str, at))}" if locations
+               else "it declares no output")
+        raise UserShaderError(f"{shader.fragment_path}: {got}: write the linear radiance to "
+                              "'layout(location = 0) out vec4 NAME;' (docs/own-shaders.md)")
 
 
 def defines(scene: Scene, material: Material, lights: LightUniforms, reflects: bool
