@@ -139,6 +139,36 @@ def test_wrong_glsl_version_is_refused(tmp_path: Path) -> None:
         check_compiles(load_user_shader(frag))
 
 
+def test_comments_before_version_are_allowed_and_lines_stay_the_files(tmp_path: Path) -> None:
+    # GLSL allows comments before #version: a licence block, or a comment on its line
+    frag = tmp_path / "f.frag"
+    body = "out vec4 o;\nvoid main() {\n    o = vec4(1.0);\n}\n"
+    frag.write_text("/* my shader\n * MIT licence\n */\n#version 330 core // GLSL 3.30\n" + body)
+    check_compiles(load_user_shader(frag))
+    frag.write_text("/* licence */\n#version 330 core\nout vec4 o;\nvoid main() {\n"
+                    "    o = vec4(nope);\n}\n")
+    with pytest.raises(UserShaderError, match=rf"{re.escape(str(frag))}:5:\d+: error"):
+        check_compiles(load_user_shader(frag))
+    frag.write_text("/* mine */ #version 410 core\n" + body)
+    with pytest.raises(UserShaderError, match=r"f\.frag:1: the interface is GLSL 3\.30"):
+        check_compiles(load_user_shader(frag))
+
+
+@pytest.mark.parametrize("outputs", ["", "layout(location = 1) out vec4 o;",
+                                     "// out vec4 o;\nvoid f(out vec4 o) { o = vec4(1.0); }"])
+def test_shader_without_an_output_at_location_0_stops_the_run_with_exit_2(
+        outputs: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # it compiles, but what the suite would read is undefined (garbage, driver-dependent)
+    frag = tmp_path / "silent.frag"
+    frag.write_text(f"#version 330 core\n{outputs}\nvoid main() {{\n}}\n")
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path, 16)), "--shader", str(frag),
+                 "--out", str(out), "--no-sweeps", "-q", "--no-cache"])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{frag}: " in err and "layout(location = 0) out vec4" in err
+    assert not out.exists()
+
+
 def test_compile_error_gives_the_drivers_log_with_file_line_and_exit_2(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     frag = tmp_path / "broken.frag"
@@ -222,6 +252,8 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
      "normal_not_inverse_transpose"),
     ("bugs/no_renormalize.frag", None, "sphere_highlight", "normal_not_renormalised"),
     ("bugs/green_inverted.frag", None, "normalmap_brick_sphere", "normal_map_green_inverted"),
+    ("bugs/srgb_output.frag", None, "directional_plane_tilted", "srgb_encoded"),
+    ("bugs/unclamped_lobe.frag", None, "sphere_highlight", "non_finite"),
 ]
 
 
@@ -278,6 +310,25 @@ def test_correct_shader_is_diagnosed_with_nothing(scene: str, tmp_path: Path) ->
     # fit every pass as if it had failed: no model may claim a bug
     every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
     assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []
+
+
+@pytest.mark.parametrize("scene", ["directional_plane_tilted", "cube_point_phong"])
+def test_a_pass_failing_only_by_a_nan_is_diagnosed_as_non_finite_alone(
+        scene: str, tmp_path: Path) -> None:
+    # the finite pixels agree to round-off: a fitted model there would explain round-off
+    from validate.judge import metrics
+
+    r = run_with(small_copy(scene, tmp_path), PHONG)
+    assert r.status == "pass", r.verdict.reasons
+    p = r.passes["light[0]"]
+    test = np.array(p.raster_rgb)
+    y, x = np.argwhere(r.interior)[0]
+    test[y, x, 0] = np.nan
+    p.raster_rgb = test
+    p.metrics = metrics.compute(test, p.reference.rgb, r.interior)
+    found = diagnose(r.scene, r.passes, r.interior, r.tolerance)
+    assert [f["bug"] for f in found] == ["non_finite"], [f["summary"] for f in found]
+    assert found[0]["parameters"]["nonfinite_pixels"] == 1
 
 
 # -- the pytest plugin ------------------------------------------------------------------------

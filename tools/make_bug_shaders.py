@@ -64,6 +64,15 @@ BUGS: dict[str, tuple[str, str, str]] = {
         "    vec3 m_local = 2.0 * texture(normal_map, v_uv * uv_scale).rgb - 1.0;",
         "    vec3 m_local = 2.0 * texture(normal_map, v_uv * uv_scale).rgb - 1.0;\n"
         "    m_local.y = -m_local.y;   // BUG: DirectX-style green"),
+    "srgb_output": (
+        "the output is gamma-encoded for display (the suite wants linear radiance)",
+        "    out_radiance = vec4(radiance, 1.0);",
+        "    out_radiance = vec4(pow(radiance, vec3(1.0 / 2.2)), 1.0);   // BUG: gamma"),
+    "unclamped_lobe": (
+        "the lobe's base is not clamped: pow of a negative r.v is NaN",
+        "    float lobe = shininess == 0.0 ? 1.0 : (x > 0.0 ? pow(x, shininess) : 0.0);",
+        "    x = dot(reflect(-l, n), v);   // BUG: no max(r.v, 0) before pow\n"
+        "    float lobe = shininess == 0.0 ? 1.0 : pow(x, shininess);"),
 }
 
 

@@ -19,6 +19,8 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``normal_not_inverse_transpose`` | T = the model shaded with normalize(M M^T n) | normals through M, not its inverse transpose |
 | ``normal_map_green_inverted`` | T = rt_shading's model with the map's green negated | green inverted (normal-map convention) |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
+| ``srgb_encoded`` | T = encode(R), sRGB (clipped or not) or gamma 1/2.2 | sRGB / gamma applied to the output |
+| ``non_finite`` | where the test's NaN / Inf pixels lie (n.l <= 0, the lobe's base <= 0) | an unguarded pow, division, normalize, sqrt or acos |
 
 The images decide: geometry per pixel (world position and interpolated normal, rendered by
 rt_shading's ``position`` / ``normal`` fill programs over the scene's meshes) and the scene's
@@ -50,6 +52,7 @@ from validate.judge.pixel_geometry import (
     pass_model,
     per_object,
 )
+from validate.scene.imageio import SRGB_LINEAR_MAX, linear_to_srgb
 from validate.scene.model import Scene
 
 # A model "explains" the error when its residual is at most this fraction of the no-bug one
@@ -59,6 +62,9 @@ EXPLAINS = 0.5
 # room for the pixel-averaged geometry (positions and normals are pixel means, the shading is
 # evaluated at the mean, a second-order error of the pixel footprint)
 EXPONENT_MATCH = 0.15
+# The specular fit's exponents: a grid in octaves of the declared shininess (refined between
+# neighbours); an exponent within half a step of the declared one is the declared one
+EXPONENT_GRID = 0.25
 # The share of the error inside a region for "the error lies there" findings
 REGION_SHARE = 0.85
 MIN_PIXELS = 32
@@ -117,6 +123,11 @@ BUGS: dict[str, tuple[str, str]] = {
                                   "convention (green up in the image, Mitsuba's)"),
     "cube_map_convention": ("mirror image rotated or flipped",
                             "cube-map face or axis convention"),
+    "srgb_encoded": ("the test is the reference display-encoded (sRGB or gamma 1/2.2)",
+                     "sRGB or gamma encoding applied to the output: write linear radiance"),
+    "non_finite": ("NaN or infinite values in the test image",
+                   "a NaN or Inf: pow of a negative base (an unclamped lobe), normalize of a "
+                   "zero vector, a division by zero, sqrt or acos outside [-1, 1]"),
 }
 
 
@@ -211,13 +222,14 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     best: tuple[float, str, float, float] = (declared, m.model, m.shininess, 1.0)
     for model in lobes:
         for k in range(-16, 17):
-            n = m.shininess * 2.0 ** (k / 4)
+            n = m.shininess * 2.0 ** (k * EXPONENT_GRID)
             res, b = fit(model, n)
             if res < best[0]:
                 best = (res, model, n, b)
     res, model, n, b = best
     # refine the exponent between the grid's neighbours (golden-section search in log n)
-    lo, hi = math.log(n) - math.log(2.0) / 4, math.log(n) + math.log(2.0) / 4
+    lo, hi = (math.log(n) - math.log(2.0) * EXPONENT_GRID,
+              math.log(n) + math.log(2.0) * EXPONENT_GRID)
     for _ in range(20):
         a1, a2 = hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo)
         if fit(model, math.exp(a1))[0] < fit(model, math.exp(a2))[0]:
@@ -235,6 +247,8 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
                                       "declared_shininess": m.shininess}
     if model != m.model:
         return [Finding("phong_blinn_swapped", name, params, res, declared)]
+    if abs(math.log2(n / m.shininess)) <= EXPONENT_GRID / 2:
+        return []  # the declared exponent, within the grid's resolution: a fit of round-off
     return [Finding("wrong_exponent", name, params, res, declared)]
 
 
@@ -427,6 +441,65 @@ def _cube_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
                    identity, "the test's reflection matches env(A r) with A = " + best)
 
 
+def _srgb_unclipped(x: np.ndarray) -> np.ndarray:
+    high = 1.055 * np.power(np.maximum(x, SRGB_LINEAR_MAX), 1.0 / 2.4) - 0.055
+    return np.where(x > SRGB_LINEAR_MAX, high, 12.92 * x)
+
+
+_ENCODINGS = {
+    "sRGB, clipped to [0, 1]": lambda x: np.asarray(linear_to_srgb(x), np.float64),
+    "sRGB curve, unclipped": _srgb_unclipped,
+    "gamma 1/2.2": lambda x: np.power(np.maximum(x, 0.0), 1.0 / 2.2),
+}
+
+
+def _encoding_finding(name: str, test: np.ndarray, ref: np.ndarray, mask: np.ndarray
+                      ) -> Finding | None:
+    """The output display-encoded: T = encode(R) for an sRGB or gamma curve, where T = R (the
+    model as specified) fits worse. Each pass is one program's output, so each is encoded on
+    its own."""
+    if mask.sum() < MIN_PIXELS:
+        return None
+    t, r = test[mask], ref[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    fits = {k: _rms(t - f(r)) / scale for k, f in _ENCODINGS.items()}
+    best = min(fits, key=fits.__getitem__)
+    return Finding("srgb_encoded", name, {"encoding": best}, fits[best], _rms(t - r) / scale,
+                   "encoding residuals: " + ", ".join(f"{k} {v:.3g}" for k, v in fits.items()))
+
+
+def _nonfinite_finding(scene: Scene, name: str, test: np.ndarray, interior: np.ndarray,
+                       g: Geometry, light: LightField | None) -> Finding | None:
+    """Where the test's NaN / Inf pixels lie: below the light's horizon (n.l <= 0), or where
+    the specular lobe's base (r.v or n.h of the declared model) is <= 0, the places an
+    unguarded pow, division or normalize breaks."""
+    bad = ~np.isfinite(test).all(-1)  # anywhere: the pass's metrics count them all
+    if not bad.any():
+        return None
+    params: dict[str, float | str] = {"nonfinite_pixels": float(bad.sum()),
+                                      "in_interior": float((bad & interior).sum())}
+    bad &= g.ids > 0  # where the geometry is known
+    if light is not None and bad.any():
+        cos = np.einsum("...i,...i", g.normal, light.to_light)
+        params["share_where_n_dot_l_le_0"] = float((bad & (cos <= 0)).sum() / bad.sum())
+        rv = np.einsum("...i,...i", 2.0 * cos[..., None] * g.normal - light.to_light, g.view)
+        h = light.to_light + g.view
+        h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
+        base = np.full(cos.shape, np.nan)
+        for obj in scene.objects:
+            m = scene.material_of(obj)
+            if m.has_specular:
+                sel = g.ids == obj.index + 1
+                base[sel] = (np.einsum("...i,...i", g.normal, h) if m.model == "blinn-phong"
+                             else rv)[sel]
+        if np.isfinite(base[bad]).any():
+            params["share_where_lobe_base_le_0"] = float((bad & (base <= 0)).sum() / bad.sum())
+    return Finding("non_finite", name, params, 0.0, 1.0,
+                   "the test has non-finite pixels where the reference is finite")
+
+
 # -- the whole scene --------------------------------------------------------------------------
 def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
              tolerance: Any = None) -> list[dict[str, Any]]:
@@ -440,10 +513,19 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
     for p in failing:
         test = np.asarray(p.raster_rgb, np.float64)
         ref = np.asarray(p.reference.rgb, np.float64)
+        if p.metrics.nonfinite_test:
+            light = (light_field(scene, p.spec.light_index, g) if p.spec.kind == "delta"
+                     else None)
+            f = _nonfinite_finding(scene, p.spec.name, test, interior, g, light)
+            findings.extend([f] if f else [])
+            if not _fails(p, tolerance, finite=True):
+                continue  # the finite pixels agree: a fit would only chase round-off
         good = interior & np.isfinite(test).all(-1) & np.isfinite(ref).all(-1)
         t_sum, r_sum = test.sum(-1), ref.sum(-1)
         floor = 1e-3 * float(r_sum[good].max()) if good.any() else 0.0
         mask = good & (r_sum > floor) & (t_sum > 0)
+        f = _encoding_finding(p.spec.name, test, ref, mask)
+        findings.extend([f] if f else [])
         if p.spec.kind in ("delta", "reflection"):
             f = _green_finding(scene, p.spec, test, mask)
             findings.extend([f] if f else [])
@@ -475,9 +557,10 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
     return [f.to_dict() for f in findings]
 
 
-def _fails(p: Any, tolerance: Any) -> bool:
+def _fails(p: Any, tolerance: Any, finite: bool = False) -> bool:
+    """Whether pass ``p`` fails ``tolerance``; ``finite``: by its finite pixels alone."""
     m = p.metrics
-    if m.nonfinite:
+    if m.nonfinite and not finite:
         return True
     rel_mae = tolerance.rel_mae if tolerance is not None else 1e-3
     max_rel = tolerance.max_rel if tolerance is not None else 1e-2
