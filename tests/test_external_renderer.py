@@ -4,7 +4,11 @@
 from __future__ import annotations
 
 import json
+import os
+import shlex
+import signal
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -142,3 +146,27 @@ def test_cli_refuses_a_command_without_out_placeholder(make_scene, tmp_path: Pat
     code = main(["run", scene.file, "--renderer-cmd", "render {scene}",
                  "--out", str(tmp_path / "o"), "--no-sweeps", "--no-cache", "-q"])
     assert code == 2 and "has no {out} placeholder" in capsys.readouterr().err
+
+
+def test_a_timed_out_command_takes_the_processes_it_started_down_with_it(
+        make_scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # A wrapper that starts the real renderer and waits: past the timeout both must end, or the
+    # renderer runs on after the suite gave up on it (the grandchild closes its copies of the
+    # output pipes, so that only the kill, not the wait for them, can end it)
+    pid_file = tmp_path / "renderer.pid"
+    child = ("import os, sys, time; os.close(1); os.close(2); "
+             f"open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(60)")
+    wrapper = (f"import subprocess, sys; subprocess.run([sys.executable, '-c', {child!r}])")
+    command = f"{sys.executable} -c {shlex.quote(wrapper)} {{out}}"
+    scene = make_scene(SCENE)
+    with pytest.raises(ExternalRendererError, match="timed out after 2 s"):
+        run_pass(command, scene, model_passes(scene)[0], timeout_s=2.0)
+    pid = int(pid_file.read_text())
+    for _ in range(100):  # the killed process is reaped by init: give it up to 5 s
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    pytest.fail(f"the command's own child {pid} was still running after the timeout")

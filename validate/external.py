@@ -11,8 +11,11 @@ EXR of the film's size) is an ``ExternalRendererError`` naming the pass and the 
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shlex
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -51,6 +54,38 @@ def _tail(text: bytes, lines: int = 6) -> str:
     return "\n    ".join(out[-lines:])
 
 
+def _run_in_own_group(argv: list[str], timeout_s: float, where: str
+                      ) -> subprocess.CompletedProcess[bytes]:
+    """Run ``argv`` to its end, in a process group of its own: past the timeout the whole group
+    is killed, the processes the command started included (a wrapper script's renderer would
+    otherwise run on, holding the output pipes open, and the wait for them would never end)."""
+    try:
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                start_new_session=True)
+    except FileNotFoundError:
+        raise ExternalRendererError(f"{where}: program {argv[0]!r} not found") from None
+    except PermissionError:
+        raise ExternalRendererError(f"{where}: program {argv[0]!r} is not executable") from None
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        _kill_group(proc.pid)
+        proc.communicate()
+        raise ExternalRendererError(f"{where}: timed out after {timeout_s:g} s") from None
+    except BaseException:  # KeyboardInterrupt: take the command's processes down too
+        _kill_group(proc.pid)
+        proc.communicate()
+        raise
+    # what the command left running after its own exit holds nothing of ours: end it too
+    _kill_group(proc.pid)
+    return subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr)
+
+
+def _kill_group(pgid: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, signal.SIGKILL)
+
+
 def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.0
              ) -> np.ndarray:
     """(H, W, 3) float32 linear radiance of pass ``spec`` from the external command."""
@@ -60,15 +95,7 @@ def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.
         out = Path(tmp) / "out.exr"
         scene_json.write_text(json.dumps(pass_document(scene, spec)))
         argv = command_line(command, scene_json, out)
-        try:
-            proc = subprocess.run(argv, capture_output=True, timeout=timeout_s, check=False)
-        except FileNotFoundError:
-            raise ExternalRendererError(f"{where}: program {argv[0]!r} not found") from None
-        except PermissionError:
-            raise ExternalRendererError(f"{where}: program {argv[0]!r} is not executable") \
-                from None
-        except subprocess.TimeoutExpired:
-            raise ExternalRendererError(f"{where}: timed out after {timeout_s:g} s") from None
+        proc = _run_in_own_group(argv, timeout_s, where)
         if proc.returncode == EXIT_NOT_SUPPORTED:
             reason = _tail(proc.stderr, 1) or "no reason given"
             raise NotSupportedByCommand(f"--renderer-cmd {command!r} does not support this "
