@@ -36,7 +36,7 @@ class Metrics:
     rmse: float
     psnr: float
     peak: float  # P: the reference maximum over the mask
-    nonfinite_test: int
+    nonfinite_test: int  # non-finite channel values anywhere in the image, mask or not
     nonfinite_reference: int
 
     def to_dict(self) -> dict[str, object]:

@@ -136,8 +136,10 @@ def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict:
     given, max_rel fails only if the error beyond that budget also exceeds the bound.
     """
     if metrics.nonfinite:
+        # counted over the whole image, not only the pixels ``name`` judges (DESIGN.md: a
+        # non-finite value fails the scene wherever it is)
         verdict.fail(f"{name}: {metrics.nonfinite_test} non-finite values in the raster image, "
-                     f"{metrics.nonfinite_reference} in the reference")
+                     f"{metrics.nonfinite_reference} in the reference (anywhere in the image)")
     if tol is None:
         verdict.fail(f"{name}: approximate scene without bounds: give expect.rel_mae and "
                      "expect.max_rel")
