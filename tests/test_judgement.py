@@ -93,6 +93,10 @@ def test_the_excluded_pixels_are_counted_by_every_reason_the_masks_hold() -> Non
     assert jf.excluded == {"near_discontinuity": 12, "saturated": 0, "intersection": 5,
                            "coverage_disagreement": 3}
     assert not jf.ok and "near_discontinuity 12" in jf.reason()
+    assert "camera.near" not in jf.reason()
+    # where most are surfaces within the depth budget, the message says what shrinks it
+    jf = bounds.judged_fraction(scene, {**counts, "near_discontinuity": 0, "intersection": 17})
+    assert not jf.ok and jf.reason().index("intersection 17") < jf.reason().index("camera.near")
 
 
 def _edge_images() -> tuple[np.ndarray, np.ndarray, np.ndarray]:

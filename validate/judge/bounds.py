@@ -35,6 +35,16 @@ SceneVerdict = Literal["pass", "warn", "fail"]
 
 
 # -- judged fraction -------------------------------------------------------------------------
+# What the most frequent reason for leaving pixels unjudged usually means, for the message.
+EXCLUSION_HINTS = {
+    "intersection": (
+        "; most are samples whose first two surfaces lie within the depth budget of each other:"
+        " interpenetrating or coplanar surfaces, or a 24-bit depth buffer too coarse at this"
+        " distance (its budget grows as distance^2 / camera.near, so a larger camera.near"
+        " shrinks it; docs/meshes.md)"),
+}
+
+
 @dataclass(frozen=True)
 class JudgedFraction:
     value: float  # judged / covered (1.0 when nothing is covered)
@@ -51,9 +61,10 @@ class JudgedFraction:
     def reason(self) -> str:
         worst = sorted(self.excluded.items(), key=lambda kv: -kv[1])
         named = ", ".join(f"{k} {v}" for k, v in worst if v) or "none counted"
+        hint = EXCLUSION_HINTS.get(worst[0][0], "") if worst and worst[0][1] else ""
         return (f"judged fraction {self.value:.3f} < floor {self.floor:g} ({self.floor_why}): "
                 f"{self.covered - self.judged} of {self.covered} covered pixels unjudged "
-                f"({named})")
+                f"({named}){hint}")
 
     def to_dict(self) -> dict[str, object]:
         return {"value": self.value, "judged": self.judged, "covered": self.covered,
