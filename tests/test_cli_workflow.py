@@ -191,6 +191,8 @@ def test_too_noisy_reference_exits_3(make_scene, tmp_path, capsys, gl_context,
         radius = 0.5
         [reference]
         spp = 4
+        [expect]
+        ambient_occlusion = "absent"  # judged (the default, "report", measures it only)
         """)
     out = tmp_path / "out"
     code = run("run", scene.file, "--out", str(out), "--cache-dir", str(tmp_path / "c"),

@@ -1,5 +1,6 @@
-"""`[expect] shadow` defaults to "report": measured, shown, kept in results.json, not judged.
-"absent" and "present" stay assertions a scene makes."""
+"""`[expect] shadow`, `ambient_occlusion` and `parallax` default to "report": measured, shown,
+kept in results.json, not judged (the raster models none of them). "absent" and "present" stay
+assertions a scene makes."""
 
 from __future__ import annotations
 
@@ -32,8 +33,50 @@ def test_loader_default_is_report(make_scene) -> None:  # type: ignore[no-untype
     for value in ("absent", "present", "report", "ignore"):
         scene = make_scene(SCENE.format(expect=f'[expect]\nshadow = "{value}"'))
         assert scene.expect.shadow == value
-    # the other deviations keep their default
-    assert make_scene(SCENE.format(expect="")).expect.ambient_occlusion == "absent"
+    # the other deviations the raster does not model default to "report" as well
+    default = make_scene(SCENE.format(expect="")).expect
+    assert default.ambient_occlusion == "report" and default.parallax == "report"
+    assert Expectation(key="expect").ambient_occlusion == "report"
+    assert Expectation(key="expect").parallax == "report"
+
+
+LONE_SPHERE = """\
+[render]
+width = 48
+height = 48
+[camera]
+position = [0.0, 0.0, 3.0]
+target = [0.0, 0.0, 0.0]
+[[lights]]
+type = "ambient"
+radiance = [0.3, 0.3, 0.3]
+[materials.m]
+kd = [0.6, 0.5, 0.4]
+ka = [0.6, 0.5, 0.4]
+[[objects]]
+shape = "sphere"
+material = "m"
+{expect}
+"""
+
+
+def test_a_lone_sphere_under_an_ambient_light_passes_by_default(  # type: ignore[no-untyped-def]
+        make_scene, gl_context, mitsuba_variant) -> None:
+    # A tessellated sphere occludes itself a little: the shading normal is interpolated, so a
+    # share of its hemisphere lies below the facet and hits the neighbouring facets (a bias of
+    # about -4e-4, far beyond the AO pass's noise). The raster has no occlusion, so by default
+    # the deviation is reported; a scene that asserts "absent" fails on it.
+    from validate.runner import RunSettings, run_scene
+
+    settings = RunSettings(timing_frames=0)
+    by_default = run_scene(make_scene(LONE_SPHERE.format(expect="")), settings)
+    assert by_default.verdict.passed, by_default.verdict.reasons
+    reported = by_default.deviations["ambient_occlusion"]
+    assert reported.expectation == "report" and reported.to_dict()["expectation"] == "report"
+    asserted = run_scene(make_scene(LONE_SPHERE.format(
+        expect='[expect]\nambient_occlusion = "absent"')), settings)
+    assert not asserted.verdict.passed
+    assert any("ambient_occlusion" in r for r in asserted.verdict.reasons)
 
 
 @pytest.mark.parametrize("expectation, ok", [("report", True), ("ignore", True),

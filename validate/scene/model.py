@@ -179,13 +179,15 @@ class Expectation:
     key: str
     rel_mae: float | None = None
     max_rel: float | None = None
-    # "report" by default: the raster model has no shadows (DESIGN.md), so a scene's own concave
-    # model must not fail over a term the raster is documented not to have (docs/scene-format.md)
+    # "report" by default: the raster model has no shadows, no ambient occlusion and no
+    # parallax (DESIGN.md), so a scene's own concave model, or a lone tessellated sphere under
+    # an ambient light (its facets occlude their neighbours' shading hemispheres), must not fail
+    # over a term the raster is documented not to have (docs/scene-format.md)
     shadow: DeviationExpectation = "report"
-    ambient_occlusion: DeviationExpectation = "absent"
+    ambient_occlusion: DeviationExpectation = "report"
     note: str = ""
     detect_bias: float = 0.01  # stochastic passes: relative global bias the test must detect
-    parallax: DeviationExpectation = "absent"
+    parallax: DeviationExpectation = "report"
     background_rel_mae: float | None = None  # None: rel_mae applies to the background too
     background_max_rel: float | None = None
     # the stated bounds' basis: ``derivation`` (a model of the error, required where an exact
