@@ -399,6 +399,11 @@ def _downsample(radiance: np.ndarray, info: np.ndarray, k: int) -> tuple[np.ndar
 def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     """Render ``scene`` (or the subset of its terms that ``options`` selects)."""
     options = options or RenderOptions()
+    # camera-relative: the scene moved so that the camera is near the origin
+    # (validate.scene.shapes.camera_relative), so that float32 resolves what the camera sees
+    # however far from the origin it is; world_origin is where that frame's origin lies
+    original = scene
+    scene = shapes.camera_relative(scene)
     ctx = get_context()
     width, height, k = scene.render.width, scene.render.height, scene.render.ssaa
     dtype = "f2" if scene.render.framebuffer == "f16" else "f4"
@@ -416,6 +421,7 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     frame_uniforms: dict[str, object] = {
         "clip_from_world": _mat_bytes(clip_from_world),
         "camera_position_world": scene.camera.position,
+        "world_origin": tuple(shapes.rebase_offset(original)),  # (position.frag)
     }
     start = time.perf_counter()
     gpu_cache.trim_all()  # between frames: never while this frame's draws hold resources

@@ -272,7 +272,10 @@ def object_shape(obj: SceneObject, bsdf: dict[str, Any]) -> Any:
 # -- passes ------------------------------------------------------------------------------
 def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
                seed: int | None = None) -> tuple[dict[str, Any], int, int, bool]:
-    """(Mitsuba scene dict, spp, seed, stochastic) for one pass."""
+    """(Mitsuba scene dict, spp, seed, stochastic) for one pass, camera-relative (the scene
+    moved so that the camera is near the origin, as the raster draws it:
+    ``validate.scene.shapes.camera_relative``)."""
+    scene = shapes.camera_relative(scene)
     k2 = scene.render.ssaa**2
     seed = scene.reference.seed if seed is None else seed
     stochastic = spec.info.stochastic
@@ -350,7 +353,9 @@ def _coverage(scene: Scene, aov: np.ndarray) -> np.ndarray:
     shape; -1: nothing)]."""
     hit = aov[..., 3] > 0.0
     ids = np.where(hit, np.rint(aov[..., 0] * COVERAGE_ID_SCALE), 0.0)
-    to_camera = np.asarray(scene.camera.position, np.float64) - aov[..., 7:10]
+    # the positions are camera-relative (scene_dict)
+    camera = shapes.camera_relative(scene).camera.position
+    to_camera = np.asarray(camera, np.float64) - aov[..., 7:10]
     back = hit & (np.einsum("...i,...i->...", aov[..., 4:7].astype(np.float64), to_camera) < 0)
     primitive = np.where(hit, np.rint(aov[..., 10]), -1.0)
     return np.stack([ids, back.astype(np.float64), primitive], axis=-1).astype(np.float32)

@@ -44,6 +44,7 @@ import numpy as np
 
 from validate.errors import MitsubaError
 from validate.reference.mitsuba import adapter, variants
+from validate.scene import shapes
 from validate.scene.lights import LIGHT_TYPES
 from validate.scene.model import Scene
 from validate.scene.passes import PassSpec
@@ -255,7 +256,9 @@ def register() -> None:
 
 
 def build(scene: Scene, specs: list[PassSpec]) -> tuple[dict[str, Any], RtPasses]:
-    """(Mitsuba scene dict, integrator) rendering ``specs`` in one launch."""
+    """(Mitsuba scene dict, integrator) rendering ``specs`` in one launch (camera-relative, as
+    ``adapter.scene_dict``)."""
+    scene = shapes.camera_relative(scene)
     kinds = {s.kind for s in specs}
     d: dict[str, Any] = {"type": "scene",
                          "sensor": adapter.sensor_dict(scene, adapter.stratified_sampler(scene))}

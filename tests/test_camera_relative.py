@@ -1,0 +1,92 @@
+"""Far from the origin: both renderers draw the scene moved near the origin
+(validate.scene.shapes.camera_relative), so float32 resolves what the camera sees."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from validate.scene import shapes
+
+FAR = """\
+[render]
+width = 48
+height = 32
+ssaa = 2
+[camera]
+position = [50000.0, 1.0, -30003.0]
+target = [50000.0, 0.0, -30000.0]
+fov = 50.0
+[[lights]]
+type = "point"
+position = [50001.5, 2.0, -29998.5]
+intensity = 10.0
+[[lights]]
+type = "spot"
+position = [49998.0, 3.0, -29999.0]
+target = [50000.0, 0.0, -30000.0]
+intensity = 20.0
+cutoff_angle = 30.0
+beam_width = 20.0
+[materials.m]
+kd = [0.6, 0.6, 0.8]
+ks = 0.3
+shininess = 25.0
+[[objects]]
+shape = "sphere"
+material = "m"
+position = [49999.4, 0.0, -30000.0]
+radius = 0.5
+[[objects]]
+shape = "cube"
+material = "m"
+position = [50000.6, 0.0, -30000.0]
+rotation = [0.0, 30.0, 0.0]
+scale = 0.8
+"""
+
+
+def test_a_scene_near_the_origin_is_left_as_it_is(make_scene) -> None:  # type: ignore[no-untyped-def]
+    # the camera nearer the origin than to its target: no offset (every shipped scene)
+    scene = make_scene(FAR.replace("50000.0, 1.0, -30003.0", "0.5, 1.0, -3.0"))
+    assert not shapes.rebase_offset(scene).any()
+    assert shapes.camera_relative(scene) is scene
+
+
+def test_the_offset_is_a_coarse_power_of_two_multiple_and_moves_every_point(make_scene) -> None:  # type: ignore[no-untyped-def]
+    scene = make_scene(FAR)
+    offset = shapes.rebase_offset(scene)
+    # distance camera -> target: sqrt(1 + 9) = 3.16, so G = 4: 50000 and -30000 are multiples
+    np.testing.assert_array_equal(offset, [50000.0, 0.0, -30000.0])
+    moved = shapes.camera_relative(scene)
+    assert moved.camera.position == (0.0, 1.0, -3.0) and moved.camera.target == (0.0, 0.0, 0.0)
+    assert moved.lights[1].target == (0.0, 0.0, 0.0)
+    assert moved.objects[1].position == pytest.approx((0.6, 0.0, 0.0), abs=1e-11)
+    # directions, rotations, scales and everything else stay
+    assert moved.objects[1].rotation == scene.objects[1].rotation
+    assert moved.camera.up == scene.camera.up and moved.camera.fov == scene.camera.fov
+    assert shapes.camera_relative(moved) is moved  # idempotent
+    # a float32 coordinate that was exact stays exact (the offset is a multiple of its step)
+    x = np.float32(50001.5)
+    assert np.float32(float(x) - offset[0]) == np.float32(1.5)
+
+
+def test_far_from_the_origin_the_renderers_agree_as_near_it(  # type: ignore[no-untyped-def]
+        make_scene, gl_context, mitsuba_variant) -> None:
+    # In absolute coordinates float32 resolves 4 mm here: the renderers' geometry differed by
+    # that (measured: rel_mae 7.4e-3, max_rel 0.5, a fail). Moved, the scene is an exact one.
+    import rt_shading
+    from validate.runner import RunSettings, run_scene
+
+    scene = make_scene(FAR)
+    result = run_scene(scene, RunSettings(timing_frames=0))
+    assert result.verdict.passed, result.verdict.reasons
+    assert result.metrics.rel_mae < 2e-5
+    # the diagnostic position pass still gives world positions (the offset added back)
+    positions = rt_shading.render(scene, rt_shading.RenderOptions(shader="position"))
+    sphere = (positions.object_ids.reshape(32, 2, 48, 2) == 1).all(axis=(1, 3))  # whole pixels
+    p = positions.rgb[sphere].astype(np.float64)
+    # float32 at 5e4 m: steps of 4 mm; the facets lie within r (1 - cos(pi / 32)) = 2.4 mm
+    # of the sphere: within 1 cm of it in all
+    distance = np.linalg.norm(p - np.array(scene.objects[0].position), axis=1)
+    assert sphere.sum() > 50 and np.all(np.abs(distance - 0.5) < 0.01)
