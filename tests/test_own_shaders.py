@@ -245,6 +245,9 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("bugs/missing_cosine.frag", None, "point_sphere_falloff", "missing_cosine"),
     ("bugs/missing_clamp.frag", None, "point_sphere_falloff", "missing_clamp"),
     ("bugs/blinn_for_phong.frag", None, "sphere_highlight", "phong_blinn_swapped"),
+    # a cube's edge pixels average two faces' normals: left out of the fits (else the raw,
+    # shorter normal of normal_not_renormalised fits them better than the truth)
+    ("bugs/blinn_for_phong.frag", None, "cube_point_phong", "phong_blinn_swapped"),
     ("bugs/fixed_exponent.frag", None, "sphere_highlight", "wrong_exponent"),
     ("bugs/spot_smoothstep.frag", None, "spot_plane_cone", "spot_ramp"),
     ("bugs/cube_flip_z.frag", None, "env_mirror_sphere", "cube_map_convention"),
@@ -277,7 +280,7 @@ def test_every_shipped_bug_shader_has_a_case() -> None:
 
 
 @pytest.mark.parametrize(("fragment", "vertex", "scene", "bug"), BUG_CASES,
-                         ids=[c[3] for c in BUG_CASES])
+                         ids=[f"{c[3]}-{c[2]}" for c in BUG_CASES])
 def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | None, scene: str,
                                                    bug: str, tmp_path: Path) -> None:
     r = run_with(small_copy(scene, tmp_path), SHADERS / fragment,

@@ -68,6 +68,18 @@ EXPONENT_GRID = 0.25
 # The share of the error inside a region for "the error lies there" findings
 REGION_SHARE = 0.85
 MIN_PIXELS = 32
+# Pixels whose samples' unit normals disagree (a crease: a cube's edge, a flat-shaded mesh's
+# edges) are left out of every fit. The models are evaluated at the pixel's mean point and
+# normal; with the k x k unit sample normals n_i and m = mean(n_i), a lit diffuse pixel's mean
+# shading is kd/pi E mean(n_i . l) = kd/pi E |m| (m/|m|) . l, so the model at the normalised
+# mean normal overestimates it by the factor 1/|m| - 1 (more for the specular lobe). Where that
+# exceeds the relative error a pixel may have and still count as agreeing (1e-2, the default
+# max_rel of ``_fails``), the no-bug model is itself wrong there, and any model that happens to
+# shorten the normal (the raw interpolated one: the un-renormalised fit) fits such pixels
+# better than the truth. A smooth surface's pixel spreads its normals by its curvature times
+# the footprint: 1 - |m| ~ (angle / 2)^2 / 2, about 3e-5 across a 64-pixel sphere, so only
+# pixels at a grazing silhouette or on a crease go.
+NORMAL_AGREEMENT_MIN = 1.0 / (1.0 + 1e-2)
 
 
 @dataclass
@@ -521,6 +533,8 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
             if not _fails(p, tolerance, finite=True):
                 continue  # the finite pixels agree: a fit would only chase round-off
         good = interior & np.isfinite(test).all(-1) & np.isfinite(ref).all(-1)
+        if g.normal_agreement is not None:
+            good &= g.normal_agreement >= NORMAL_AGREEMENT_MIN
         t_sum, r_sum = test.sum(-1), ref.sum(-1)
         floor = 1e-3 * float(r_sum[good].max()) if good.any() else 0.0
         mask = good & (r_sum > floor) & (t_sum > 0)

@@ -26,6 +26,9 @@ class Geometry:
     view: np.ndarray  # (H, W, 3) float64 unit, toward the camera
     ids: np.ndarray  # (H, W) int, 0 background, i + 1 scene.objects[i]
     normal_raw: np.ndarray  # (H, W, 3) float64 world, the interpolated normal, not renormalised
+    # (H, W) float64: |mean of the pixel's k x k unit sample normals|, 1 where they agree, well
+    # below 1 on a crease (a cube's edge: two faces' normals averaged)
+    normal_agreement: np.ndarray | None = None
 
 
 def geometry(scene: Scene) -> Geometry:
@@ -36,14 +39,15 @@ def geometry(scene: Scene) -> Geometry:
             shader=shader, lights=(), ambient=False, reflection=False, background=False))  # type: ignore[arg-type]
 
     pos = aov("position")
-    nrm = aov("normal").rgb.astype(np.float64)
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-30)
+    nrm = aov("normal").rgb.astype(np.float64)  # the pixel mean of unit sample normals
+    agreement = np.linalg.norm(nrm, axis=-1)
+    nrm /= np.maximum(agreement[..., None], 1e-30)
     p = pos.rgb.astype(np.float64)
     v = np.asarray(scene.camera.position, np.float64) - p
     v /= np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
     k = scene.render.ssaa
     raw = aov("normal_raw").rgb.astype(np.float64)
-    return Geometry(p, nrm, v, pos.object_ids[k // 2::k, k // 2::k], raw)
+    return Geometry(p, nrm, v, pos.object_ids[k // 2::k, k // 2::k], raw, agreement)
 
 
 def per_object(scene: Scene, ids: np.ndarray, value: Any) -> np.ndarray:
