@@ -30,13 +30,16 @@ PHONG = SHADERS / "phong.frag"
 
 # Scenes whose tolerance was measured at their own resolution keep it
 OWN_SIZE = {"env_mirror_sphere"}
+# Scenes too small at 64 x 64 for a diagnosis case: blinn_shininess_ladder's four spheres get 16
+# pixels each, too few below the light's horizon for the missing_clamp fit (MIN_PIXELS)
+FULL_SIZE = {"blinn_shininess_ladder"}
 
 
 def small_copy(name: str, folder: Path, size: int = 64) -> Path:
     """A reference scene at a small resolution (same content otherwise), its assets copied
     beside it."""
     src = SCENES / f"{name}.toml"
-    if name in OWN_SIZE:
+    if name in OWN_SIZE or name in FULL_SIZE:
         size = 0
     text = src.read_text()
     if size:
@@ -244,6 +247,7 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("bugs/no_falloff.frag", None, "point_plane_red", "no_falloff"),
     ("bugs/missing_cosine.frag", None, "point_sphere_falloff", "missing_cosine"),
     ("bugs/missing_clamp.frag", None, "point_sphere_falloff", "missing_clamp"),
+    ("bugs/specular_below_horizon.frag", None, "blinn_shininess_ladder", "missing_clamp"),
     ("bugs/blinn_for_phong.frag", None, "sphere_highlight", "phong_blinn_swapped"),
     # a cube's edge pixels average two faces' normals: left out of the fits (else the raw,
     # shorter normal of normal_not_renormalised fits them better than the truth)
@@ -292,11 +296,20 @@ def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | 
     assert first["likely_bug"] == BUGS[bug][1]
     assert first["residual"] <= 0.5 * first["baseline_residual"]  # the fit explains the error
     assert first["parameters"]
+    if fragment in UNCLAMPED:  # the term left unclamped below the horizon, at slope 1
+        term, key = UNCLAMPED[fragment]
+        assert first["parameters"]["unclamped_term"] == term
+        assert first["parameters"][key] == pytest.approx(1.0, rel=0.01)
     if bug in FITTED:
         # float32 images and pixel-mean geometry: the fit lands within 1 % of the bug's number
         key, value = FITTED[bug]
         assert first["parameters"][key] == pytest.approx(value, rel=0.01)
 
+
+UNCLAMPED = {  # missing_clamp's bug shaders -> (the term named, its slope's parameter)
+    "bugs/missing_clamp.frag": ("diffuse", "slope_against_signed_kd_E_cos_over_pi"),
+    "bugs/specular_below_horizon.frag": ("specular", "slope_against_ungated_ks_S_E_lobe"),
+}
 
 FITTED = {  # finding -> (parameter, the value the bug shader's own code implies)
     "missing_inv_pi": ("ratio", np.pi),

@@ -34,6 +34,12 @@ BUGS: dict[str, tuple[str, str, str]] = {
         "    vec3 f_cos = kd_eff * (n_dot_l / PI);",
         "    vec3 f_cos = kd_eff * (n_dot_l / PI);   // BUG: no max(n.l, 0)\n"
         "    if (n_dot_l <= 0.0 || dot(n_base, l) <= 0.0) return f_cos * e;"),
+    "specular_below_horizon": (
+        "the specular term is not zeroed where n.l <= 0 (only the diffuse n.l is clamped)",
+        "    if (n_dot_l <= 0.0 || dot(n_base, l) <= 0.0) return vec3(0.0);\n"
+        "    vec3 f_cos = kd_eff * (n_dot_l / PI);",
+        "    vec3 f_cos = kd_eff * (max(n_dot_l, 0.0) / PI);"
+        "   // BUG: the lobe is added below the horizon too"),
     "blinn_for_phong": (
         "Phong and Blinn swapped: the lobe is always Blinn's n.h",
         "#if MODEL_BLINN\n    float x = max(dot(n, normalize(l + v)), 0.0);\n#else\n"

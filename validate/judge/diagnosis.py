@@ -10,7 +10,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``constant_factor`` | log(T/R) = c, c != 0 | a light or material scaled by exp(c) |
 | ``no_falloff`` | log(T/R) = a + p log r, p = 2 | no inverse-square falloff |
 | ``missing_cosine`` | log(T/R) = a + p log(n.l), p = -1 | n.l missing in the diffuse term |
-| ``missing_clamp`` | the error lies where n.l < 0 | max(n.l, 0) missing |
+| ``missing_clamp`` | the error lies where n.l < 0, fitted by the signed diffuse term and the ungated lobe | max(n.l, 0) missing, or the lobe not zeroed there |
 | ``phong_blinn_swapped`` | T = D + b S(lobe', n') with the other lobe fitting best | Phong and Blinn swapped |
 | ``wrong_exponent`` | the same with n' != shininess | a wrong specular exponent |
 | ``spot_ramp`` | the error lies in the spot's transition; the effective ramp f_T = f T/R fitted by candidate ramps | the ramp |
@@ -180,23 +180,88 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
     return out
 
 
+def _lobes(g: Geometry, light: LightField, normal: np.ndarray | None = None
+           ) -> dict[str, np.ndarray]:
+    """(H, W) the base of each model's lobe, r.v (Phong, r = reflect(-l, n)) and n.h
+    (Blinn-Phong), unclamped, for ``normal`` (default the pixels' normal)."""
+    n = g.normal if normal is None else normal
+    cos = np.einsum("...i,...i", n, light.to_light)
+    rv = np.einsum("...i,...i", 2.0 * cos[..., None] * n - light.to_light, g.view)
+    h = light.to_light + g.view
+    h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
+    return {"phong": rv, "blinn-phong": np.einsum("...i,...i", n, h)}
+
+
+def _ungated_specular(scene: Scene, g: Geometry, light: LightField) -> np.ndarray:
+    """(H, W, 3) ks S E max(base, 0)^shininess of each pixel's material, with no n.l gate: the
+    specular term a shader adds below the light's horizon when only its diffuse n.l is
+    clamped."""
+    lobes = _lobes(g, light)
+    out = np.zeros(g.position.shape)
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        sel = g.ids == obj.index + 1
+        if not m.has_specular or not sel.any():
+            continue
+        x = np.maximum(lobes[m.model][sel], 0.0)
+        lobe = np.ones_like(x) if m.shininess == 0 else x ** m.shininess
+        out[sel] = np.asarray(m.ks) * m.specular_norm * lobe[:, None] * light.e[sel]
+    return out
+
+
 def _clamp_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
-                   cos: np.ndarray, diffuse_signed: np.ndarray) -> Finding | None:
+                   cos: np.ndarray, diffuse_signed: np.ndarray,
+                   specular_ungated: np.ndarray) -> Finding | None:
+    """The error lies where n.l < 0 (the reference is black there): the test below the horizon
+    fitted by the terms a missing clamp leaves there, the signed diffuse kd/pi E n.l (max(n.l,
+    0) missing) and the specular lobe (the lobe not zeroed where n.l <= 0), each with a fitted
+    slope (1 for the bug as such)."""
+    # pixels within 0.02 of the horizon (n.l at the pixel's mean normal) may have samples on
+    # both sides of it: neither below nor above, they count on neither side of the share
     below = interior & (cos < -0.02)
     if below.sum() < MIN_PIXELS:
         return None
     err = np.abs(test - ref).sum(axis=-1)
-    total = float(err[interior].sum())
+    total = float(err[below].sum() + err[interior & (cos > 0.02)].sum())
     share = float(err[below].sum()) / total if total > 0 else 0.0
     if share < REGION_SHARE:
         return None
-    t, d = test[below].ravel(), diffuse_signed[below].ravel()
-    slope = float(t @ d / (d @ d)) if d @ d > 0 else 0.0
+    t = test[below].ravel()
     scale = _rms(t)
-    return Finding("missing_clamp", name, {"error_share_below_horizon": share,
-                                           "slope_against_signed_kd_E_cos_over_pi": slope},
-                   _rms(t - slope * d) / scale if scale > 0 else 0.0, 1.0,
-                   "the test is non-zero where the reference is black (n.l < 0)")
+    if scale == 0:
+        return None
+    columns = {"diffuse": diffuse_signed[below].ravel(),
+               "specular": specular_ungated[below].ravel()}
+
+    def fit(terms: tuple[str, ...]) -> tuple[float, dict[str, float]]:
+        a = np.stack([columns[k] for k in terms], axis=1)
+        if not (a * a).sum(axis=0).all():
+            return math.inf, {}
+        coef, *_ = np.linalg.lstsq(a, t, rcond=None)
+        return _rms(t - a @ coef) / scale, dict(zip(terms, map(float, coef), strict=True))
+
+    singles = {k: fit((k,)) for k in columns}
+    terms = min(singles, key=lambda k: singles[k][0])
+    res, slopes = singles[terms]
+    both = fit(("diffuse", "specular"))
+    # the second term is named only where it explains at least half of what the first leaves
+    # (the diagnosis's EXPLAINS, applied to the remainder)
+    if both[0] <= EXPLAINS * res:
+        terms, (res, slopes) = "diffuse and specular", both
+    if not math.isfinite(res):
+        return None
+    params: dict[str, float | str] = {"error_share_below_horizon": share,
+                                      "unclamped_term": terms}
+    if "diffuse" in slopes:
+        params["slope_against_signed_kd_E_cos_over_pi"] = slopes["diffuse"]
+    if "specular" in slopes:
+        params["slope_against_ungated_ks_S_E_lobe"] = slopes["specular"]
+    what = {"diffuse": "the diffuse kd/pi E n.l, negative",
+            "specular": "the specular lobe, not zeroed where n.l <= 0",
+            "diffuse and specular": "the signed diffuse term and the ungated specular lobe"}
+    return Finding("missing_clamp", name, params, res, 1.0,
+                   "the test is non-zero where the reference is black (n.l < 0): "
+                   + what[terms])
 
 
 def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
@@ -211,11 +276,7 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     lit = cos > 0
     e = light.e
     diffuse = np.asarray(m.kd) / math.pi * e * np.maximum(cos, 0.0)[..., None]
-    rv = np.einsum("...i,...i", 2.0 * cos[..., None] * g.normal - light.to_light, g.view)
-    h = light.to_light + g.view
-    h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
-    nh = np.einsum("...i,...i", g.normal, h)
-    lobes = {"phong": np.maximum(rv, 0.0), "blinn-phong": np.maximum(nh, 0.0)}
+    lobes = {k: np.maximum(x, 0.0) for k, x in _lobes(g, light).items()}
     spec_e = np.asarray(m.ks) * m.specular_norm * e
     sel = mask & lit
     t = test[sel]
@@ -547,18 +608,24 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
             f = _cube_finding(scene, p.spec.name, test, mask, g)
             findings.extend([f] if f else [])
             continue
-        if p.spec.kind != "delta" or mask.sum() < MIN_PIXELS:
+        if p.spec.kind != "delta":
             continue
         light = light_field(scene, p.spec.light_index, g)
         cos = np.einsum("...i,...i", g.normal, light.to_light)
+        kd = per_object(scene, g.ids, lambda m: m.kd)
+        diffuse_signed = kd / math.pi * light.e * cos[..., None]
+        # before the lit pixels are counted: a pass whose reference is black (a light below
+        # every surface) can fail by this alone
+        f = _clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed,
+                           _ungated_specular(scene, g, light))
+        findings.extend([f] if f else [])
+        if mask.sum() < MIN_PIXELS:
+            continue
         lq = np.log(t_sum[mask] / r_sum[mask])
         nv = np.einsum("...i,...i", g.normal, g.view)[mask]
         if _rms(lq) > 0:
             findings.extend(_ratio_findings(p.spec.name, lq, masked(light, mask), cos[mask]))
-        kd = per_object(scene, g.ids, lambda m: m.kd)
-        diffuse_signed = kd / math.pi * light.e * cos[..., None]
-        for f in (_clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed),
-                  _spot_finding(p.spec.name, test, ref, good, light),
+        for f in (_spot_finding(p.spec.name, test, ref, good, light),
                   _silhouette_finding(p.spec.name, lq, nv) if _rms(lq) > 0 else None):
             if f is not None:
                 findings.append(f)
