@@ -319,6 +319,22 @@ FITTED = {  # finding -> (parameter, the value the bug shader's own code implies
 }
 
 
+@pytest.mark.parametrize(("fragment", "scene", "bug"), [
+    ("bugs/missing_inv_pi.frag", "cube_point_phong", "missing_inv_pi"),
+    ("bugs/no_falloff.frag", "cube_point_phong", "no_falloff"),
+    ("bugs/srgb_output.frag", "cube_point_phong", "srgb_encoded"),
+    ("bugs/srgb_output.frag", "directional_sphere_blinn", "srgb_encoded")])
+def test_a_diffuse_error_on_a_specular_scene_gets_no_lobe_finding(
+        fragment: str, scene: str, bug: str, tmp_path: Path) -> None:
+    # a very broad lobe (shininess ~ 1) soaked up the diffuse error while the diffuse term was
+    # held at kd/pi: a second finding "Phong and Blinn swapped" / "wrong exponent"
+    r = run_with(small_copy(scene, tmp_path), SHADERS / fragment)
+    found = [d["bug"] for d in r.diagnosis]
+    assert found and found[0] == bug, [d["summary"] for d in r.diagnosis]
+    assert not {"phong_blinn_swapped", "wrong_exponent"} & set(found), \
+        [d["summary"] for d in r.diagnosis]
+
+
 @pytest.mark.parametrize("scene", sorted({c[2] for c in BUG_CASES}))
 def test_correct_shader_is_diagnosed_with_nothing(scene: str, tmp_path: Path) -> None:
     r = run_with(small_copy(scene, tmp_path), PHONG)

@@ -284,12 +284,24 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     if scale == 0 or sel.sum() < MIN_PIXELS:
         return []
 
+    d = diffuse[sel].ravel()
+
+    tv = t.ravel()
+
+    def fit_joint(model: str, n: float) -> float:
+        """The residual of T = a D + b S(model, n), a and b least squares."""
+        s = (spec_e * np.where(lit, lobes[model] ** n, 0.0)[..., None])[sel].ravel()
+        if not (s * s).sum() > 0:
+            a = float(tv @ d / (d @ d)) if d @ d > 0 else 0.0
+            return _rms(tv - a * d) / scale
+        (a, b), *_ = np.linalg.lstsq(np.stack([d, s], axis=1), tv, rcond=None)
+        return _rms(tv - a * d - b * s) / scale
+
     def fit(model: str, n: float) -> tuple[float, float]:
-        s = (spec_e * np.where(lit, lobes[model] ** n, 0.0)[..., None])[sel]
-        d = diffuse[sel]
-        ss = float((s * s).sum())
-        b = float(((t - d) * s).sum() / ss) if ss > 0 else 0.0
-        return _rms(t - d - b * s) / scale, b
+        s = (spec_e * np.where(lit, lobes[model] ** n, 0.0)[..., None])[sel].ravel()
+        ss = float(s @ s)
+        b = float((tv - d) @ s / ss) if ss > 0 else 0.0
+        return _rms(tv - d - b * s) / scale, b
 
     declared, _ = fit(m.model, m.shininess)
     best: tuple[float, str, float, float] = (declared, m.model, m.shininess, 1.0)
@@ -315,6 +327,15 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
         res, n, b = r2, refined, b2
     if res > EXPLAINS * declared:
         return []
+    # A lobe broad enough to look like n.l (n ~ 1) fits an error of the diffuse term (no 1/pi,
+    # no falloff, a gamma) better than the declared lobe while the diffuse term is held at
+    # kd/pi. A specular bug leaves the diffuse term as declared: with a diffuse scale a fitted
+    # too (T = a D + b S), the lobe must still explain the error (EXPLAINS) against the
+    # declared lobe with its own fitted a; else the error is one a diffuse scale explains.
+    if fit_joint(model, n) > EXPLAINS * fit_joint(m.model, m.shininess):
+        return []
+    if model != m.model and not _swap_exponent_plausible(m.model, m.shininess, n):
+        return []
     params: dict[str, float | str] = {"lobe": model, "shininess": n, "scale": b,
                                       "declared_lobe": m.model,
                                       "declared_shininess": m.shininess}
@@ -323,6 +344,19 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     if abs(math.log2(n / m.shininess)) <= EXPONENT_GRID / 2:
         return []  # the declared exponent, within the grid's resolution: a fit of round-off
     return [Finding("wrong_exponent", name, params, res, declared)]
+
+
+def _swap_exponent_plausible(declared_model: str, declared: float, fitted: float) -> bool:
+    """Whether the other lobe fitted at ``fitted`` is what a swapped shader draws. It uses the
+    other lobe with the declared exponent n, or with the exponent converted to keep the
+    highlight's size: near the peak the angle between r and v is twice the angle between n and
+    h, so (r.v)^n ~ (n.h)^(4n), and a Blinn lobe stands in for Phong's at 4n (a Phong lobe for
+    Blinn's at n/4). Anything outside [n, 4n] (Blinn fitted) or [n/4, n] (Phong fitted), with
+    half the exponent grid's step (EXPONENT_GRID) on each side, is no swap: a broader lobe
+    than either fits an error elsewhere (e.g. a diffuse term the lobe soaks up)."""
+    octaves = math.log2(fitted / declared)
+    lo, hi = (0.0, 2.0) if declared_model == "phong" else (-2.0, 0.0)
+    return lo - EXPONENT_GRID / 2 <= octaves <= hi + EXPONENT_GRID / 2
 
 
 def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
