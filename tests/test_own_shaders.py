@@ -261,6 +261,10 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("bugs/green_inverted.frag", None, "normalmap_brick_sphere", "normal_map_green_inverted"),
     ("bugs/srgb_output.frag", None, "directional_plane_tilted", "srgb_encoded"),
     ("bugs/unclamped_lobe.frag", None, "sphere_highlight", "non_finite"),
+    ("bugs/light_reversed.frag", None, "sphere_highlight", "light_reversed"),
+    ("bugs/specular_times_cos.frag", None, "sphere_highlight", "specular_times_cos"),
+    ("bugs/two_sided_ignored.frag", None, "backfaces_two_sided", "feature_not_implemented"),
+    ("bugs/normal_map_ignored.frag", None, "normalmap_brick_sphere", "feature_not_implemented"),
 ]
 
 
@@ -296,6 +300,8 @@ def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | 
     assert first["likely_bug"] == BUGS[bug][1]
     assert first["residual"] <= 0.5 * first["baseline_residual"]  # the fit explains the error
     assert first["parameters"]
+    if fragment in FEATURE:  # the declared feature the shader lacks, named
+        assert first["parameters"]["feature"] == FEATURE[fragment]
     if fragment in UNCLAMPED:  # the term left unclamped below the horizon, at slope 1
         term, key = UNCLAMPED[fragment]
         assert first["parameters"]["unclamped_term"] == term
@@ -305,6 +311,9 @@ def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | 
         key, value = FITTED[bug]
         assert first["parameters"][key] == pytest.approx(value, rel=0.01)
 
+
+FEATURE = {"bugs/two_sided_ignored.frag": "two_sided",
+           "bugs/normal_map_ignored.frag": "normal_map"}
 
 UNCLAMPED = {  # missing_clamp's bug shaders -> (the term named, its slope's parameter)
     "bugs/missing_clamp.frag": ("diffuse", "slope_against_signed_kd_E_cos_over_pi"),
@@ -316,6 +325,7 @@ FITTED = {  # finding -> (parameter, the value the bug shader's own code implies
     "no_falloff": ("exponent_of_r", 2.0),
     "missing_cosine": ("exponent_of_cos", -1.0),
     "wrong_exponent": ("shininess", 32.0),  # fixed_exponent.frag: pow(x, 32)
+    "specular_times_cos": ("scale", 1.0),  # the declared lobe times n.l, as it is
 }
 
 

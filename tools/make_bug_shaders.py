@@ -40,6 +40,23 @@ BUGS: dict[str, tuple[str, str, str]] = {
         "    vec3 f_cos = kd_eff * (n_dot_l / PI);",
         "    vec3 f_cos = kd_eff * (max(n_dot_l, 0.0) / PI);"
         "   // BUG: the lobe is added below the horizon too"),
+    "light_reversed": (
+        "the direction to a point light reversed (p - light instead of light - p)",
+        "radiance += brdf_cos(n, d * inversesqrt(r2), v, kd_eff, point_intensity[i] / r2);",
+        "radiance += brdf_cos(n, -d * inversesqrt(r2), v, kd_eff, point_intensity[i] / r2);"
+        "   // BUG: l reversed"),
+    "specular_times_cos": (
+        "n.l multiplied into the specular term (the model's lobe has none)",
+        "    f_cos += ks * (specular_norm * lobe);",
+        "    f_cos += ks * (specular_norm * lobe * n_dot_l);   // BUG: n.l on the lobe"),
+    "two_sided_ignored": (
+        "declares two_sided but does not flip the normal toward the viewer",
+        "#if TWO_SIDED\n    if (dot(n, v) < 0.0) n = -n;\n#endif",
+        "    // BUG: two_sided declared, the flip toward the viewer missing"),
+    "normal_map_ignored": (
+        "declares normal_map but shades with the unperturbed normal",
+        "    vec3 m = m_local.x * s + m_local.y * t + m_local.z * n_front;",
+        "    vec3 m = n_front;   // BUG: the normal map is read but not applied"),
     "blinn_for_phong": (
         "Phong and Blinn swapped: the lobe is always Blinn's n.h",
         "#if MODEL_BLINN\n    float x = max(dot(n, normalize(l + v)), 0.0);\n#else\n"

@@ -20,6 +20,9 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``normal_map_green_inverted`` | T = rt_shading's model with the map's green negated | green inverted (normal-map convention) |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
 | ``srgb_encoded`` | T = encode(R), sRGB (clipped or not) or gamma 1/2.2 | sRGB / gamma applied to the output |
+| ``light_reversed`` | T = the model with the direction to the light negated (point, directional) | l reversed |
+| ``specular_times_cos`` | T = D + b S n.l, the declared lobe times n.l | n.l in the specular term |
+| ``feature_not_implemented`` | T = rt_shading's model with ``two_sided``, the normal map or the bump map switched off | a declared feature not implemented |
 | ``non_finite`` | where the test's NaN / Inf pixels lie (n.l <= 0, the lobe's base <= 0) | an unguarded pow, division, normalize, sqrt or acos |
 
 The images decide: geometry per pixel (world position and interpolated normal, rendered by
@@ -137,6 +140,15 @@ BUGS: dict[str, tuple[str, str]] = {
                             "cube-map face or axis convention"),
     "srgb_encoded": ("the test is the reference display-encoded (sRGB or gamma 1/2.2)",
                      "sRGB or gamma encoding applied to the output: write linear radiance"),
+    "light_reversed": ("lit where the reference is dark: the model with the light's direction "
+                       "negated fits", "the direction to the light reversed (p - light "
+                       "instead of light - p, or the light's direction of travel used as l)"),
+    "specular_times_cos": ("highlight dimmed toward the light's horizon: the lobe times n.l "
+                           "fits", "n.l multiplied into the specular term (the model's lobe "
+                           "has no n.l factor)"),
+    "feature_not_implemented": ("the model with a declared feature switched off fits",
+                                "a feature the shader declares (#pragma rt_features) is not "
+                                "implemented"),
     "non_finite": ("NaN or infinite values in the test image",
                    "a NaN or Inf: pow of a negative base (an unclamped lobe), normalize of a "
                    "zero vector, a division by zero, sqrt or acos outside [-1, 1]"),
@@ -288,22 +300,31 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
 
     tv = t.ravel()
 
-    def fit_joint(model: str, n: float) -> float:
-        """The residual of T = a D + b S(model, n), a and b least squares."""
-        s = (spec_e * np.where(lit, lobes[model] ** n, 0.0)[..., None])[sel].ravel()
+    def fit_joint(model: str, n: float, factor: np.ndarray | float = 1.0) -> float:
+        """The residual of T = a D + b S(model, n) factor, a and b least squares."""
+        s = (spec_e * np.where(lit, lobes[model] ** n * factor, 0.0)[..., None])[sel].ravel()
         if not (s * s).sum() > 0:
             a = float(tv @ d / (d @ d)) if d @ d > 0 else 0.0
             return _rms(tv - a * d) / scale
         (a, b), *_ = np.linalg.lstsq(np.stack([d, s], axis=1), tv, rcond=None)
         return _rms(tv - a * d - b * s) / scale
 
-    def fit(model: str, n: float) -> tuple[float, float]:
-        s = (spec_e * np.where(lit, lobes[model] ** n, 0.0)[..., None])[sel].ravel()
+    def fit(model: str, n: float, factor: np.ndarray | float = 1.0) -> tuple[float, float]:
+        s = (spec_e * np.where(lit, lobes[model] ** n * factor, 0.0)[..., None])[sel].ravel()
         ss = float(s @ s)
         b = float((tv - d) @ s / ss) if ss > 0 else 0.0
         return _rms(tv - d - b * s) / scale, b
 
     declared, _ = fit(m.model, m.shininess)
+    # n.l multiplied into the lobe: the declared lobe times max(n.l, 0), its scale fitted; the
+    # same two tests as the lobes' below (EXPLAINS, and again with a diffuse scale fitted)
+    res_c, b_c = fit(m.model, m.shininess, np.maximum(cos, 0.0))
+    cos_finding = None
+    if (res_c <= EXPLAINS * declared and fit_joint(m.model, m.shininess, np.maximum(cos, 0.0))
+            <= EXPLAINS * fit_joint(m.model, m.shininess)):
+        cos_finding = Finding("specular_times_cos", name,
+                              {"scale": b_c, "lobe": m.model, "shininess": m.shininess},
+                              res_c, declared, "the test matches the declared lobe times n.l")
     best: tuple[float, str, float, float] = (declared, m.model, m.shininess, 1.0)
     for model in lobes:
         for k in range(-16, 17):
@@ -325,6 +346,8 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     r2, b2 = fit(model, refined)
     if r2 < res:
         res, n, b = r2, refined, b2
+    if cos_finding is not None and cos_finding.residual <= res:
+        return [cos_finding]
     if res > EXPLAINS * declared:
         return []
     # A lobe broad enough to look like n.l (n ~ 1) fits an error of the diffuse term (no 1/pi,
@@ -508,6 +531,72 @@ def _green_finding(scene: Scene, spec: Any, test: np.ndarray, mask: np.ndarray
                    "the test matches the model with the normal map's green channel negated")
 
 
+def _reversed_finding(scene: Scene, name: str, test: np.ndarray, good: np.ndarray,
+                      g: Geometry, light: LightField) -> Finding | None:
+    """The direction to the light negated: the model with -l (the same irradiance) against the
+    model as specified, over every judged pixel (the two light different pixels, so the
+    fitted region is not only where the reference is lit). Point and directional lights (a
+    spot's ramp would be taken at the reversed direction too); constant materials."""
+    if light.spot is not None or good.sum() < MIN_PIXELS:
+        return None
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        if (g.ids[good] == obj.index + 1).any() and (
+                m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None):
+            return None
+    flipped = LightField(-light.to_light, light.r, light.e, light.e_unramped)
+    wrong = pass_model(scene, g, flipped, g.normal)[good]
+    right = pass_model(scene, g, light, g.normal)[good]
+    if (wrong.sum(-1) > 0).sum() < MIN_PIXELS:
+        return None  # the reversed light reaches no pixel: a black test could be anything
+    t = test[good]
+    scale = max(_rms(t), _rms(right))
+    if scale == 0:
+        return None
+    return Finding("light_reversed", name, {"direction_to_light": "negated"},
+                   _rms(t - wrong) / scale, _rms(t - right) / scale,
+                   "the test matches the model lit from the opposite direction")
+
+
+_FEATURES = {  # feature -> (the material field, its value switched off)
+    "two_sided": ("two_sided", False),
+    "normal_map": ("normal_map", None),
+    "bump_map": ("bump_map", None),
+}
+
+
+def _feature_findings(scene: Scene, spec: Any, test: np.ndarray, good: np.ndarray
+                      ) -> list[Finding]:
+    """A declared feature not implemented: rt_shading's model of the pass with the feature
+    switched off in every material (one-sided, no normal map, no bump map) against the model
+    as specified, over every judged pixel (a one-sided back side is black, so the test may be
+    black where the reference is not)."""
+    import rt_shading
+    from rt_shading.passes import raster_options_for
+
+    if good.sum() < MIN_PIXELS:
+        return []
+    out = []
+    options = raster_options_for(spec)
+    right: np.ndarray | None = None
+    for feature, (attr, off) in _FEATURES.items():
+        if not any(getattr(m, attr) not in (None, False) for m in scene.materials.values()):
+            continue
+        if right is None:
+            right = np.asarray(rt_shading.render(scene, options).rgb, np.float64)[good]
+        without = replace(scene, materials={k: replace(m, **{attr: off})
+                                            for k, m in scene.materials.items()})
+        wrong = np.asarray(rt_shading.render(without, options).rgb, np.float64)[good]
+        t = test[good]
+        scale = max(_rms(t), _rms(right))
+        if scale == 0:
+            continue
+        out.append(Finding("feature_not_implemented", spec.name, {"feature": feature},
+                           _rms(t - wrong) / scale, _rms(t - right) / scale,
+                           f"the test matches the model without {feature}"))
+    return out
+
+
 def _axis_maps() -> list[tuple[str, np.ndarray]]:
     out = []
     for perm in permutations(range(3)):
@@ -638,6 +727,8 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         if p.spec.kind in ("delta", "reflection"):
             f = _green_finding(scene, p.spec, test, mask)
             findings.extend([f] if f else [])
+        if p.spec.kind in ("delta", "ambient", "reflection"):
+            findings.extend(_feature_findings(scene, p.spec, test, good))
         if p.spec.kind == "reflection":
             f = _cube_finding(scene, p.spec.name, test, mask, g)
             findings.extend([f] if f else [])
@@ -652,6 +743,8 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         # every surface) can fail by this alone
         f = _clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed,
                            _ungated_specular(scene, g, light))
+        findings.extend([f] if f else [])
+        f = _reversed_finding(scene, p.spec.name, test, good, g, light)
         findings.extend([f] if f else [])
         if mask.sum() < MIN_PIXELS:
             continue
