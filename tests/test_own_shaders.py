@@ -30,13 +30,16 @@ PHONG = SHADERS / "phong.frag"
 
 # Scenes whose tolerance was measured at their own resolution keep it
 OWN_SIZE = {"env_mirror_sphere"}
+# Scenes too small at 64 x 64 for a diagnosis case: blinn_shininess_ladder's four spheres get 16
+# pixels each, too few below the light's horizon for the missing_clamp fit (MIN_PIXELS)
+FULL_SIZE = {"blinn_shininess_ladder"}
 
 
 def small_copy(name: str, folder: Path, size: int = 64) -> Path:
     """A reference scene at a small resolution (same content otherwise), its assets copied
     beside it."""
     src = SCENES / f"{name}.toml"
-    if name in OWN_SIZE:
+    if name in OWN_SIZE or name in FULL_SIZE:
         size = 0
     text = src.read_text()
     if size:
@@ -244,7 +247,11 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("bugs/no_falloff.frag", None, "point_plane_red", "no_falloff"),
     ("bugs/missing_cosine.frag", None, "point_sphere_falloff", "missing_cosine"),
     ("bugs/missing_clamp.frag", None, "point_sphere_falloff", "missing_clamp"),
+    ("bugs/specular_below_horizon.frag", None, "blinn_shininess_ladder", "missing_clamp"),
     ("bugs/blinn_for_phong.frag", None, "sphere_highlight", "phong_blinn_swapped"),
+    # a cube's edge pixels average two faces' normals: left out of the fits (else the raw,
+    # shorter normal of normal_not_renormalised fits them better than the truth)
+    ("bugs/blinn_for_phong.frag", None, "cube_point_phong", "phong_blinn_swapped"),
     ("bugs/fixed_exponent.frag", None, "sphere_highlight", "wrong_exponent"),
     ("bugs/spot_smoothstep.frag", None, "spot_plane_cone", "spot_ramp"),
     ("bugs/cube_flip_z.frag", None, "env_mirror_sphere", "cube_map_convention"),
@@ -254,6 +261,10 @@ BUG_CASES = [  # (fragment, vertex, scene, the finding that must come first)
     ("bugs/green_inverted.frag", None, "normalmap_brick_sphere", "normal_map_green_inverted"),
     ("bugs/srgb_output.frag", None, "directional_plane_tilted", "srgb_encoded"),
     ("bugs/unclamped_lobe.frag", None, "sphere_highlight", "non_finite"),
+    ("bugs/light_reversed.frag", None, "sphere_highlight", "light_reversed"),
+    ("bugs/specular_times_cos.frag", None, "sphere_highlight", "specular_times_cos"),
+    ("bugs/two_sided_ignored.frag", None, "backfaces_two_sided", "feature_not_implemented"),
+    ("bugs/normal_map_ignored.frag", None, "normalmap_brick_sphere", "feature_not_implemented"),
 ]
 
 
@@ -277,7 +288,7 @@ def test_every_shipped_bug_shader_has_a_case() -> None:
 
 
 @pytest.mark.parametrize(("fragment", "vertex", "scene", "bug"), BUG_CASES,
-                         ids=[c[3] for c in BUG_CASES])
+                         ids=[f"{c[3]}-{c[2]}" for c in BUG_CASES])
 def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | None, scene: str,
                                                    bug: str, tmp_path: Path) -> None:
     r = run_with(small_copy(scene, tmp_path), SHADERS / fragment,
@@ -289,18 +300,49 @@ def test_bug_shader_fails_and_is_diagnosed_by_name(fragment: str, vertex: str | 
     assert first["likely_bug"] == BUGS[bug][1]
     assert first["residual"] <= 0.5 * first["baseline_residual"]  # the fit explains the error
     assert first["parameters"]
+    if fragment in FEATURE:  # the declared feature the shader lacks, named
+        assert first["parameters"]["feature"] == FEATURE[fragment]
+    if fragment in UNCLAMPED:  # the term left unclamped below the horizon, at slope 1
+        term, key = UNCLAMPED[fragment]
+        assert first["parameters"]["unclamped_term"] == term
+        assert first["parameters"][key] == pytest.approx(1.0, rel=0.01)
     if bug in FITTED:
         # float32 images and pixel-mean geometry: the fit lands within 1 % of the bug's number
         key, value = FITTED[bug]
         assert first["parameters"][key] == pytest.approx(value, rel=0.01)
 
 
+FEATURE = {"bugs/two_sided_ignored.frag": "two_sided",
+           "bugs/normal_map_ignored.frag": "normal_map"}
+
+UNCLAMPED = {  # missing_clamp's bug shaders -> (the term named, its slope's parameter)
+    "bugs/missing_clamp.frag": ("diffuse", "slope_against_signed_kd_E_cos_over_pi"),
+    "bugs/specular_below_horizon.frag": ("specular", "slope_against_ungated_ks_S_E_lobe"),
+}
+
 FITTED = {  # finding -> (parameter, the value the bug shader's own code implies)
     "missing_inv_pi": ("ratio", np.pi),
     "no_falloff": ("exponent_of_r", 2.0),
     "missing_cosine": ("exponent_of_cos", -1.0),
     "wrong_exponent": ("shininess", 32.0),  # fixed_exponent.frag: pow(x, 32)
+    "specular_times_cos": ("scale", 1.0),  # the declared lobe times n.l, as it is
 }
+
+
+@pytest.mark.parametrize(("fragment", "scene", "bug"), [
+    ("bugs/missing_inv_pi.frag", "cube_point_phong", "missing_inv_pi"),
+    ("bugs/no_falloff.frag", "cube_point_phong", "no_falloff"),
+    ("bugs/srgb_output.frag", "cube_point_phong", "srgb_encoded"),
+    ("bugs/srgb_output.frag", "directional_sphere_blinn", "srgb_encoded")])
+def test_a_diffuse_error_on_a_specular_scene_gets_no_lobe_finding(
+        fragment: str, scene: str, bug: str, tmp_path: Path) -> None:
+    # a very broad lobe (shininess ~ 1) soaked up the diffuse error while the diffuse term was
+    # held at kd/pi: a second finding "Phong and Blinn swapped" / "wrong exponent"
+    r = run_with(small_copy(scene, tmp_path), SHADERS / fragment)
+    found = [d["bug"] for d in r.diagnosis]
+    assert found and found[0] == bug, [d["summary"] for d in r.diagnosis]
+    assert not {"phong_blinn_swapped", "wrong_exponent"} & set(found), \
+        [d["summary"] for d in r.diagnosis]
 
 
 @pytest.mark.parametrize("scene", sorted({c[2] for c in BUG_CASES}))

@@ -10,7 +10,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``constant_factor`` | log(T/R) = c, c != 0 | a light or material scaled by exp(c) |
 | ``no_falloff`` | log(T/R) = a + p log r, p = 2 | no inverse-square falloff |
 | ``missing_cosine`` | log(T/R) = a + p log(n.l), p = -1 | n.l missing in the diffuse term |
-| ``missing_clamp`` | the error lies where n.l < 0 | max(n.l, 0) missing |
+| ``missing_clamp`` | the error lies where n.l < 0, fitted by the signed diffuse term and the ungated lobe | max(n.l, 0) missing, or the lobe not zeroed there |
 | ``phong_blinn_swapped`` | T = D + b S(lobe', n') with the other lobe fitting best | Phong and Blinn swapped |
 | ``wrong_exponent`` | the same with n' != shininess | a wrong specular exponent |
 | ``spot_ramp`` | the error lies in the spot's transition; the effective ramp f_T = f T/R fitted by candidate ramps | the ramp |
@@ -20,6 +20,9 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``normal_map_green_inverted`` | T = rt_shading's model with the map's green negated | green inverted (normal-map convention) |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
 | ``srgb_encoded`` | T = encode(R), sRGB (clipped or not) or gamma 1/2.2 | sRGB / gamma applied to the output |
+| ``light_reversed`` | T = the model with the direction to the light negated (point, directional) | l reversed |
+| ``specular_times_cos`` | T = D + b S n.l, the declared lobe times n.l | n.l in the specular term |
+| ``feature_not_implemented`` | T = rt_shading's model with ``two_sided``, the normal map or the bump map switched off | a declared feature not implemented |
 | ``non_finite`` | where the test's NaN / Inf pixels lie (n.l <= 0, the lobe's base <= 0) | an unguarded pow, division, normalize, sqrt or acos |
 
 The images decide: geometry per pixel (world position and interpolated normal, rendered by
@@ -68,6 +71,18 @@ EXPONENT_GRID = 0.25
 # The share of the error inside a region for "the error lies there" findings
 REGION_SHARE = 0.85
 MIN_PIXELS = 32
+# Pixels whose samples' unit normals disagree (a crease: a cube's edge, a flat-shaded mesh's
+# edges) are left out of every fit. The models are evaluated at the pixel's mean point and
+# normal; with the k x k unit sample normals n_i and m = mean(n_i), a lit diffuse pixel's mean
+# shading is kd/pi E mean(n_i . l) = kd/pi E |m| (m/|m|) . l, so the model at the normalised
+# mean normal overestimates it by the factor 1/|m| - 1 (more for the specular lobe). Where that
+# exceeds the relative error a pixel may have and still count as agreeing (1e-2, the default
+# max_rel of ``_fails``), the no-bug model is itself wrong there, and any model that happens to
+# shorten the normal (the raw interpolated one: the un-renormalised fit) fits such pixels
+# better than the truth. A smooth surface's pixel spreads its normals by its curvature times
+# the footprint: 1 - |m| ~ (angle / 2)^2 / 2, about 3e-5 across a 64-pixel sphere, so only
+# pixels at a grazing silhouette or on a crease go.
+NORMAL_AGREEMENT_MIN = 1.0 / (1.0 + 1e-2)
 
 
 @dataclass
@@ -125,6 +140,15 @@ BUGS: dict[str, tuple[str, str]] = {
                             "cube-map face or axis convention"),
     "srgb_encoded": ("the test is the reference display-encoded (sRGB or gamma 1/2.2)",
                      "sRGB or gamma encoding applied to the output: write linear radiance"),
+    "light_reversed": ("lit where the reference is dark: the model with the light's direction "
+                       "negated fits", "the direction to the light reversed (p - light "
+                       "instead of light - p, or the light's direction of travel used as l)"),
+    "specular_times_cos": ("highlight dimmed toward the light's horizon: the lobe times n.l "
+                           "fits", "n.l multiplied into the specular term (the model's lobe "
+                           "has no n.l factor)"),
+    "feature_not_implemented": ("the model with a declared feature switched off fits",
+                                "a feature the shader declares (#pragma rt_features) is not "
+                                "implemented"),
     "non_finite": ("NaN or infinite values in the test image",
                    "a NaN or Inf: pow of a negative base (an unclamped lobe), normalize of a "
                    "zero vector, a division by zero, sqrt or acos outside [-1, 1]"),
@@ -168,23 +192,88 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
     return out
 
 
+def _lobes(g: Geometry, light: LightField, normal: np.ndarray | None = None
+           ) -> dict[str, np.ndarray]:
+    """(H, W) the base of each model's lobe, r.v (Phong, r = reflect(-l, n)) and n.h
+    (Blinn-Phong), unclamped, for ``normal`` (default the pixels' normal)."""
+    n = g.normal if normal is None else normal
+    cos = np.einsum("...i,...i", n, light.to_light)
+    rv = np.einsum("...i,...i", 2.0 * cos[..., None] * n - light.to_light, g.view)
+    h = light.to_light + g.view
+    h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
+    return {"phong": rv, "blinn-phong": np.einsum("...i,...i", n, h)}
+
+
+def _ungated_specular(scene: Scene, g: Geometry, light: LightField) -> np.ndarray:
+    """(H, W, 3) ks S E max(base, 0)^shininess of each pixel's material, with no n.l gate: the
+    specular term a shader adds below the light's horizon when only its diffuse n.l is
+    clamped."""
+    lobes = _lobes(g, light)
+    out = np.zeros(g.position.shape)
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        sel = g.ids == obj.index + 1
+        if not m.has_specular or not sel.any():
+            continue
+        x = np.maximum(lobes[m.model][sel], 0.0)
+        lobe = np.ones_like(x) if m.shininess == 0 else x ** m.shininess
+        out[sel] = np.asarray(m.ks) * m.specular_norm * lobe[:, None] * light.e[sel]
+    return out
+
+
 def _clamp_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
-                   cos: np.ndarray, diffuse_signed: np.ndarray) -> Finding | None:
+                   cos: np.ndarray, diffuse_signed: np.ndarray,
+                   specular_ungated: np.ndarray) -> Finding | None:
+    """The error lies where n.l < 0 (the reference is black there): the test below the horizon
+    fitted by the terms a missing clamp leaves there, the signed diffuse kd/pi E n.l (max(n.l,
+    0) missing) and the specular lobe (the lobe not zeroed where n.l <= 0), each with a fitted
+    slope (1 for the bug as such)."""
+    # pixels within 0.02 of the horizon (n.l at the pixel's mean normal) may have samples on
+    # both sides of it: neither below nor above, they count on neither side of the share
     below = interior & (cos < -0.02)
     if below.sum() < MIN_PIXELS:
         return None
     err = np.abs(test - ref).sum(axis=-1)
-    total = float(err[interior].sum())
+    total = float(err[below].sum() + err[interior & (cos > 0.02)].sum())
     share = float(err[below].sum()) / total if total > 0 else 0.0
     if share < REGION_SHARE:
         return None
-    t, d = test[below].ravel(), diffuse_signed[below].ravel()
-    slope = float(t @ d / (d @ d)) if d @ d > 0 else 0.0
+    t = test[below].ravel()
     scale = _rms(t)
-    return Finding("missing_clamp", name, {"error_share_below_horizon": share,
-                                           "slope_against_signed_kd_E_cos_over_pi": slope},
-                   _rms(t - slope * d) / scale if scale > 0 else 0.0, 1.0,
-                   "the test is non-zero where the reference is black (n.l < 0)")
+    if scale == 0:
+        return None
+    columns = {"diffuse": diffuse_signed[below].ravel(),
+               "specular": specular_ungated[below].ravel()}
+
+    def fit(terms: tuple[str, ...]) -> tuple[float, dict[str, float]]:
+        a = np.stack([columns[k] for k in terms], axis=1)
+        if not (a * a).sum(axis=0).all():
+            return math.inf, {}
+        coef, *_ = np.linalg.lstsq(a, t, rcond=None)
+        return _rms(t - a @ coef) / scale, dict(zip(terms, map(float, coef), strict=True))
+
+    singles = {k: fit((k,)) for k in columns}
+    terms = min(singles, key=lambda k: singles[k][0])
+    res, slopes = singles[terms]
+    both = fit(("diffuse", "specular"))
+    # the second term is named only where it explains at least half of what the first leaves
+    # (the diagnosis's EXPLAINS, applied to the remainder)
+    if both[0] <= EXPLAINS * res:
+        terms, (res, slopes) = "diffuse and specular", both
+    if not math.isfinite(res):
+        return None
+    params: dict[str, float | str] = {"error_share_below_horizon": share,
+                                      "unclamped_term": terms}
+    if "diffuse" in slopes:
+        params["slope_against_signed_kd_E_cos_over_pi"] = slopes["diffuse"]
+    if "specular" in slopes:
+        params["slope_against_ungated_ks_S_E_lobe"] = slopes["specular"]
+    what = {"diffuse": "the diffuse kd/pi E n.l, negative",
+            "specular": "the specular lobe, not zeroed where n.l <= 0",
+            "diffuse and specular": "the signed diffuse term and the ungated specular lobe"}
+    return Finding("missing_clamp", name, params, res, 1.0,
+                   "the test is non-zero where the reference is black (n.l < 0): "
+                   + what[terms])
 
 
 def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
@@ -199,11 +288,7 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     lit = cos > 0
     e = light.e
     diffuse = np.asarray(m.kd) / math.pi * e * np.maximum(cos, 0.0)[..., None]
-    rv = np.einsum("...i,...i", 2.0 * cos[..., None] * g.normal - light.to_light, g.view)
-    h = light.to_light + g.view
-    h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
-    nh = np.einsum("...i,...i", g.normal, h)
-    lobes = {"phong": np.maximum(rv, 0.0), "blinn-phong": np.maximum(nh, 0.0)}
+    lobes = {k: np.maximum(x, 0.0) for k, x in _lobes(g, light).items()}
     spec_e = np.asarray(m.ks) * m.specular_norm * e
     sel = mask & lit
     t = test[sel]
@@ -211,14 +296,35 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     if scale == 0 or sel.sum() < MIN_PIXELS:
         return []
 
-    def fit(model: str, n: float) -> tuple[float, float]:
-        s = (spec_e * np.where(lit, lobes[model] ** n, 0.0)[..., None])[sel]
-        d = diffuse[sel]
-        ss = float((s * s).sum())
-        b = float(((t - d) * s).sum() / ss) if ss > 0 else 0.0
-        return _rms(t - d - b * s) / scale, b
+    d = diffuse[sel].ravel()
+
+    tv = t.ravel()
+
+    def fit_joint(model: str, n: float, factor: np.ndarray | float = 1.0) -> float:
+        """The residual of T = a D + b S(model, n) factor, a and b least squares."""
+        s = (spec_e * np.where(lit, lobes[model] ** n * factor, 0.0)[..., None])[sel].ravel()
+        if not (s * s).sum() > 0:
+            a = float(tv @ d / (d @ d)) if d @ d > 0 else 0.0
+            return _rms(tv - a * d) / scale
+        (a, b), *_ = np.linalg.lstsq(np.stack([d, s], axis=1), tv, rcond=None)
+        return _rms(tv - a * d - b * s) / scale
+
+    def fit(model: str, n: float, factor: np.ndarray | float = 1.0) -> tuple[float, float]:
+        s = (spec_e * np.where(lit, lobes[model] ** n * factor, 0.0)[..., None])[sel].ravel()
+        ss = float(s @ s)
+        b = float((tv - d) @ s / ss) if ss > 0 else 0.0
+        return _rms(tv - d - b * s) / scale, b
 
     declared, _ = fit(m.model, m.shininess)
+    # n.l multiplied into the lobe: the declared lobe times max(n.l, 0), its scale fitted; the
+    # same two tests as the lobes' below (EXPLAINS, and again with a diffuse scale fitted)
+    res_c, b_c = fit(m.model, m.shininess, np.maximum(cos, 0.0))
+    cos_finding = None
+    if (res_c <= EXPLAINS * declared and fit_joint(m.model, m.shininess, np.maximum(cos, 0.0))
+            <= EXPLAINS * fit_joint(m.model, m.shininess)):
+        cos_finding = Finding("specular_times_cos", name,
+                              {"scale": b_c, "lobe": m.model, "shininess": m.shininess},
+                              res_c, declared, "the test matches the declared lobe times n.l")
     best: tuple[float, str, float, float] = (declared, m.model, m.shininess, 1.0)
     for model in lobes:
         for k in range(-16, 17):
@@ -240,7 +346,18 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     r2, b2 = fit(model, refined)
     if r2 < res:
         res, n, b = r2, refined, b2
+    if cos_finding is not None and cos_finding.residual <= res:
+        return [cos_finding]
     if res > EXPLAINS * declared:
+        return []
+    # A lobe broad enough to look like n.l (n ~ 1) fits an error of the diffuse term (no 1/pi,
+    # no falloff, a gamma) better than the declared lobe while the diffuse term is held at
+    # kd/pi. A specular bug leaves the diffuse term as declared: with a diffuse scale a fitted
+    # too (T = a D + b S), the lobe must still explain the error (EXPLAINS) against the
+    # declared lobe with its own fitted a; else the error is one a diffuse scale explains.
+    if fit_joint(model, n) > EXPLAINS * fit_joint(m.model, m.shininess):
+        return []
+    if model != m.model and not _swap_exponent_plausible(m.model, m.shininess, n):
         return []
     params: dict[str, float | str] = {"lobe": model, "shininess": n, "scale": b,
                                       "declared_lobe": m.model,
@@ -250,6 +367,19 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
     if abs(math.log2(n / m.shininess)) <= EXPONENT_GRID / 2:
         return []  # the declared exponent, within the grid's resolution: a fit of round-off
     return [Finding("wrong_exponent", name, params, res, declared)]
+
+
+def _swap_exponent_plausible(declared_model: str, declared: float, fitted: float) -> bool:
+    """Whether the other lobe fitted at ``fitted`` is what a swapped shader draws. It uses the
+    other lobe with the declared exponent n, or with the exponent converted to keep the
+    highlight's size: near the peak the angle between r and v is twice the angle between n and
+    h, so (r.v)^n ~ (n.h)^(4n), and a Blinn lobe stands in for Phong's at 4n (a Phong lobe for
+    Blinn's at n/4). Anything outside [n, 4n] (Blinn fitted) or [n/4, n] (Phong fitted), with
+    half the exponent grid's step (EXPONENT_GRID) on each side, is no swap: a broader lobe
+    than either fits an error elsewhere (e.g. a diffuse term the lobe soaks up)."""
+    octaves = math.log2(fitted / declared)
+    lo, hi = (0.0, 2.0) if declared_model == "phong" else (-2.0, 0.0)
+    return lo - EXPONENT_GRID / 2 <= octaves <= hi + EXPONENT_GRID / 2
 
 
 def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
@@ -401,6 +531,72 @@ def _green_finding(scene: Scene, spec: Any, test: np.ndarray, mask: np.ndarray
                    "the test matches the model with the normal map's green channel negated")
 
 
+def _reversed_finding(scene: Scene, name: str, test: np.ndarray, good: np.ndarray,
+                      g: Geometry, light: LightField) -> Finding | None:
+    """The direction to the light negated: the model with -l (the same irradiance) against the
+    model as specified, over every judged pixel (the two light different pixels, so the
+    fitted region is not only where the reference is lit). Point and directional lights (a
+    spot's ramp would be taken at the reversed direction too); constant materials."""
+    if light.spot is not None or good.sum() < MIN_PIXELS:
+        return None
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        if (g.ids[good] == obj.index + 1).any() and (
+                m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None):
+            return None
+    flipped = LightField(-light.to_light, light.r, light.e, light.e_unramped)
+    wrong = pass_model(scene, g, flipped, g.normal)[good]
+    right = pass_model(scene, g, light, g.normal)[good]
+    if (wrong.sum(-1) > 0).sum() < MIN_PIXELS:
+        return None  # the reversed light reaches no pixel: a black test could be anything
+    t = test[good]
+    scale = max(_rms(t), _rms(right))
+    if scale == 0:
+        return None
+    return Finding("light_reversed", name, {"direction_to_light": "negated"},
+                   _rms(t - wrong) / scale, _rms(t - right) / scale,
+                   "the test matches the model lit from the opposite direction")
+
+
+_FEATURES = {  # feature -> (the material field, its value switched off)
+    "two_sided": ("two_sided", False),
+    "normal_map": ("normal_map", None),
+    "bump_map": ("bump_map", None),
+}
+
+
+def _feature_findings(scene: Scene, spec: Any, test: np.ndarray, good: np.ndarray
+                      ) -> list[Finding]:
+    """A declared feature not implemented: rt_shading's model of the pass with the feature
+    switched off in every material (one-sided, no normal map, no bump map) against the model
+    as specified, over every judged pixel (a one-sided back side is black, so the test may be
+    black where the reference is not)."""
+    import rt_shading
+    from rt_shading.passes import raster_options_for
+
+    if good.sum() < MIN_PIXELS:
+        return []
+    out = []
+    options = raster_options_for(spec)
+    right: np.ndarray | None = None
+    for feature, (attr, off) in _FEATURES.items():
+        if not any(getattr(m, attr) not in (None, False) for m in scene.materials.values()):
+            continue
+        if right is None:
+            right = np.asarray(rt_shading.render(scene, options).rgb, np.float64)[good]
+        without = replace(scene, materials={k: replace(m, **{attr: off})
+                                            for k, m in scene.materials.items()})
+        wrong = np.asarray(rt_shading.render(without, options).rgb, np.float64)[good]
+        t = test[good]
+        scale = max(_rms(t), _rms(right))
+        if scale == 0:
+            continue
+        out.append(Finding("feature_not_implemented", spec.name, {"feature": feature},
+                           _rms(t - wrong) / scale, _rms(t - right) / scale,
+                           f"the test matches the model without {feature}"))
+    return out
+
+
 def _axis_maps() -> list[tuple[str, np.ndarray]]:
     out = []
     for perm in permutations(range(3)):
@@ -521,6 +717,8 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
             if not _fails(p, tolerance, finite=True):
                 continue  # the finite pixels agree: a fit would only chase round-off
         good = interior & np.isfinite(test).all(-1) & np.isfinite(ref).all(-1)
+        if g.normal_agreement is not None:
+            good &= g.normal_agreement >= NORMAL_AGREEMENT_MIN
         t_sum, r_sum = test.sum(-1), ref.sum(-1)
         floor = 1e-3 * float(r_sum[good].max()) if good.any() else 0.0
         mask = good & (r_sum > floor) & (t_sum > 0)
@@ -529,22 +727,32 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         if p.spec.kind in ("delta", "reflection"):
             f = _green_finding(scene, p.spec, test, mask)
             findings.extend([f] if f else [])
+        if p.spec.kind in ("delta", "ambient", "reflection"):
+            findings.extend(_feature_findings(scene, p.spec, test, good))
         if p.spec.kind == "reflection":
             f = _cube_finding(scene, p.spec.name, test, mask, g)
             findings.extend([f] if f else [])
             continue
-        if p.spec.kind != "delta" or mask.sum() < MIN_PIXELS:
+        if p.spec.kind != "delta":
             continue
         light = light_field(scene, p.spec.light_index, g)
         cos = np.einsum("...i,...i", g.normal, light.to_light)
+        kd = per_object(scene, g.ids, lambda m: m.kd)
+        diffuse_signed = kd / math.pi * light.e * cos[..., None]
+        # before the lit pixels are counted: a pass whose reference is black (a light below
+        # every surface) can fail by this alone
+        f = _clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed,
+                           _ungated_specular(scene, g, light))
+        findings.extend([f] if f else [])
+        f = _reversed_finding(scene, p.spec.name, test, good, g, light)
+        findings.extend([f] if f else [])
+        if mask.sum() < MIN_PIXELS:
+            continue
         lq = np.log(t_sum[mask] / r_sum[mask])
         nv = np.einsum("...i,...i", g.normal, g.view)[mask]
         if _rms(lq) > 0:
             findings.extend(_ratio_findings(p.spec.name, lq, masked(light, mask), cos[mask]))
-        kd = per_object(scene, g.ids, lambda m: m.kd)
-        diffuse_signed = kd / math.pi * light.e * cos[..., None]
-        for f in (_clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed),
-                  _spot_finding(p.spec.name, test, ref, good, light),
+        for f in (_spot_finding(p.spec.name, test, ref, good, light),
                   _silhouette_finding(p.spec.name, lq, nv) if _rms(lq) > 0 else None):
             if f is not None:
                 findings.append(f)
