@@ -170,3 +170,19 @@ def test_a_timed_out_command_takes_the_processes_it_started_down_with_it(
         time.sleep(0.05)
     os.kill(pid, signal.SIGKILL)
     pytest.fail(f"the command's own child {pid} was still running after the timeout")
+
+
+def test_a_run_where_no_scene_applies_says_so(make_scene, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    # a renderer that supports nothing (exit 3 for every pass): not applicable changes no exit
+    # status, but the summary must not read as a plain pass
+    scene = make_scene(SCENE)
+    command = (f"{sys.executable} -c \"import sys; sys.stderr.write('planes only'); "
+               "sys.exit(3)\" {scene} {out}")
+    code = main(["run", scene.file, "--renderer-cmd", command, "--out", str(tmp_path / "out"),
+                 "--no-sweeps", "--no-cache"])
+    captured = capsys.readouterr()
+    text = " ".join((captured.out + captured.err).split())  # (rich may wrap the lines)
+    assert code == 0
+    assert "warning: no scene was judged: all 1 are not applicable" in text
+    assert "planes only" in text

@@ -135,6 +135,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         inapplicable = sum(r.status == "not_applicable" for r in out)
         sweeps_failed = sum(isinstance(s, sweeps.SweepFailure) for s in sweep_out)
         verdict, code = run_verdict(out, regressed, sweeps_failed, len(scene_errors))
+        if out and inapplicable == len(out):
+            # not applicable changes no exit status (docs/own-shaders.md), but a run that
+            # judged nothing must not read as a plain pass
+            console.print(f"[yellow]warning: no scene was judged: all {len(out)} are not "
+                          "applicable to this renderer (reasons above)[/]")
         console.print(f"{verdict.upper().replace('_', ' ')}: "
                       f"{len(out) - failed - noisy - inapplicable}/{len(out)} scenes passed"
                       + (f", {noisy} too noisy to decide" if noisy else "")
