@@ -1,0 +1,109 @@
+"""What the diagnosis's modules share (``validate.judge.diagnosis`` is the entry point and has
+the table of findings): the thresholds of the fits, ``Finding`` (a fitted model, its
+parameters and residuals) and ``BUGS`` (each finding's pattern and likely bug), and the RMS and
+straight-line fit the findings use.
+
+Arrays: images (H, W, 3) float32 linear radiance, row 0 = top; masks (H, W) bool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+# A model "explains" the error when its residual is at most this fraction of the no-bug one
+EXPLAINS = 0.5
+# Fitted exponents within this of the bug's signature value match it: the fits below run on
+# box-averaged pixels of float32 images, whose log-ratio noise is far below 0.01; 0.15 leaves
+# room for the pixel-averaged geometry (positions and normals are pixel means, the shading is
+# evaluated at the mean, a second-order error of the pixel footprint)
+EXPONENT_MATCH = 0.15
+# The specular fit's exponents: a grid in octaves of the declared shininess (refined between
+# neighbours); an exponent within half a step of the declared one is the declared one
+EXPONENT_GRID = 0.25
+# The share of the error inside a region for "the error lies there" findings
+REGION_SHARE = 0.85
+MIN_PIXELS = 32
+
+
+@dataclass
+class Finding:
+    bug: str  # a key of BUGS
+    pass_name: str
+    parameters: dict[str, float | str]
+    residual: float
+    baseline_residual: float
+    detail: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def score(self) -> float:
+        return self.residual / self.baseline_residual if self.baseline_residual > 0 else 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        pattern, likely = BUGS[self.bug]
+        params = ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
+                           for k, v in self.parameters.items())
+        return {
+            "bug": self.bug, "pass": self.pass_name, "looks_like": pattern,
+            "likely_bug": likely, "parameters": self.parameters,
+            "residual": self.residual, "baseline_residual": self.baseline_residual,
+            "score": self.score, "detail": self.detail,
+            "summary": f"{self.pass_name}: {pattern} ({params}; residual {self.residual:.3g} "
+                       f"vs {self.baseline_residual:.3g} without it): {likely}",
+        }
+
+
+# bug -> (what the error looks like, likely bug)
+BUGS: dict[str, tuple[str, str]] = {
+    "missing_inv_pi": ("ratio constant at pi", "missing 1/pi in the diffuse term"),
+    "constant_factor": ("ratio constant", "a light or material term scaled by a constant"),
+    "no_falloff": ("ratio proportional to r^2", "no inverse-square falloff"),
+    "missing_cosine": ("ratio proportional to 1/cos(theta)", "n.l missing"),
+    "missing_clamp": ("error only where n.l < 0", "missing clamp max(n.l, 0)"),
+    "phong_blinn_swapped": ("highlight displaced or the wrong size: the other lobe fits",
+                            "Phong and Blinn swapped"),
+    "wrong_exponent": ("highlight the wrong size", "a wrong specular exponent"),
+    "spot_ramp": ("spot edge too hard or too soft", "the spot ramp"),
+    "silhouette_growth": ("error growing towards silhouettes",
+                          "normal not renormalised after interpolation, or not taken through "
+                          "the inverse transpose"),
+    "normal_not_renormalised": ("shading as if the interpolated normal were unit: the model "
+                                "with the raw interpolated normal fits",
+                                "normal not renormalised after interpolation"),
+    "normal_not_inverse_transpose": ("shading of a non-uniformly scaled object as if its "
+                                     "normals went through the object's matrix",
+                                     "normal not taken through the inverse transpose"),
+    "normal_map_green_inverted": ("bumps lit from the wrong side: the model with the normal "
+                                  "map's green negated fits", "green inverted: the normal-map "
+                                  "convention (green up in the image, Mitsuba's)"),
+    "cube_map_convention": ("mirror image rotated or flipped",
+                            "cube-map face or axis convention"),
+    "srgb_encoded": ("the test is the reference display-encoded (sRGB or gamma 1/2.2)",
+                     "sRGB or gamma encoding applied to the output: write linear radiance"),
+    "light_reversed": ("lit where the reference is dark: the model with the light's direction "
+                       "negated fits", "the direction to the light reversed (p - light "
+                       "instead of light - p, or the light's direction of travel used as l)"),
+    "specular_times_cos": ("highlight dimmed toward the light's horizon: the lobe times n.l "
+                           "fits", "n.l multiplied into the specular term (the model's lobe "
+                           "has no n.l factor)"),
+    "feature_not_implemented": ("the model with a declared feature switched off fits",
+                                "a feature the shader declares (#pragma rt_features) is not "
+                                "implemented"),
+    "non_finite": ("NaN or infinite values in the test image",
+                   "a NaN or Inf: pow of a negative base (an unclamped lobe), normalize of a "
+                   "zero vector, a division by zero, sqrt or acos outside [-1, 1]"),
+}
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else 0.0
+
+
+def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """(slope, intercept, RMS residual) of y = a + p x."""
+    a = np.vstack([x, np.ones_like(x)]).T
+    (p, c), *_ = np.linalg.lstsq(a, y, rcond=None)
+    return float(p), float(c), _rms(y - (p * x + c))

@@ -1,0 +1,210 @@
+"""The diagnosis's findings about the surface's normal and what is looked up with it
+(``validate.judge.diagnosis`` has the table of findings): the normal taken through M instead
+of its inverse transpose (``normal_not_inverse_transpose``) or not renormalised
+(``normal_not_renormalised``), the error growing towards silhouettes (``silhouette_growth``),
+the normal map's green negated (``normal_map_green_inverted``), a declared feature switched off
+(``feature_not_implemented``: two-sided, the normal map, the bump map), and the environment
+looked up along a permuted mirror direction (``cube_map_convention``).
+
+Arrays as in ``validate.judge.diagnosis``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from itertools import permutations, product
+from typing import Any
+
+import numpy as np
+
+from validate.judge.diagnosis_common import (
+    EXPLAINS,
+    MIN_PIXELS,
+    Finding,
+    _linear_fit,
+    _rms,
+)
+from validate.judge.pixel_geometry import Geometry, LightField, pass_model, per_object
+from validate.scene.model import Scene
+
+
+def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                              g: Geometry, light: LightField) -> Finding | None:
+    """Normals through world_from_object M instead of its inverse transpose: the object-space
+    normal is M^T n (up to length), so the bug's normal is normalize(M M^T n). Fitted where the
+    objects in view are non-uniformly scaled and have constant materials."""
+    from validate.scene import shapes
+
+    bent = np.array(g.normal)
+    found = False
+    for obj in scene.objects:
+        sel = g.ids == obj.index + 1
+        m = scene.material_of(obj)
+        if not (sel & mask).any():
+            continue
+        if m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None:
+            return None
+        linear = shapes.world_from_object(obj)[:3, :3]
+        sv = np.linalg.svd(linear, compute_uv=False)
+        if sv.max() / sv.min() < 1.05:
+            continue  # a uniform scale: the two transforms give the same normal
+        found = True
+        nb = g.normal[sel] @ (linear @ linear.T).T
+        bent[sel] = nb / np.maximum(np.linalg.norm(nb, axis=-1, keepdims=True), 1e-30)
+    if not found or mask.sum() < MIN_PIXELS:
+        return None
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    right = _rms(t - pass_model(scene, g, light, g.normal)[mask]) / scale
+    wrong = _rms(t - pass_model(scene, g, light, bent)[mask]) / scale
+    angle = np.degrees(np.arccos(np.clip(np.einsum("...i,...i", bent, g.normal)[mask], -1, 1)))
+    return Finding("normal_not_inverse_transpose", name,
+                   {"mean_normal_tilt_deg": float(angle.mean())}, wrong, right,
+                   "the test matches the model shaded with normalize(M M^T n)")
+
+
+def _renormalise_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                         g: Geometry, light: LightField) -> Finding | None:
+    """The interpolated normal used without renormalising: the model shaded with the raw
+    interpolated normal (shorter than 1 inside triangles whose vertex normals differ) fits."""
+    length = np.linalg.norm(g.normal_raw, axis=-1)
+    if mask.sum() < MIN_PIXELS or float(np.mean(1.0 - length[mask])) < 1e-5:
+        return None  # flat triangles: the raw normal is already unit
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        if (g.ids[mask] == obj.index + 1).any() and (
+                m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None):
+            return None
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    right = _rms(t - pass_model(scene, g, light, g.normal)[mask]) / scale
+    wrong = _rms(t - pass_model(scene, g, light, g.normal_raw)[mask]) / scale
+    return Finding("normal_not_renormalised", name,
+                   {"mean_normal_length": float(length[mask].mean()),
+                    "min_normal_length": float(length[mask].min())}, wrong, right,
+                   "the test matches the model shaded with the interpolated normal as it is")
+
+
+def _silhouette_finding(name: str, lq: np.ndarray, nv: np.ndarray) -> Finding | None:
+    e = np.abs(lq)
+    outer, inner = nv < 0.4, nv > 0.8
+    if outer.sum() < MIN_PIXELS or inner.sum() < MIN_PIXELS:
+        return None
+    ratio = float(e[outer].mean() / max(e[inner].mean(), 1e-30))
+    ok = e > 0
+    if ratio < 3.0 or ok.sum() < MIN_PIXELS:
+        return None
+    p, _, res = _linear_fit(np.log(1.0 / np.maximum(nv[ok], 1e-6)), np.log(e[ok]))
+    if p <= 0.5:
+        return None
+    base = _rms(np.log(e[ok]) - np.mean(np.log(e[ok])))
+    return Finding("silhouette_growth", name, {"growth_exponent_of_1_over_nv": p,
+                                               "error_ratio_rim_to_centre": ratio},
+                   res, base)
+
+
+def _green_finding(scene: Scene, spec: Any, test: np.ndarray, mask: np.ndarray
+                   ) -> Finding | None:
+    """The normal map read with the other green convention: rt_shading's own model with the
+    map's green negated (``RenderOptions.flip_normal_map_green``) against the test, where the
+    model as specified (rt_shading's pass) fits worse."""
+    import rt_shading
+    from rt_shading.passes import raster_options_for
+
+    if not any(scene.material_of(o).normal_map is not None for o in scene.objects):
+        return None
+    if mask.sum() < MIN_PIXELS:
+        return None
+    options = raster_options_for(spec)
+    right = rt_shading.render(scene, options).rgb[mask]
+    flipped = rt_shading.render(scene, replace(options, flip_normal_map_green=True)).rgb[mask]
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    return Finding("normal_map_green_inverted", spec.name, {"green": "negated"},
+                   _rms(t - flipped) / scale, _rms(t - right) / scale,
+                   "the test matches the model with the normal map's green channel negated")
+
+
+_FEATURES = {  # feature -> (the material field, its value switched off)
+    "two_sided": ("two_sided", False),
+    "normal_map": ("normal_map", None),
+    "bump_map": ("bump_map", None),
+}
+
+
+def _feature_findings(scene: Scene, spec: Any, test: np.ndarray, good: np.ndarray
+                      ) -> list[Finding]:
+    """A declared feature not implemented: rt_shading's model of the pass with the feature
+    switched off in every material (one-sided, no normal map, no bump map) against the model
+    as specified, over every judged pixel (a one-sided back side is black, so the test may be
+    black where the reference is not)."""
+    import rt_shading
+    from rt_shading.passes import raster_options_for
+
+    if good.sum() < MIN_PIXELS:
+        return []
+    out = []
+    options = raster_options_for(spec)
+    right: np.ndarray | None = None
+    for feature, (attr, off) in _FEATURES.items():
+        if not any(getattr(m, attr) not in (None, False) for m in scene.materials.values()):
+            continue
+        if right is None:
+            right = np.asarray(rt_shading.render(scene, options).rgb, np.float64)[good]
+        without = replace(scene, materials={k: replace(m, **{attr: off})
+                                            for k, m in scene.materials.items()})
+        wrong = np.asarray(rt_shading.render(without, options).rgb, np.float64)[good]
+        t = test[good]
+        scale = max(_rms(t), _rms(right))
+        if scale == 0:
+            continue
+        out.append(Finding("feature_not_implemented", spec.name, {"feature": feature},
+                           _rms(t - wrong) / scale, _rms(t - right) / scale,
+                           f"the test matches the model without {feature}"))
+    return out
+
+
+def _axis_maps() -> list[tuple[str, np.ndarray]]:
+    out = []
+    for perm in permutations(range(3)):
+        for signs in product((1.0, -1.0), repeat=3):
+            a = np.zeros((3, 3))
+            for row, (col, s) in enumerate(zip(perm, signs, strict=True)):
+                a[row, col] = s
+            label = "(" + ", ".join(("-" if s < 0 else "") + "xyz"[col]
+                                    for col, s in zip(perm, signs, strict=True)) + ")"
+            out.append((label, a))
+    return out
+
+
+def _cube_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                  g: Geometry) -> Finding | None:
+    from validate.scene.environments import environment_latlong, sample_latlong
+
+    env = scene.environment
+    if env is None or mask.sum() < MIN_PIXELS:
+        return None
+    latlong = environment_latlong(env)
+    cos_nv = np.einsum("...i,...i", g.normal, g.view)
+    r = (2.0 * cos_nv[..., None] * g.normal - g.view)[mask]
+    kr = per_object(scene, g.ids, lambda m: m.kr)[mask]
+    t = test[mask]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    fits = {}
+    for label, a in _axis_maps():
+        pred = kr * sample_latlong(latlong, r @ a.T) * env.scale
+        fits[label] = _rms(t - pred) / scale
+    best = min(fits, key=fits.__getitem__)
+    identity = fits["(x, y, z)"]
+    if best == "(x, y, z)" or fits[best] > EXPLAINS * identity:
+        return None
+    return Finding("cube_map_convention", name, {"lookup_direction": best}, fits[best],
+                   identity, "the test's reflection matches env(A r) with A = " + best)

@@ -1,0 +1,179 @@
+"""The diagnosis's findings about the light and the diffuse term (``validate.judge.diagnosis``
+has the table of findings): log(T/R) fitted as a constant (``missing_inv_pi``,
+``constant_factor``), against log r (``no_falloff``) and against log(n.l) (``missing_cosine``);
+the error below the light's horizon (``missing_clamp``); the spot's transition and its ramp
+(``spot_ramp``); the model lit from the opposite direction (``light_reversed``).
+
+Arrays as in ``validate.judge.diagnosis``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from validate.judge.diagnosis_common import (
+    EXPLAINS,
+    EXPONENT_MATCH,
+    MIN_PIXELS,
+    REGION_SHARE,
+    Finding,
+    _linear_fit,
+    _rms,
+)
+from validate.judge.pixel_geometry import Geometry, LightField, pass_model
+from validate.scene.model import Scene
+
+
+def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarray) -> list[Finding]:
+    out: list[Finding] = []
+    base = _rms(lq)
+    c = float(np.mean(lq))
+    res = _rms(lq - c)
+    if abs(math.exp(c) / math.pi - 1.0) < 0.02:
+        out.append(Finding("missing_inv_pi", name, {"ratio": math.exp(c), "expected": math.pi},
+                           res, base))
+    elif abs(c) > 0.01:
+        out.append(Finding("constant_factor", name, {"ratio": math.exp(c)}, res, base))
+    if light.r is not None and np.ptp(np.log(light.r)) > 0.05:
+        p, a, res_r = _linear_fit(np.log(light.r), lq)
+        if abs(p - 2.0) < EXPONENT_MATCH:
+            out.append(Finding("no_falloff", name, {"exponent_of_r": p, "expected": 2.0,
+                                                    "factor": math.exp(a)}, res_r, base))
+    ok = cos > 0.05
+    if ok.sum() >= MIN_PIXELS and np.ptp(np.log(cos[ok])) > 0.05:
+        p, a, res_c = _linear_fit(np.log(cos[ok]), lq[ok])
+        if abs(p + 1.0) < EXPONENT_MATCH:
+            out.append(Finding("missing_cosine", name, {"exponent_of_cos": p, "expected": -1.0,
+                                                        "factor": math.exp(a)},
+                               res_c, _rms(lq[ok])))
+    return out
+
+
+def _clamp_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
+                   cos: np.ndarray, diffuse_signed: np.ndarray,
+                   specular_ungated: np.ndarray) -> Finding | None:
+    """The error lies where n.l < 0 (the reference is black there): the test below the horizon
+    fitted by the terms a missing clamp leaves there, the signed diffuse kd/pi E n.l (max(n.l,
+    0) missing) and the specular lobe (the lobe not zeroed where n.l <= 0), each with a fitted
+    slope (1 for the bug as such)."""
+    # pixels within 0.02 of the horizon (n.l at the pixel's mean normal) may have samples on
+    # both sides of it: neither below nor above, they count on neither side of the share
+    below = interior & (cos < -0.02)
+    if below.sum() < MIN_PIXELS:
+        return None
+    err = np.abs(test - ref).sum(axis=-1)
+    total = float(err[below].sum() + err[interior & (cos > 0.02)].sum())
+    share = float(err[below].sum()) / total if total > 0 else 0.0
+    if share < REGION_SHARE:
+        return None
+    t = test[below].ravel()
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    columns = {"diffuse": diffuse_signed[below].ravel(),
+               "specular": specular_ungated[below].ravel()}
+
+    def fit(terms: tuple[str, ...]) -> tuple[float, dict[str, float]]:
+        a = np.stack([columns[k] for k in terms], axis=1)
+        if not (a * a).sum(axis=0).all():
+            return math.inf, {}
+        coef, *_ = np.linalg.lstsq(a, t, rcond=None)
+        return _rms(t - a @ coef) / scale, dict(zip(terms, map(float, coef), strict=True))
+
+    singles = {k: fit((k,)) for k in columns}
+    terms = min(singles, key=lambda k: singles[k][0])
+    res, slopes = singles[terms]
+    both = fit(("diffuse", "specular"))
+    # the second term is named only where it explains at least half of what the first leaves
+    # (the diagnosis's EXPLAINS, applied to the remainder)
+    if both[0] <= EXPLAINS * res:
+        terms, (res, slopes) = "diffuse and specular", both
+    if not math.isfinite(res):
+        return None
+    params: dict[str, float | str] = {"error_share_below_horizon": share,
+                                      "unclamped_term": terms}
+    if "diffuse" in slopes:
+        params["slope_against_signed_kd_E_cos_over_pi"] = slopes["diffuse"]
+    if "specular" in slopes:
+        params["slope_against_ungated_ks_S_E_lobe"] = slopes["specular"]
+    what = {"diffuse": "the diffuse kd/pi E n.l, negative",
+            "specular": "the specular lobe, not zeroed where n.l <= 0",
+            "diffuse and specular": "the signed diffuse term and the ungated specular lobe"}
+    return Finding("missing_clamp", name, params, res, 1.0,
+                   "the test is non-zero where the reference is black (n.l < 0): "
+                   + what[terms])
+
+
+_RAMPS = {
+    "linear in angle (Mitsuba's)": lambda th, c: np.clip((c["cutoff_rad"] - th)
+                                                         * c["inv_transition_rad"], 0, 1),
+    "linear in cos": lambda th, c: np.clip((np.cos(th) - c["cos_cutoff"])
+                                           / (c["cos_beam"] - c["cos_cutoff"]), 0, 1),
+    "smoothstep in cos": lambda th, c: _smoothstep((np.cos(th) - c["cos_cutoff"])
+                                                   / (c["cos_beam"] - c["cos_cutoff"])),
+    "hard edge at the cutoff": lambda th, c: (th < c["cutoff_rad"]).astype(np.float64),
+    "hard edge at the beam width": lambda th, c: (np.cos(th) >= c["cos_beam"]).astype(
+        np.float64),
+}
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _spot_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
+                  light: LightField) -> Finding | None:
+    c, th = light.spot, light.spot_theta
+    if c is None or th is None or c["cutoff_rad"] <= math.acos(min(c["cos_beam"], 1.0)):
+        return None
+    beam = math.acos(min(c["cos_beam"], 1.0))
+    zone = interior & (th > beam - 1e-3) & (th < c["cutoff_rad"] * 1.25 + 1e-3)
+    err = np.abs(test - ref).sum(axis=-1)
+    total = float(err[interior].sum())
+    share = float(err[zone].sum()) / total if total > 0 else 0.0
+    if share < REGION_SHARE or zone.sum() < MIN_PIXELS:
+        return None
+    # The test's effective ramp: its image over the unramped model (both channels summed)
+    unramped = ref.sum(axis=-1) / np.maximum(_RAMPS["linear in angle (Mitsuba's)"](th, c),
+                                             1e-12)
+    inside = zone & (th < c["cutoff_rad"])
+    if inside.sum() < MIN_PIXELS:
+        return None
+    eff = test.sum(axis=-1)[inside] / np.maximum(unramped[inside], 1e-30)
+    fits = {k: _rms(eff - f(th[inside], c)) for k, f in _RAMPS.items()}
+    best = min(fits, key=fits.__getitem__)
+    base = fits["linear in angle (Mitsuba's)"]
+    return Finding("spot_ramp", name, {"error_share_in_transition": share,
+                                       "best_ramp": best},
+                   fits[best], base, "ramp residuals: " + ", ".join(
+                       f"{k} {v:.3g}" for k, v in fits.items()))
+
+
+def _reversed_finding(scene: Scene, name: str, test: np.ndarray, good: np.ndarray,
+                      g: Geometry, light: LightField) -> Finding | None:
+    """The direction to the light negated: the model with -l (the same irradiance) against the
+    model as specified, over every judged pixel (the two light different pixels, so the
+    fitted region is not only where the reference is lit). Point and directional lights (a
+    spot's ramp would be taken at the reversed direction too); constant materials."""
+    if light.spot is not None or good.sum() < MIN_PIXELS:
+        return None
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        if (g.ids[good] == obj.index + 1).any() and (
+                m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None):
+            return None
+    flipped = LightField(-light.to_light, light.r, light.e, light.e_unramped)
+    wrong = pass_model(scene, g, flipped, g.normal)[good]
+    right = pass_model(scene, g, light, g.normal)[good]
+    if (wrong.sum(-1) > 0).sum() < MIN_PIXELS:
+        return None  # the reversed light reaches no pixel: a black test could be anything
+    t = test[good]
+    scale = max(_rms(t), _rms(right))
+    if scale == 0:
+        return None
+    return Finding("light_reversed", name, {"direction_to_light": "negated"},
+                   _rms(t - wrong) / scale, _rms(t - right) / scale,
+                   "the test matches the model lit from the opposite direction")

@@ -1,0 +1,159 @@
+"""The diagnosis's findings about the specular lobe (``validate.judge.diagnosis`` has the table
+of findings): the base of each model's lobe per pixel, the lobe a shader adds below the light's
+horizon (fitted by ``missing_clamp``, in ``findings_lighting``), and the test fitted by the
+declared lobe, the other lobe and other exponents (``phong_blinn_swapped``, ``wrong_exponent``)
+and by the declared lobe times n.l (``specular_times_cos``).
+
+Arrays as in ``validate.judge.diagnosis``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from validate.judge.diagnosis_common import (
+    EXPLAINS,
+    EXPONENT_GRID,
+    MIN_PIXELS,
+    Finding,
+    _rms,
+)
+from validate.judge.pixel_geometry import Geometry, LightField
+from validate.scene.model import Scene
+
+
+def _lobes(g: Geometry, light: LightField, normal: np.ndarray | None = None
+           ) -> dict[str, np.ndarray]:
+    """(H, W) the base of each model's lobe, r.v (Phong, r = reflect(-l, n)) and n.h
+    (Blinn-Phong), unclamped, for ``normal`` (default the pixels' normal)."""
+    n = g.normal if normal is None else normal
+    cos = np.einsum("...i,...i", n, light.to_light)
+    rv = np.einsum("...i,...i", 2.0 * cos[..., None] * n - light.to_light, g.view)
+    h = light.to_light + g.view
+    h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
+    return {"phong": rv, "blinn-phong": np.einsum("...i,...i", n, h)}
+
+
+def _ungated_specular(scene: Scene, g: Geometry, light: LightField) -> np.ndarray:
+    """(H, W, 3) ks S E max(base, 0)^shininess of each pixel's material, with no n.l gate: the
+    specular term a shader adds below the light's horizon when only its diffuse n.l is
+    clamped."""
+    lobes = _lobes(g, light)
+    out = np.zeros(g.position.shape)
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        sel = g.ids == obj.index + 1
+        if not m.has_specular or not sel.any():
+            continue
+        x = np.maximum(lobes[m.model][sel], 0.0)
+        lobe = np.ones_like(x) if m.shininess == 0 else x ** m.shininess
+        out[sel] = np.asarray(m.ks) * m.specular_norm * lobe[:, None] * light.e[sel]
+    return out
+
+
+def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
+                       g: Geometry, light: LightField, cos: np.ndarray) -> list[Finding]:
+    mats = {scene.material_of(o).name: scene.material_of(o) for o in scene.objects
+            if (g.ids[mask] == o.index + 1).any()}
+    if len(mats) != 1:
+        return []  # one specular material in view: the fit has one exponent
+    m = next(iter(mats.values()))
+    if not m.has_specular or m.diffuse_map is not None or m.shininess <= 0:
+        return []
+    lit = cos > 0
+    e = light.e
+    diffuse = np.asarray(m.kd) / math.pi * e * np.maximum(cos, 0.0)[..., None]
+    lobes = {k: np.maximum(x, 0.0) for k, x in _lobes(g, light).items()}
+    spec_e = np.asarray(m.ks) * m.specular_norm * e
+    sel = mask & lit
+    t = test[sel]
+    scale = _rms(t)
+    if scale == 0 or sel.sum() < MIN_PIXELS:
+        return []
+
+    d = diffuse[sel].ravel()
+
+    tv = t.ravel()
+
+    def fit_joint(model: str, n: float, factor: np.ndarray | float = 1.0) -> float:
+        """The residual of T = a D + b S(model, n) factor, a and b least squares."""
+        s = (spec_e * np.where(lit, lobes[model] ** n * factor, 0.0)[..., None])[sel].ravel()
+        if not (s * s).sum() > 0:
+            a = float(tv @ d / (d @ d)) if d @ d > 0 else 0.0
+            return _rms(tv - a * d) / scale
+        (a, b), *_ = np.linalg.lstsq(np.stack([d, s], axis=1), tv, rcond=None)
+        return _rms(tv - a * d - b * s) / scale
+
+    def fit(model: str, n: float, factor: np.ndarray | float = 1.0) -> tuple[float, float]:
+        s = (spec_e * np.where(lit, lobes[model] ** n * factor, 0.0)[..., None])[sel].ravel()
+        ss = float(s @ s)
+        b = float((tv - d) @ s / ss) if ss > 0 else 0.0
+        return _rms(tv - d - b * s) / scale, b
+
+    declared, _ = fit(m.model, m.shininess)
+    # n.l multiplied into the lobe: the declared lobe times max(n.l, 0), its scale fitted; the
+    # same two tests as the lobes' below (EXPLAINS, and again with a diffuse scale fitted)
+    res_c, b_c = fit(m.model, m.shininess, np.maximum(cos, 0.0))
+    cos_finding = None
+    if (res_c <= EXPLAINS * declared and fit_joint(m.model, m.shininess, np.maximum(cos, 0.0))
+            <= EXPLAINS * fit_joint(m.model, m.shininess)):
+        cos_finding = Finding("specular_times_cos", name,
+                              {"scale": b_c, "lobe": m.model, "shininess": m.shininess},
+                              res_c, declared, "the test matches the declared lobe times n.l")
+    best: tuple[float, str, float, float] = (declared, m.model, m.shininess, 1.0)
+    for model in lobes:
+        for k in range(-16, 17):
+            n = m.shininess * 2.0 ** (k * EXPONENT_GRID)
+            res, b = fit(model, n)
+            if res < best[0]:
+                best = (res, model, n, b)
+    res, model, n, b = best
+    # refine the exponent between the grid's neighbours (golden-section search in log n)
+    lo, hi = (math.log(n) - math.log(2.0) * EXPONENT_GRID,
+              math.log(n) + math.log(2.0) * EXPONENT_GRID)
+    for _ in range(20):
+        a1, a2 = hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo)
+        if fit(model, math.exp(a1))[0] < fit(model, math.exp(a2))[0]:
+            hi = a2
+        else:
+            lo = a1
+    refined = math.exp(0.5 * (lo + hi))
+    r2, b2 = fit(model, refined)
+    if r2 < res:
+        res, n, b = r2, refined, b2
+    if cos_finding is not None and cos_finding.residual <= res:
+        return [cos_finding]
+    if res > EXPLAINS * declared:
+        return []
+    # A lobe broad enough to look like n.l (n ~ 1) fits an error of the diffuse term (no 1/pi,
+    # no falloff, a gamma) better than the declared lobe while the diffuse term is held at
+    # kd/pi. A specular bug leaves the diffuse term as declared: with a diffuse scale a fitted
+    # too (T = a D + b S), the lobe must still explain the error (EXPLAINS) against the
+    # declared lobe with its own fitted a; else the error is one a diffuse scale explains.
+    if fit_joint(model, n) > EXPLAINS * fit_joint(m.model, m.shininess):
+        return []
+    if model != m.model and not _swap_exponent_plausible(m.model, m.shininess, n):
+        return []
+    params: dict[str, float | str] = {"lobe": model, "shininess": n, "scale": b,
+                                      "declared_lobe": m.model,
+                                      "declared_shininess": m.shininess}
+    if model != m.model:
+        return [Finding("phong_blinn_swapped", name, params, res, declared)]
+    if abs(math.log2(n / m.shininess)) <= EXPONENT_GRID / 2:
+        return []  # the declared exponent, within the grid's resolution: a fit of round-off
+    return [Finding("wrong_exponent", name, params, res, declared)]
+
+
+def _swap_exponent_plausible(declared_model: str, declared: float, fitted: float) -> bool:
+    """Whether the other lobe fitted at ``fitted`` is what a swapped shader draws. It uses the
+    other lobe with the declared exponent n, or with the exponent converted to keep the
+    highlight's size: near the peak the angle between r and v is twice the angle between n and
+    h, so (r.v)^n ~ (n.h)^(4n), and a Blinn lobe stands in for Phong's at 4n (a Phong lobe for
+    Blinn's at n/4). Anything outside [n, 4n] (Blinn fitted) or [n/4, n] (Phong fitted), with
+    half the exponent grid's step (EXPONENT_GRID) on each side, is no swap: a broader lobe
+    than either fits an error elsewhere (e.g. a diffuse term the lobe soaks up)."""
+    octaves = math.log2(fitted / declared)
+    lo, hi = (0.0, 2.0) if declared_model == "phong" else (-2.0, 0.0)
+    return lo - EXPONENT_GRID / 2 <= octaves <= hi + EXPONENT_GRID / 2
