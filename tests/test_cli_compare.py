@@ -325,3 +325,55 @@ def test_whole_process_exit_codes_and_output(files: dict[str, Path]) -> None:
                            str(files["big"]), "--heatmap", str(heat)], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2 and heat.is_file() and "wrote" in proc.stderr
+
+
+def _exr_at(path: Path, rgb: np.ndarray, origin: tuple[int, int]) -> Path:
+    """An EXR whose data window (the stored pixels) starts at ``origin`` = (x, y) of a display
+    window large enough to hold it."""
+    import OpenEXR
+
+    h, w = rgb.shape[:2]
+    x, y = origin
+    box = lambda x0, y0, x1, y1: (np.array([x0, y0], np.int32),  # noqa: E731
+                                  np.array([x1, y1], np.int32))
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              "dataWindow": box(x, y, x + w - 1, y + h - 1),
+              "displayWindow": box(0, 0, x + w + 3, y + h + 3)}
+    with OpenEXR.File(header, {c: np.ascontiguousarray(rgb[..., i], np.float32)
+                               for i, c in enumerate("RGB")}) as f:
+        f.write(str(path))
+    return path
+
+
+def test_data_windows_place_the_pixels(files: dict[str, Path], tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    # the same stored pixels at different places of the image are not the same picture: they
+    # compared as identical (exit 0), the offset ignored
+    moved = _exr_at(tmp_path / "moved.exr", REF, (10, 5))
+    assert run(files["ref"], moved) == 3
+    err = capsys.readouterr().err
+    assert "data windows differ" in err and "(10, 5) to (25, 20)" in err
+    assert run(files["ref"], moved, "--json") == 3
+    assert json.loads(capsys.readouterr().out)["verdict"] == "mismatch"
+    # a mask must cover the same pixels too
+    assert run(moved, moved, "--mask", files["mask"]) == 3
+    assert "data windows differ" in capsys.readouterr().err
+    # equal windows are compared, and positions are stated in the image's pixel space
+    small = REF.copy()
+    small[3, 4, 1] += 0.25  # stored row 3, column 4: pixel (10 + 4, 5 + 3)
+    moved_small = _exr_at(tmp_path / "moved_small.exr", small, (10, 5))
+    doc = _json(capsys, moved, moved_small)
+    assert doc["exit_code"] == 2
+    assert doc["metrics"]["max_abs"]["pixel"] == [14, 8]
+    assert doc["metrics"]["max_rel_pixel"] == [14, 8]
+    assert doc["reference"]["data_window_origin"] == [10, 5]
+    assert doc["metrics"]["max_abs"]["value"] == 0.25 and doc["pixels_failing"] == 1
+
+
+def test_a_directory_is_named_as_one(files: dict[str, Path], tmp_path: Path,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "folder.exr").mkdir()
+    (tmp_path / "folder.png").mkdir()
+    for name in ("folder.exr", "folder.png"):
+        assert run(files["ref"], tmp_path / name) == 4
+        assert f"{name}: is a directory, not an image file" in capsys.readouterr().err

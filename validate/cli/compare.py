@@ -189,7 +189,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             hard_warn=args.hard_warn)
         reference = ic.load_image(args.reference, png_values)
         test = ic.load_image(args.test, png_values)
-        mask = ic.load_mask(args.mask, reference.size) if args.mask else None
+        mask = ic.load_mask(args.mask, reference.size, reference.origin) if args.mask else None
         result = ic.compare_images(
             reference, test, mask=mask,
             mask_source=f"mask image {args.mask}" if args.mask else None,

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -69,6 +69,8 @@ class InputImage:
     display_srgb : (H, W, 3) float32 sRGB encoding in [0, 1] (PNG: code / max code exactly;
                    EXR: encode(clip(linear, 0, 1))); NaN stays NaN
     interior     : (H, W) bool from an EXR ``interior`` channel, else None
+    origin       : (x, y) of the first stored pixel: an EXR's data window may start elsewhere
+                   than (0, 0); two images are compared only if their windows agree
     """
 
     path: str
@@ -79,6 +81,7 @@ class InputImage:
     ignored_channels: tuple[str, ...] = ()
     interior: np.ndarray | None = field(default=None, repr=False)
     values: str = "linear"  # "linear", or "png code values" (png_values="code")
+    origin: tuple[int, int] = (0, 0)
 
     @property
     def hdr(self) -> bool:
@@ -93,7 +96,8 @@ class InputImage:
         return {"path": self.path, "format": self.format, "size": list(self.size),
                 "channels": list(self.colour_channels),
                 "ignored_channels": list(self.ignored_channels),
-                "has_interior_mask": self.interior is not None, "values": self.values}
+                "has_interior_mask": self.interior is not None, "values": self.values,
+                "data_window_origin": list(self.origin)}
 
 
 def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage:
@@ -103,7 +107,7 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".exr":
-        channels = imageio.read_exr(path)
+        channels, origin = imageio.read_exr_window(path)
         if all(c in channels for c in "RGB"):
             colour: tuple[str, ...] = ("R", "G", "B")
             linear = np.stack([channels[c] for c in colour], axis=-1)
@@ -118,7 +122,7 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
         ignored = tuple(sorted(c for c in channels if c not in colour and c != INTERIOR_CHANNEL))
         linear = np.ascontiguousarray(linear, dtype=np.float32)
         return InputImage(str(path), "exr", linear, imageio.linear_to_srgb(linear), colour, ignored,
-                          interior)
+                          interior, origin=origin)
     if suffix == ".png":
         data = imageio.read_png(path)
         scale = 255.0 if data.dtype == np.uint8 else 65535.0
@@ -139,13 +143,16 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
     raise ImageError(str(path), f"unsupported image type {suffix!r} (use .exr or .png)")
 
 
-def load_mask(path: str | Path, size: tuple[int, int]) -> np.ndarray:
+def load_mask(path: str | Path, size: tuple[int, int],
+              origin: tuple[int, int] = (0, 0)) -> np.ndarray:
     """(H, W) bool mask from an image: EXR channel ``interior`` (else Y, R or A) > 0.5, or a
-    PNG's first channel above half its range. ``size`` is the images' (width, height)."""
+    PNG's first channel above half its range. ``size`` is the images' (width, height),
+    ``origin`` their first stored pixel (``InputImage.origin``)."""
     path = Path(path)
     suffix = path.suffix.lower()
+    mask_origin = (0, 0)
     if suffix == ".exr":
-        channels = imageio.read_exr(path)
+        channels, mask_origin = imageio.read_exr_window(path)
         for name in (INTERIOR_CHANNEL, "Y", "R", "A"):
             if name in channels:
                 mask = channels[name] > 0.5
@@ -162,6 +169,9 @@ def load_mask(path: str | Path, size: tuple[int, int]) -> np.ndarray:
     if (mask.shape[1], mask.shape[0]) != tuple(size):
         raise ImageMismatchError(f"mask {path} is {mask.shape[1]}x{mask.shape[0]}, the images are "
                                  f"{size[0]}x{size[1]}")
+    if mask_origin != tuple(origin):
+        raise ImageMismatchError(f"mask {path} stores pixels from {mask_origin}, the images "
+                                 f"from {tuple(origin)} (data windows differ)")
     return mask
 
 
@@ -210,7 +220,7 @@ class Thresholds:
 @dataclass(frozen=True)
 class MaxAbsError:
     value: float
-    pixel: tuple[int, int]  # (x, y), row 0 = top
+    pixel: tuple[int, int]  # (x, y), row 0 = top; in the EXR's pixel space (+ origin)
     channel: str
     reference: float
     test: float
@@ -330,6 +340,14 @@ def compare_images(reference: InputImage, test: InputImage, *,
         raise ImageMismatchError(
             f"image sizes differ: reference {reference.path} is {reference.size[0]}x"
             f"{reference.size[1]}, test {test.path} is {test.size[0]}x{test.size[1]}")
+    if reference.origin != test.origin:
+        # the same number of pixels, stored for different parts of the image: comparing the
+        # arrays would compare pixels at different places
+        (w, h), (rx, ry), (tx, ty) = reference.size, reference.origin, test.origin
+        raise ImageMismatchError(
+            f"data windows differ: reference {reference.path} stores pixels ({rx}, {ry}) to "
+            f"({rx + w - 1}, {ry + h - 1}), test {test.path} ({tx}, {ty}) to "
+            f"({tx + w - 1}, {ty + h - 1})")
     if len(reference.colour_channels) != len(test.colour_channels):
         raise ImageMismatchError(
             f"channel counts differ: reference {reference.path} has "
@@ -365,6 +383,10 @@ def compare_images(reference: InputImage, test: InputImage, *,
     # the relative error they come from (the thresholds count over it)
     design, rel = timed("rel_mae+max_rel+rmse+psnr",
                         lambda: m.compute_with_relative_error(t, r, sel2))
+    ox, oy = reference.origin  # positions are stated in the image's pixel space
+    if design.max_rel_pixel is not None and (ox, oy) != (0, 0):
+        design = replace(design, max_rel_pixel=(design.max_rel_pixel[0] + ox,
+                                                design.max_rel_pixel[1] + oy))
 
     # -- relMSE
     def _rel_mse() -> float:
@@ -392,8 +414,8 @@ def compare_images(reference: InputImage, test: InputImage, *,
         masked = np.where(sel3, abs_err, -1.0)
         y, x, c = np.unravel_index(int(np.argmax(masked)), masked.shape)
         names = reference.colour_channels if len(reference.colour_channels) == 3 else ("Y",) * 3
-        best = MaxAbsError(float(masked[y, x, c]), (int(x), int(y)), names[c], float(r[y, x, c]),
-                           float(t[y, x, c]))
+        best = MaxAbsError(float(masked[y, x, c]), (int(x) + ox, int(y) + oy), names[c],
+                           float(r[y, x, c]), float(t[y, x, c]))
         return best, float(abs_err[sel3].mean())
     max_abs, mean_abs = timed("max_abs", _max_abs)
 

@@ -98,22 +98,32 @@ def write_bytes_atomic(target: str | os.PathLike[str], data: bytes) -> None:
 def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """All channels of an EXR file as float32 ``(H, W)`` arrays, keyed by channel name.
 
-    An interleaved "RGB"/"RGBA" layer is split into R, G, B (and A).
+    An interleaved "RGB"/"RGBA" layer is split into R, G, B (and A). The arrays are the stored
+    pixels, the data window (``read_exr_window`` also gives where it lies).
     """
+    return read_exr_window(path)[0]
+
+
+def read_exr_window(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
+    """``read_exr``'s channels, and the (x, y) of the data window's top-left pixel (the first
+    stored pixel's coordinates in the EXR's pixel space; (0, 0) for most files)."""
     import OpenEXR
 
     path = Path(path)
     if not path.is_file():
-        raise ImageError(str(path), "file not found")
+        raise ImageError(str(path), "is a directory, not an image file" if path.is_dir()
+                         else "file not found")
     try:
         with OpenEXR.File(str(path), separate_channels=True) as f:
             channels = {name: np.array(ch.pixels, dtype=np.float32) for name, ch in
                         f.channels().items()}
+            window_min = f.header()["dataWindow"][0]
+            origin = (int(window_min[0]), int(window_min[1]))
     except Exception as err:  # OpenEXR raises plain RuntimeError/Exception on bad files
         raise ImageError(str(path), f"not a readable EXR file ({err})") from None
     if not channels:
         raise ImageError(str(path), "EXR file has no channels")
-    return channels
+    return channels, origin
 
 
 def read_exr_rgb(path: str | os.PathLike[str]) -> np.ndarray:
@@ -176,7 +186,8 @@ def read_png(path: str | os.PathLike[str]) -> np.ndarray:
 
     path = Path(path)
     if not path.is_file():
-        raise ImageError(str(path), "file not found")
+        raise ImageError(str(path), "is a directory, not an image file" if path.is_dir()
+                         else "file not found")
     try:
         with Image.open(path) as im:
             rawmode = im.tile[0][3] if im.format == "PNG" and len(im.tile) == 1 else None
