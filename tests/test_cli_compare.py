@@ -377,3 +377,19 @@ def test_a_directory_is_named_as_one(files: dict[str, Path], tmp_path: Path,
     for name in ("folder.exr", "folder.png"):
         assert run(files["ref"], tmp_path / name) == 4
         assert f"{name}: is a directory, not an image file" in capsys.readouterr().err
+
+
+def test_json_document_for_bad_arguments_too(files: dict[str, Path],
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    # docs/compare.md: --json prints one JSON document on stdout also for exit 4, which bad
+    # arguments are; stdout was empty
+    for args in ((files["ref"], files["ref"], "--json", "--fail", "-1"),
+                 (files["ref"], "--js"),  # an abbreviation argparse accepts
+                 (files["ref"], files["ref"], "--json", "--bogus")):
+        assert run(*args) == 4
+        captured = capsys.readouterr()
+        doc = json.loads(captured.out)
+        assert doc["verdict"] == "error" and doc["exit_code"] == 4
+        assert doc["reasons"] and doc["reasons"][0] in captured.err
+    assert run(files["ref"], files["ref"], "--fail", "-1") == 4
+    assert capsys.readouterr().out == ""  # no --json: no document

@@ -98,7 +98,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = next((a for a in argv if not a.startswith("-")), "")
         if command != "compare":  # argparse's own behaviour: usage, message, exit status 2
             argparse.ArgumentParser.error(err.parser, str(err))
-        # compare's exit 2 means "the images differ": a bad command line is exit 4 instead
+        # compare's exit 2 means "the images differ": a bad command line is exit 4 instead,
+        # and with --json (or an abbreviation argparse accepts) its JSON document too
+        options = argv[:argv.index("--")] if "--" in argv else argv
+        if any(len(a) > 2 and "--json".startswith(a) for a in options):
+            from validate.jsonio import dumps
+
+            print(dumps({"verdict": "error", "exit_code": COMPARE_EXIT_UNREADABLE,
+                         "reasons": [str(err)]}))
         err.parser.print_usage(sys.stderr)
         out.print(f"[red]error:[/] {esc(err)}")
         return COMPARE_EXIT_UNREADABLE
