@@ -243,6 +243,19 @@ def test_16_bit_pngs_keep_all_16_bits(tmp_path: Path, channels: int) -> None:
     assert r.mean_abs == pytest.approx((3 if grey else 1) * step / (6 * 5 * 3), rel=1e-15, abs=0)
 
 
+def test_a_16_bit_colour_png_this_pillow_cannot_read_whole_is_an_error(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Should a Pillow name its raw modes differently, the low bytes cannot be read: the file
+    # must be refused, never compared by its high bytes (two different images as equal)
+    path = _png16(tmp_path / "rgb.png", np.full((2, 3, 3), 0x1234, np.uint16))
+    monkeypatch.setattr(imageio, "_PNG16_LOW_RAWMODE", {})
+    with pytest.raises(ImageError, match=r"rgb\.png: a 16-bit colour PNG that cannot be read"):
+        imageio.read_png(path)
+    # 16-bit grey (Pillow reads it whole) and 8-bit PNGs are unaffected
+    grey = _png16(tmp_path / "grey.png", np.full((2, 3, 1), 0x1234, np.uint16))
+    assert int(imageio.read_png(grey).max()) == 0x1234
+
+
 def test_unreadable_inputs_raise_image_errors(tmp_path: Path) -> None:
     with pytest.raises(ImageError, match="file not found"):
         ic.load_image(tmp_path / "missing.exr")

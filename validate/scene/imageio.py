@@ -218,12 +218,30 @@ def read_png(path: str | os.PathLike[str]) -> np.ndarray:
 _PNG16_LOW_RAWMODE = {"RGB;16B": "RGB;16L", "RGBA;16B": "RGBA;16L", "LA;16B": "ARGB"}
 
 
+# (bit depth, colour type) of the PNGs Pillow opens as 8-bit: 16-bit RGB, grey + alpha, RGBA
+_PNG16_COLOUR = {(16, 2), (16, 4), (16, 6)}
+
+
+def _png_header(path: Path) -> tuple[int, int] | None:
+    """(bit depth, colour type) from a PNG's IHDR chunk (bytes 24 and 25), None if not a PNG."""
+    with open(path, "rb") as f:
+        head = f.read(26)
+    if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return head[24], head[25]
+
+
 def _png16_codes(path: Path, rawmode: object, high: np.ndarray) -> np.ndarray | None:
     """The (H, W, C) uint16 codes of a 16-bit RGB / RGBA / grey + alpha PNG (C = 3, 4, 2) whose
     Pillow raw mode (its one tile's) is ``rawmode`` and whose 8-bit decoding by Pillow is
     ``high``; None for any other PNG (Pillow reads those whole: 16-bit grey as "I;16")."""
     low_mode = _PNG16_LOW_RAWMODE.get(rawmode) if isinstance(rawmode, str) else None
     if low_mode is None or high.dtype != np.uint8:
+        if high.dtype == np.uint8 and _png_header(path) in _PNG16_COLOUR:
+            # a 16-bit colour PNG that this Pillow opens some other way: never its high bytes
+            # alone (that would compare two different images as equal)
+            raise ImageError(str(path), "a 16-bit colour PNG that cannot be read with all 16 "
+                             "bits here; convert it to EXR")
         return None
     from PIL import Image
 
