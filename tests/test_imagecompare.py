@@ -292,6 +292,23 @@ def test_nonfinite_values_fail_and_json_stays_valid(tmp_path: Path) -> None:
     assert doc["thresholds"]["hard_fail_nonfinite"] == "+Infinity"
 
 
+def test_a_reference_with_no_finite_value_leaves_every_error_undefined(tmp_path: Path) -> None:
+    # nothing can be compared: the errors are NaN (null in JSON), never the 0 / inf PSNR of
+    # identical images; the verdict fails on the non-finite values
+    ref = ic.load_image(_exr(tmp_path / "nan.exr", np.full_like(REF, np.nan)))
+    test = ic.load_image(_exr(tmp_path / "test.exr", REF))
+    r = ic.compare_images(ref, test, with_flip=False)
+    assert r.verdict == "fail" and r.metrics.nonfinite_reference == REF.size
+    for value in (r.metrics.rmse, r.metrics.rel_mae, r.metrics.max_rel, r.psnr, r.rel_mse,
+                  r.mean_abs):
+        assert math.isnan(value)
+    assert r.max_abs is None
+    from validate.jsonio import dumps
+
+    doc = json.loads(dumps(r.to_dict()))
+    assert doc["metrics"]["psnr"] is None and doc["metrics"]["rmse"] is None
+
+
 def test_png_and_exr_of_the_same_picture_agree(tmp_path: Path) -> None:
     """A PNG and the EXR of its decoded values are the same picture: every metric agrees.
 

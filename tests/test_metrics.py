@@ -130,3 +130,17 @@ def test_relative_error_is_the_one_compute_uses() -> None:
         np.testing.assert_array_equal(rel, want)
         assert metrics == m.compute(test, r, mask)
         assert np.isnan(rel[0, 3]).all() and np.isnan(rel[0, 4]).all()
+
+
+def test_no_finite_pair_is_undefined_not_no_error() -> None:
+    # a reference with no finite value: nothing was compared, so the errors are undefined
+    # (NaN), not 0 as for identical images (validate compare printed rmse 0, psnr inf)
+    test = np.ones((4, 4, 3), np.float32)
+    ref = np.full((4, 4, 3), np.nan, np.float32)
+    got = m.compute(test, ref)
+    assert got.nonfinite_reference == 48 and got.pixels == 16
+    assert math.isnan(got.rel_mae) and math.isnan(got.max_rel)
+    assert math.isnan(got.rmse) and math.isnan(got.psnr)
+    # an empty mask compares nothing too, and says so by pixels == 0 (its errors stay 0)
+    empty = m.compute(test, test, np.zeros((4, 4), bool))
+    assert empty.pixels == 0 and empty.rel_mae == 0.0 and empty.max_rel == 0.0

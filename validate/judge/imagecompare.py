@@ -388,10 +388,13 @@ def compare_images(reference: InputImage, test: InputImage, *,
         design = replace(design, max_rel_pixel=(design.max_rel_pixel[0] + ox,
                                                 design.max_rel_pixel[1] + oy))
 
+    # masked pixels but no pair of finite values in them: the errors are undefined (NaN), not 0
+    nothing = math.nan if sel2.any() else 0.0
+
     # -- relMSE
     def _rel_mse() -> float:
         if not sel3.any():
-            return 0.0
+            return nothing
         # over the selection only: non-finite pixels (counted and failed elsewhere) never
         # enter the arithmetic, nor its warnings
         r_sel = r[sel3]
@@ -410,7 +413,7 @@ def compare_images(reference: InputImage, test: InputImage, *,
         np.abs(abs_err, out=abs_err)
     def _max_abs() -> tuple[MaxAbsError | None, float]:
         if not sel3.any():
-            return None, 0.0
+            return None, nothing
         masked = np.where(sel3, abs_err, -1.0)
         y, x, c = np.unravel_index(int(np.argmax(masked)), masked.shape)
         names = reference.colour_channels if len(reference.colour_channels) == 3 else ("Y",) * 3
@@ -477,8 +480,8 @@ def compare_images(reference: InputImage, test: InputImage, *,
     finite_r = np.isfinite(r)
     psnr_peak = float(peak if peak is not None else
                       np.max(r, where=finite_r, initial=-np.inf) if finite_r.any() else 0.0)
-    psnr = (math.inf if design.rmse == 0.0 else -math.inf if psnr_peak <= 0.0
-            else 20.0 * math.log10(psnr_peak / design.rmse))
+    psnr = (math.nan if math.isnan(design.rmse) else math.inf if design.rmse == 0.0
+            else -math.inf if psnr_peak <= 0.0 else 20.0 * math.log10(psnr_peak / design.rmse))
 
     pixels = int(np.count_nonzero(sel2))
     verdict, reasons = _judge(thresholds, n_fail, n_warn, pixels,

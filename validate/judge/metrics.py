@@ -125,15 +125,20 @@ def compute_with_relative_error(test: np.ndarray, ref: np.ndarray,
         where: tuple[int, int] | None = (int(x), int(y))
         at: tuple[float, float] | None = (float(r[y, x, c]), float(t[y, x, c]))
     else:
-        rel_mae, max_rel, where, at = 0.0, 0.0, None, None
+        # an empty mask: 0 (callers read ``pixels``); pixels but no pair of finite values in
+        # them: undefined (NaN), not "no error"
+        undefined = math.nan if pixels else 0.0
+        rel_mae, max_rel, where, at = undefined, undefined, None, None
     diff2 = diff  # (t - r)^2 where both are finite, else 0: in place, diff is not used again
     with np.errstate(over="ignore"):
         np.multiply(diff, diff, out=diff2)
     diff2[~both] = 0.0
     n = int(np.count_nonzero(both))
-    rmse = float(math.sqrt(diff2.sum() / n)) if n else 0.0
+    rmse = float(math.sqrt(diff2.sum() / n)) if n else math.nan
     ref_peak = float(np.max(r, where=finite_r, initial=-np.inf)) if n else 0.0
-    if rmse == 0.0:
+    if not n:
+        psnr = math.nan
+    elif rmse == 0.0:
         psnr = math.inf
     elif ref_peak <= 0.0:
         psnr = -math.inf
