@@ -182,6 +182,67 @@ def test_16_bit_and_grey_pngs(tmp_path: Path) -> None:
     assert r.verdict == "pass" and r.metrics.max_rel == 0.0
 
 
+def _png16(path: Path, codes: np.ndarray) -> Path:
+    """A 16-bit PNG of (H, W, C) uint16 ``codes`` (C = 1..4: grey, grey + alpha, RGB, RGBA),
+    each row filtered with a different PNG filter (Pillow cannot write 16-bit colour PNGs)."""
+    import struct
+    import zlib
+
+    h, w, c = codes.shape
+    bpp = 2 * c
+    rows = []
+    prev = np.zeros(w * bpp, np.int64)
+    for y in range(h):
+        raw = np.frombuffer(codes[y].astype(">u2").tobytes(), np.uint8).astype(np.int64)
+        kind = y % 5  # None, Sub, Up, Average, Paeth
+        left = np.concatenate([np.zeros(bpp, np.int64), raw[:-bpp]])
+        upleft = np.concatenate([np.zeros(bpp, np.int64), prev[:-bpp]])
+        if kind == 4:
+            p = left + prev - upleft
+            pa, pb, pc = np.abs(p - left), np.abs(p - prev), np.abs(p - upleft)
+            pred = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, prev, upleft))
+        else:
+            pred = [0 * raw, left, prev, (left + prev) // 2][kind]
+        rows.append(bytes([kind]) + ((raw - pred) % 256).astype(np.uint8).tobytes())
+        prev = raw
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + tag + data
+                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+    colour_type = {1: 0, 2: 4, 3: 2, 4: 6}[c]
+    path.write_bytes(b"\x89PNG\r\n\x1a\n"
+                     + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, colour_type, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(b"".join(rows))) + chunk(b"IEND", b""))
+    return path
+
+
+@pytest.mark.parametrize("channels", [1, 2, 3, 4])
+def test_16_bit_pngs_keep_all_16_bits(tmp_path: Path, channels: int) -> None:
+    # Pillow opens 16-bit RGB, RGBA and grey + alpha PNGs as 8-bit (the high bytes): two
+    # images that differ only in their low bytes compared as identical
+    rng = np.random.default_rng(7)
+    codes = rng.integers(0, 65536, (6, 5, channels), dtype=np.uint16)
+    np.testing.assert_array_equal(imageio.read_png(_png16(tmp_path / "a.png", codes)), codes)
+    other = codes.copy()
+    other[2, 3, 0] ^= 1  # the lowest bit of one code of the first colour channel
+    _png16(tmp_path / "b.png", other)
+    a = ic.load_image(tmp_path / "a.png", "code")
+    b = ic.load_image(tmp_path / "b.png", "code")
+    assert a.colour_channels == (("L",) if channels <= 2 else ("R", "G", "B"))
+    assert a.ignored_channels == (("A",) if channels in (2, 4) else ())
+    r = ic.compare_images(a, b, with_flip=False)
+    grey = channels <= 2  # grey is compared as R = G = B: the one code differs in 3 channels
+    assert r.verdict == "fail" and r.pixels_failing == 1
+    assert r.max_abs is not None and r.max_abs.pixel == (3, 2)
+    # the values compared are float32(code / 65535): their difference, exactly
+    step = abs(float(np.float32(other[2, 3, 0] / 65535)) - float(np.float32(codes[2, 3, 0] / 65535)))
+    assert step > 0.5 / 65535  # (an 8-bit reading gives 0)
+    assert r.max_abs.value == step
+    # a sum of three equal float64 terms and a division: a few roundings of 2^-53
+    assert r.mean_abs == pytest.approx((3 if grey else 1) * step / (6 * 5 * 3), rel=1e-15, abs=0)
+
+
 def test_unreadable_inputs_raise_image_errors(tmp_path: Path) -> None:
     with pytest.raises(ImageError, match="file not found"):
         ic.load_image(tmp_path / "missing.exr")

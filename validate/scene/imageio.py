@@ -179,19 +179,54 @@ def read_png(path: str | os.PathLike[str]) -> np.ndarray:
         raise ImageError(str(path), "file not found")
     try:
         with Image.open(path) as im:
+            rawmode = im.tile[0][3] if im.format == "PNG" and len(im.tile) == 1 else None
             im.load()
             if im.mode == "P":
                 im = im.convert("RGBA" if "transparency" in im.info else "RGB")
             elif im.mode in ("1", "CMYK", "YCbCr", "LAB", "HSV"):
                 im = im.convert("RGB")
             arr = np.asarray(im)
+        codes16 = _png16_codes(path, rawmode, arr)
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as err:
         raise ImageError(str(path), f"not a readable image ({err})") from None
+    if codes16 is not None:
+        arr = codes16
     if arr.dtype == np.int32:  # Pillow's 16-bit grey mode "I"
         arr = arr.astype(np.uint16)
     if arr.ndim == 2:
         arr = arr[..., None]
     return arr
+
+
+# Pillow has no 16-bit RGB, RGBA or grey + alpha mode: it opens such a PNG as 8-bit, keeping the
+# high byte of each sample (its PNG plugin's raw modes "RGB;16B", "RGBA;16B"; "LA;16B" into
+# RGBA as L, L, L, A). Decoding the same stream once more with a raw mode of the same width (the
+# same 48 / 64 / 32 bits a pixel, so the same unfiltering and interlacing) that takes the other
+# byte gives the low bytes: "RGB;16L" / "RGBA;16L" read each big-endian pair's second byte;
+# "ARGB" reads the bytes L_hi L_lo A_hi A_lo as A, R, G, B, so R = L_lo and B = A_lo.
+_PNG16_LOW_RAWMODE = {"RGB;16B": "RGB;16L", "RGBA;16B": "RGBA;16L", "LA;16B": "ARGB"}
+
+
+def _png16_codes(path: Path, rawmode: object, high: np.ndarray) -> np.ndarray | None:
+    """The (H, W, C) uint16 codes of a 16-bit RGB / RGBA / grey + alpha PNG (C = 3, 4, 2) whose
+    Pillow raw mode (its one tile's) is ``rawmode`` and whose 8-bit decoding by Pillow is
+    ``high``; None for any other PNG (Pillow reads those whole: 16-bit grey as "I;16")."""
+    low_mode = _PNG16_LOW_RAWMODE.get(rawmode) if isinstance(rawmode, str) else None
+    if low_mode is None or high.dtype != np.uint8:
+        return None
+    from PIL import Image
+
+    with Image.open(path) as im:
+        tile = im.tile[0]
+        im.tile = [tile._replace(args=low_mode) if hasattr(tile, "_replace")
+                   else (*tile[:3], low_mode, *tile[4:])]
+        im.load()
+        low = np.asarray(im)
+    if low.shape != high.shape:
+        raise ImageError(str(path), f"16-bit PNG decoded as {high.shape} and {low.shape}")
+    if rawmode == "LA;16B":  # high: L, L, L, A_hi; low: L_lo, A_hi, A_lo, L_hi
+        high, low = high[..., [0, 3]], low[..., [0, 2]]
+    return (high.astype(np.uint16) << 8) | low
 
 
 def write_png(path: str | os.PathLike[str], image_u8: np.ndarray) -> None:
