@@ -143,6 +143,46 @@ def test_grey_exr_height_map_stays_one_channel(tmp_path: Path) -> None:
     assert scene.materials["m"].bump_map is not None
 
 
+
+def _write_png16(path: Path, codes: np.ndarray) -> None:
+    """A 16-bit PNG of uint16 ``codes`` (H, W, C), C = 2 (grey+alpha), 3 or 4, written with zlib
+    alone (Pillow cannot write 16-bit colour PNGs)."""
+    import struct
+    import zlib
+
+    h, w, c = codes.shape
+    colour_type = {2: 4, 3: 2, 4: 6}[c]
+    raw = b"".join(b"\0" + codes[y].astype(">u2").tobytes() for y in range(h))
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + tag + data
+                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+    path.write_bytes(b"\x89PNG\r\n\x1a\n"
+                     + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, colour_type, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_16_bit_colour_png_keeps_all_16_bits(tmp_path: Path, channels: int) -> None:
+    """Pillow reads 16-bit RGB / RGBA PNGs as 8 bits per channel (the high byte); the docs
+    promise 16-bit PNGs, so every code must arrive whole (sRGB-decoded from code / 65535)."""
+    from validate.scene import assets
+
+    rng = np.random.default_rng(5)
+    codes = rng.integers(0, 65536, (3, 5, channels), dtype=np.uint16)
+    codes[0, 0, :3] = [1234, 3702, 64301]  # low bytes that the high byte alone loses
+    _write_png16(tmp_path / "c16.png", codes)
+    np.testing.assert_array_equal(imageio.read_png(tmp_path / "c16.png"), codes)
+    scene = plane_scene(tmp_path, "diffuse_map = 'c16.png'")
+    texels = assets.load_color_texture(scene.materials["m"].diffuse_map)
+    expected = imageio.srgb_to_linear(codes[..., :3].astype(np.float64) / 65535.0)
+    np.testing.assert_array_equal(texels, expected)
+    from rt_shading import textures as rt_textures
+
+    # native mode stores 16-bit files as half floats (docs/scene-format.md), not as sRGB8
+    assert rt_textures._storage(tmp_path / "c16.png", "color", "native", 3)[1] == "f2"
+
 # -- [reference] supersample ------------------------------------------------------------------
 def test_supersample_key(tmp_path: Path) -> None:
     assert plane_scene(tmp_path).reference.supersample == 1
