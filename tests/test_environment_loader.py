@@ -103,6 +103,43 @@ def test_negative_radiance_is_rejected(tmp_path: Path) -> None:
         load_scene(scene_with(tmp_path, 'map = "sky.exr"'))
 
 
+
+@pytest.mark.parametrize("rows", [1, 2])
+def test_latlong_map_needs_three_rows(tmp_path: Path, rows: int) -> None:
+    """A 4 x 2 map failed as a 'convention mismatch' (baseline rel_mae 0.34): Mitsuba pads it to
+    3 rows. It is refused at load, naming the file, the key and the size."""
+    imageio.write_exr(tmp_path / "sky.exr", np.full((rows, 4, 3), 0.25, np.float32))
+    with pytest.raises(AssetError, match=rf"environment.map: 'sky.exr': a lat-long map needs at "
+                                         rf"least 3 rows .*, got 4x{rows}"):
+        load_scene(scene_with(tmp_path, 'map = "sky.exr"'))
+
+
+@pytest.mark.parametrize("rows", [2, 3, 4])
+def test_mitsuba_envmap_rows_from_three_follow_the_convention(mitsuba_variant: str,
+                                                              rows: int) -> None:
+    """Why 3: Mitsuba's envmap puts row y of an H-row map at v = y / (H - 1) (the CPU
+    convention, validate.scene.environments.sample_latlong) from H = 3 on, but a 2-row map's
+    bottom row at v = 1/2. A map whose red channel is its row index, read at v = 0.25 and a
+    column centre, gives (H - 1) / 4 by the convention."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from validate.scene import environments
+
+    data = np.zeros((rows, 4, 3), np.float32)
+    data[..., 0] = np.arange(rows)[:, None]
+    d = environments.direction_from_latlong_uv(np.array([0.375]), np.array([0.25]))
+    em = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(data)})
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = mi.Vector3f(*(float(x) for x in -d[0]))  # the envmap is seen along d
+    red = float(np.array(em.eval(si)).ravel()[0])
+    convention = float(environments.sample_latlong(data, d)[0, 0])
+    assert convention == pytest.approx((rows - 1) / 4, abs=1e-12)
+    if rows >= 3:
+        assert red == pytest.approx(convention, abs=1e-6)
+    else:
+        assert red == pytest.approx(0.5, abs=1e-6)  # 2 v: the padded third row
+
 @pytest.mark.parametrize(("expect", "key", "message"), [
     ('parallax = "maybe"', "expect.parallax", "must be one of 'absent', 'present', 'report', 'ignore'"),
     ("background_rel_mae = 0", "expect.background_rel_mae", "must be > 0"),

@@ -157,6 +157,23 @@ def check_environment(path: Path) -> None:
     load_environment(path)
 
 
+# Mitsuba's envmap (3.9.1) pads a map of fewer than 3 rows to 3 by repeating its last row, so
+# the rows of a 2-row map sit at v = 0 and v = 1/2 there instead of at +Y and -Y (y = v (H - 1));
+# a 1-row map has no row convention at all (its top row would be both poles). Later Mitsuba
+# versions refuse maps below 2 x 3 ("the environment map resolution must be at least 2x3").
+MIN_LATLONG_ROWS = 3
+
+
+def check_latlong_environment(path: Path) -> None:
+    """A lat-long ``environment.map``: decodable, non-negative, at least MIN_LATLONG_ROWS rows."""
+    height, width = load_environment(path).shape[:2]
+    if height < MIN_LATLONG_ROWS:
+        raise AssetDecodeError(
+            f"a lat-long map needs at least {MIN_LATLONG_ROWS} rows (row 0 is +Y, the last row "
+            f"-Y), got {width}x{height}: Mitsuba's envmap pads fewer rows to 3, which moves "
+            "them off that convention")
+
+
 def check_mesh(path: Path) -> None:
     """A mesh file (OBJ, PLY, glTF) that both renderers can draw (validate.scene.meshes)."""
     from validate.scene import shapes

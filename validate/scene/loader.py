@@ -268,7 +268,7 @@ def _reject_other_shape_keys(table: Table, shape: str) -> None:
 
 
 def _environment(table: Table) -> Environment:
-    env_map = table.asset("map", assets.check_environment)
+    env_map = table.asset("map", assets.check_latlong_environment)
     faces: tuple[Path, ...] | None = None
     if table.has("faces"):
         names = table.strings("faces")
