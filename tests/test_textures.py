@@ -144,6 +144,28 @@ def test_grey_exr_height_map_stays_one_channel(tmp_path: Path) -> None:
 
 
 
+
+@pytest.mark.parametrize(("low", "high", "message"), [
+    (-1.0, 1.0, r"values in \[-1, 1\]: a map that stores n in \[-1, 1\] must be saved as"),
+    (0.0, 1.5, r"values in \[0, 1\.5\]$"),
+])
+def test_normal_map_texels_outside_0_1_are_refused(tmp_path: Path, low: float, high: float,
+                                                   message: str) -> None:
+    """n = 2 c - 1: an EXR that stores n itself ([-1, 1]) was read as 2 n - 1 by both renderers
+    and the scene passed; it is refused naming the file, the key and the range."""
+    n = np.zeros((2, 2, 3), np.float32)
+    n[..., 2] = 1.0
+    n[0, 0] = [low, 0.0, high]
+    imageio.write_exr(tmp_path / "n.exr", n)
+    with pytest.raises(AssetError, match=r"materials\.m\.normal_map: 'n\.exr': a normal map's "
+                                         r"texels must lie in \[0, 1\] \(n = 2 c - 1\), got "
+                                         + message) as err:
+        plane_scene(tmp_path, "normal_map = 'n.exr'")
+    assert err.value.key == "materials.m.normal_map"
+    # the bounds themselves are valid encodings (of -1 and +1)
+    imageio.write_exr(tmp_path / "ok.exr", np.clip(n, 0.0, 1.0), half=True)
+    assert plane_scene(tmp_path, "normal_map = 'ok.exr'").materials["m"].normal_map is not None
+
 def _write_png16(path: Path, codes: np.ndarray) -> None:
     """A 16-bit PNG of uint16 ``codes`` (H, W, C), C = 2 (grey+alpha), 3 or 4, written with zlib
     alone (Pillow cannot write 16-bit colour PNGs)."""

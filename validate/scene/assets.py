@@ -138,11 +138,21 @@ def check_data_texture(path: Path) -> None:
 
 
 def check_normal_map(path: Path) -> None:
-    """A tangent-space normal map: 3 channels (RGB = xyz), or 4 with the alpha ignored."""
-    channels = load_data_texture(path).shape[2]
+    """A tangent-space normal map: 3 channels (RGB = xyz), or 4 with the alpha ignored, each
+    texel in [0, 1] (n = 2 c - 1: a unit n never encodes outside it, and both bounds are exact
+    in half and single floats). An EXR storing n itself, in [-1, 1], would otherwise be read
+    as 2 n - 1 by both renderers alike: the scene passes with a map that means another one."""
+    data = load_data_texture(path)
+    channels = data.shape[2]
     if channels not in (3, 4):
         raise AssetDecodeError(
             f"a normal map needs 3 channels (RGB = tangent-space xyz), got {channels}")
+    lo, hi = float(data[..., :3].min()), float(data[..., :3].max())
+    if lo < 0.0 or hi > 1.0:
+        raise AssetDecodeError(
+            f"a normal map's texels must lie in [0, 1] (n = 2 c - 1), got values in "
+            f"[{lo:g}, {hi:g}]" + (": a map that stores n in [-1, 1] must be saved as "
+                                   "(n + 1) / 2" if lo < 0.0 else ""))
 
 
 def check_height_map(path: Path) -> None:
