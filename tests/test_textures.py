@@ -143,6 +143,72 @@ def test_grey_exr_height_map_stays_one_channel(tmp_path: Path) -> None:
     assert scene.materials["m"].bump_map is not None
 
 
+@pytest.mark.parametrize(("low", "high", "message"), [
+    (-1.0, 1.0, r"values in \[-1, 1\]: a map that stores n in \[-1, 1\] must be saved as"),
+    (0.0, 1.5, r"values in \[0, 1\.5\]$"),
+])
+def test_normal_map_texels_outside_0_1_are_refused(tmp_path: Path, low: float, high: float,
+                                                   message: str) -> None:
+    """n = 2 c - 1: an EXR that stores n itself ([-1, 1]) was read as 2 n - 1 by both renderers
+    and the scene passed; it is refused naming the file, the key and the range."""
+    n = np.zeros((2, 2, 3), np.float32)
+    n[..., 2] = 1.0
+    n[0, 0] = [low, 0.0, high]
+    imageio.write_exr(tmp_path / "n.exr", n)
+    with pytest.raises(AssetError, match=r"materials\.m\.normal_map: 'n\.exr': a normal map's "
+                                         r"texels must lie in \[0, 1\] \(n = 2 c - 1\), got "
+                                         + message) as err:
+        plane_scene(tmp_path, "normal_map = 'n.exr'")
+    assert err.value.key == "materials.m.normal_map"
+    # the bounds themselves are valid encodings (of -1 and +1)
+    imageio.write_exr(tmp_path / "ok.exr", np.clip(n, 0.0, 1.0), half=True)
+    assert plane_scene(tmp_path, "normal_map = 'ok.exr'").materials["m"].normal_map is not None
+    # rounding just outside (a baking tool's (n + 1) / 2 of an n a few ulps long) is accepted
+    near = np.clip(n, 0.0, 1.0)
+    near[0, 0] = [-1e-6, 0.5, 1.0 + 1e-6]
+    imageio.write_exr(tmp_path / "near.exr", near)
+    assert plane_scene(tmp_path, "normal_map = 'near.exr'").materials["m"].normal_map is not None
+
+
+def _write_png16(path: Path, codes: np.ndarray) -> None:
+    """A 16-bit PNG of uint16 ``codes`` (H, W, C), C = 2 (grey+alpha), 3 or 4, written with zlib
+    alone (Pillow cannot write 16-bit colour PNGs)."""
+    import struct
+    import zlib
+
+    h, w, c = codes.shape
+    colour_type = {2: 4, 3: 2, 4: 6}[c]
+    raw = b"".join(b"\0" + codes[y].astype(">u2").tobytes() for y in range(h))
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + tag + data
+                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+    path.write_bytes(b"\x89PNG\r\n\x1a\n"
+                     + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, colour_type, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_16_bit_colour_png_keeps_all_16_bits(tmp_path: Path, channels: int) -> None:
+    """Pillow reads 16-bit RGB / RGBA PNGs as 8 bits per channel (the high byte); the docs
+    promise 16-bit PNGs, so every code must arrive whole (sRGB-decoded from code / 65535)."""
+    from validate.scene import assets
+
+    rng = np.random.default_rng(5)
+    codes = rng.integers(0, 65536, (3, 5, channels), dtype=np.uint16)
+    codes[0, 0, :3] = [1234, 3702, 64301]  # low bytes that the high byte alone loses
+    _write_png16(tmp_path / "c16.png", codes)
+    np.testing.assert_array_equal(imageio.read_png(tmp_path / "c16.png"), codes)
+    scene = plane_scene(tmp_path, "diffuse_map = 'c16.png'")
+    texels = assets.load_color_texture(scene.materials["m"].diffuse_map)
+    expected = imageio.srgb_to_linear(codes[..., :3].astype(np.float64) / 65535.0)
+    np.testing.assert_array_equal(texels, expected)
+    from rt_shading import textures as rt_textures
+
+    # native mode stores 16-bit files as half floats (docs/scene-format.md), not as sRGB8
+    assert rt_textures._storage(tmp_path / "c16.png", "color", "native", 3)[1] == "f2"
+
 # -- [reference] supersample ------------------------------------------------------------------
 def test_supersample_key(tmp_path: Path) -> None:
     assert plane_scene(tmp_path).reference.supersample == 1

@@ -137,12 +137,29 @@ def check_data_texture(path: Path) -> None:
     load_data_texture(path)
 
 
+NORMAL_MAP_SLACK = 1.0 / 256.0
+
+
 def check_normal_map(path: Path) -> None:
-    """A tangent-space normal map: 3 channels (RGB = xyz), or 4 with the alpha ignored."""
-    channels = load_data_texture(path).shape[2]
+    """A tangent-space normal map: 3 channels (RGB = xyz), or 4 with the alpha ignored, each
+    texel in [0, 1] (n = 2 c - 1: a unit n never encodes outside it, and both bounds are exact
+    in half and single floats), to within NORMAL_MAP_SLACK. An EXR storing n itself, in [-1, 1], would otherwise be read
+    as 2 n - 1 by both renderers alike: the scene passes with a map that means another one."""
+    data = load_data_texture(path)
+    channels = data.shape[2]
     if channels not in (3, 4):
         raise AssetDecodeError(
             f"a normal map needs 3 channels (RGB = tangent-space xyz), got {channels}")
+    lo, hi = float(data[..., :3].min()), float(data[..., :3].max())
+    # A little outside is rounding, not another convention: a baking tool's (n + 1) / 2 of an
+    # n a few ulps longer than 1, or a filtered EXR; both renderers normalise 2 c - 1 anyway.
+    # NORMAL_MAP_SLACK (1/256, under one 8-bit code step) is far above such rounding (~1e-7)
+    # and far below what a map storing n in [-1, 1] shows (components down to about -1).
+    if lo < -NORMAL_MAP_SLACK or hi > 1.0 + NORMAL_MAP_SLACK:
+        raise AssetDecodeError(
+            f"a normal map's texels must lie in [0, 1] (n = 2 c - 1), got values in "
+            f"[{lo:g}, {hi:g}]" + (": a map that stores n in [-1, 1] must be saved as "
+                                   "(n + 1) / 2" if lo < 0.0 else ""))
 
 
 def check_height_map(path: Path) -> None:
@@ -155,6 +172,23 @@ def check_height_map(path: Path) -> None:
 
 def check_environment(path: Path) -> None:
     load_environment(path)
+
+
+# Mitsuba's envmap (3.9.1) pads a map of fewer than 3 rows to 3 by repeating its last row, so
+# the rows of a 2-row map sit at v = 0 and v = 1/2 there instead of at +Y and -Y (y = v (H - 1));
+# a 1-row map has no row convention at all (its top row would be both poles). Later Mitsuba
+# versions refuse maps below 2 x 3 ("the environment map resolution must be at least 2x3").
+MIN_LATLONG_ROWS = 3
+
+
+def check_latlong_environment(path: Path) -> None:
+    """A lat-long ``environment.map``: decodable, non-negative, at least MIN_LATLONG_ROWS rows."""
+    height, width = load_environment(path).shape[:2]
+    if height < MIN_LATLONG_ROWS:
+        raise AssetDecodeError(
+            f"a lat-long map needs at least {MIN_LATLONG_ROWS} rows (row 0 is +Y, the last row "
+            f"-Y), got {width}x{height}: Mitsuba's envmap pads fewer rows to 3, which moves "
+            "them off that convention")
 
 
 def check_mesh(path: Path) -> None:
