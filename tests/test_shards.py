@@ -224,3 +224,96 @@ def test_run_rejects_a_bad_shard_before_rendering(tmp_path, capsys) -> None:  # 
                 "--out", str(out), "--no-sweeps") == 2
     assert "--shard" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _synthetic_shards(root: Path, **shard_fields) -> list[Path]:  # type: ignore[no-untyped-def]
+    """Two synthetic shards (no rendering) of a run of "alpha" and "beta", both passing:
+    ``shard_fields`` {index: {results.json key: value}} overrides what one shard's file holds
+    (``None`` removes the key)."""
+    from tests import runfolder
+    from validate.jsonio import dumps
+
+    _, beta = runfolder.default_scenes()[:2]
+    alpha = runfolder.Synthetic("alpha", lambda ref: ref.copy(), passed=True)
+    folders = []
+    for k, scene in enumerate((alpha, beta), start=1):
+        folder = runfolder.make_run(root / f"shard{k}", [scene])
+        data = _results(folder)
+        data["shard"] = {"index": k, "count": 2, "scenes": ["alpha", "beta"], "sweeps": [],
+                         "baseline": None, "code": "c" * 64}
+        data["cache"] = {"dir": "/cache", "hits": k, "rendered": 2 * k, "launches": 3 * k,
+                         "corrupt": 0, "waited_s": 0.0, "messages": []}
+        for key, value in shard_fields.get(f"shard{k}", {}).items():
+            where = data["shard"] if key.startswith("shard.") else data
+            key = key.removeprefix("shard.")
+            if value is None:
+                where.pop(key, None)
+            else:
+                where[key] = value
+        (folder / "results.json").write_text(dumps(data))
+        folders.append(folder)
+    return folders
+
+
+def test_merge_counts_the_scene_files_that_did_not_load(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """`validate run --keep-going` exits 2 for a scene file that does not load; every shard
+    loads (and lists) it, and the merge must exit 2 as the whole run does, listing it once."""
+    errors = [{"file": "/scenes/broken.toml", "key": "render.width",
+               "message": "must be an integer, got string 'x'"}]
+    folders = _synthetic_shards(tmp_path, shard1={"scene_errors": errors},
+                                shard2={"scene_errors": errors})
+    out = tmp_path / "merged"
+    assert _run("merge", *map(str, folders), "--out", str(out)) == 2
+    assert "1 scene file(s) did not load" in capsys.readouterr().err.replace("\n", " ")
+    merged = _results(out)
+    assert merged["summary"]["verdict"] == "error" and merged["summary"]["exit_code"] == 2
+    assert merged["summary"]["passed"] == 2
+    assert merged["scene_errors"] == errors
+    # the cache's counts (launches included) add up over the shards
+    assert {k: merged["cache"][k] for k in ("hits", "rendered", "launches")} == {
+        "hits": 3, "rendered": 6, "launches": 9}
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("shard.baseline", {"path": "scenes/baseline.json", "strict": False}),
+    ("renderer", {"kind": "shader", "fragment": "phong.frag", "vertex": None, "features": []}),
+    ("provenance", {"settings": {"variant_requested": None, "reference_spp_override": 64}}),
+])
+def test_merge_refuses_shards_run_with_other_settings_in_either_order(
+        tmp_path, capsys, key, value) -> None:  # type: ignore[no-untyped-def]
+    """One shard run with a baseline (or a user shader, or another --reference-spp) and the
+    other without is not one run: the merge took the first folder's settings, so the verdict
+    depended on the order of the folders (a regression found by shard 2 vanished when shard 1,
+    run with --no-baseline, came first)."""
+    folders = _synthetic_shards(tmp_path, shard2={key: value})
+    out = tmp_path / "merged"
+    for order in (folders, folders[::-1]):
+        assert _run("merge", *map(str, order), "--out", str(out)) == 2
+        err = capsys.readouterr().err.replace("\n", "")
+        assert "the shards of one run use the same" in err, err
+    assert not out.exists()
+
+
+def test_merge_refuses_an_out_folder_that_holds_or_is_a_shard(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """`validate merge out/shard1 out/shard2 --out out` replaced `out`, deleting the shards."""
+    folders = _synthetic_shards(tmp_path / "out")
+    before = {p: (p / "results.json").read_bytes() for p in folders}
+    for out in (tmp_path / "out", folders[1], tmp_path):
+        assert _run("merge", *map(str, folders), "--out", str(out)) == 2
+        err = capsys.readouterr().err.replace("\n", "")
+        assert f"--out {out}" in err and "shard folder" in err, err
+    assert {p: (p / "results.json").read_bytes() for p in folders} == before
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["shard1", "shard2"]
+
+
+@pytest.mark.parametrize(("key", "value", "message"), [
+    ("shard.count", "2", "shard.count: must be a positive integer"),
+    ("shard.scenes", "alpha", "shard.scenes: must be a list of names"),
+    ("scenes", ["alpha"], "scenes: must be a list of records with a name"),
+])
+def test_merge_names_a_malformed_shard_record(tmp_path, capsys, key, value, message) -> None:  # type: ignore[no-untyped-def]
+    folders = _synthetic_shards(tmp_path, shard1={key: value})
+    assert _run("merge", *map(str, folders), "--out", str(tmp_path / "merged")) == 2
+    err = capsys.readouterr().err.replace("\n", "")
+    assert message in err and "shard1" in err, err
+    assert not (tmp_path / "merged").exists()

@@ -17,12 +17,14 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
     path = merge_runs(args.folders, args.out, command=" ".join(
         [Path(sys.argv[0]).name, *sys.argv[1:]]), baseline=args.baseline)
-    summary = json.loads(path.read_text())["summary"]
+    data = json.loads(path.read_text())
+    summary, errors = data["summary"], data.get("scene_errors") or []
     code = int(summary["exit_code"])
     make_console().print(
         f"{summary['verdict'].upper().replace('_', ' ')}: {summary['passed']}/"
         f"{summary['scenes']} scenes passed"
         + (f", {summary['regressed']} regressed" if summary["regressed"] else "")
+        + (f", {len(errors)} scene file(s) did not load" if errors else "")
         + (f"; {summary['sweeps'] - summary['sweeps_failed']}/{summary['sweeps']} sweeps ran"
            if summary["sweeps"] else "")
         + f"; merged {len(args.folders)} shards into {esc(path)} and "
@@ -39,9 +41,10 @@ def add_parser(sub: Any) -> None:
                     "comparison with the baseline recomputed over every scene), the images, "
                     "the sweeps and index.html.",
         epilog="""exit status: the merged run's, as `validate run` without --shard would have
-exited (0 pass, 1 fail or regressed, 2 a scene's error, 3 too noisy); 2 also when the folders
-are not the shards of one run (a shard missing or given twice, other scene lists); nothing is
-written then.""")
+exited (0 pass, 1 fail or regressed, 2 a scene's error or a scene file that did not load,
+3 too noisy); 2 also when the folders are not the shards of one run (a shard missing or given
+twice, other scene lists, another baseline, renderer, variant or --reference-spp) or --out is
+or holds one of them; nothing is written then.""")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="the shards' run folders (any order)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",

@@ -40,7 +40,7 @@ from validate.shards import ShardError
 __all__ = ["merge_runs"]
 
 SHARD_KEY = "shard"
-CACHE_COUNTS = ("hits", "rendered", "corrupt", "waited_s")
+CACHE_COUNTS = ("hits", "rendered", "launches", "corrupt", "waited_s")
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,36 @@ def _load(folder: Path) -> dict[str, Any]:
             k in shard for k in ("index", "count", "scenes", "sweeps")):
         raise ShardError(f"{path}: {SHARD_KEY}: missing; only the folders of "
                          "`validate run --shard K/N` can be merged")
+    for key in ("index", "count"):
+        if not isinstance(shard[key], int) or isinstance(shard[key], bool) or shard[key] < 1:
+            raise ShardError(f"{path}: {SHARD_KEY}.{key}: must be a positive integer, got "
+                             f"{shard[key]!r}")
+    for key in ("scenes", "sweeps"):
+        if not (isinstance(shard[key], list) and all(isinstance(n, str) for n in shard[key])):
+            raise ShardError(f"{path}: {SHARD_KEY}.{key}: must be a list of names")
+        entries = data.get(key) or []
+        if not (isinstance(entries, list) and all(
+                isinstance(e, dict) and isinstance(e.get("name"), str) for e in entries)):
+            raise ShardError(f"{path}: {key}: must be a list of records with a name")
+    return data
+
+
+# What every shard of one run was run with: (where in results.json, what differs when it
+# does). The shards' scenes are judged with these, so shards that differ in them are not one run
+# (the merge would otherwise take the first folder's, and its verdict would depend on the order
+# of the folders).
+CONFIGURATION = (
+    ((SHARD_KEY, "baseline"), "baseline (--baseline, --no-baseline, --strict)"),
+    # its kind only: a shader's path may differ between the machines' checkouts
+    (("renderer", "kind"), "renderer under test (--shader, --renderer-cmd)"),
+    (("provenance", "settings", "variant_requested"), "Mitsuba variant (--variant)"),
+    (("provenance", "settings", "reference_spp_override"), "--reference-spp"),
+)
+
+
+def _get(data: dict[str, Any], path: Sequence[str]) -> Any:
+    for key in path:
+        data = data.get(key) if isinstance(data, dict) else None  # type: ignore[assignment]
     return data
 
 
@@ -81,6 +111,12 @@ def _check_shards(folders: Sequence[Path], runs: Sequence[dict[str, Any]]) -> No
                 raise ShardError(f"{path}: {SHARD_KEY}.{key}: differs from "
                                  f"{folders[0] / 'results.json'}'s: not shards of one run"
                                  + (" (another version of the code)" if key == "code" else ""))
+        for where, what in CONFIGURATION:
+            mine, theirs = _get(data, where), _get(runs[0], where)
+            if mine != theirs:
+                raise ShardError(f"{path}: {'.'.join(where)}: {mine!r}, but "
+                                 f"{folders[0] / 'results.json'} has {theirs!r}: the shards "
+                                 f"of one run use the same {what}")
         if shard["index"] in seen:
             raise ShardError(f"{path}: {SHARD_KEY}.index: shard {shard['index']}/{count} is "
                              f"also {seen[shard['index']] / 'results.json'}")
@@ -112,6 +148,32 @@ def _collect(folders: Sequence[Path], runs: Sequence[dict[str, Any]], key: str
         raise ShardError(f"{folders[0] / 'results.json'}: {key}: no shard delivered "
                          + ", ".join(repr(n) for n in absent))
     return found
+
+
+def _check_out(out_dir: Path, inputs: Sequence[Path]) -> None:
+    """Refuse an output folder that is one of the shards' folders or holds one: replacing it
+    would delete the shards being merged (``--out out`` for ``out/shard-1 out/shard-2``)."""
+    target = out_dir.resolve()
+    for folder in inputs:
+        src = folder.resolve()
+        if src == target or target in src.parents:
+            raise ShardError(f"--out {out_dir}: " + (
+                f"is the shard folder {folder}" if src == target else f"holds the shard folder "
+                f"{folder}") + "; the merged folder replaces --out, which would delete the "
+                "shards: write it elsewhere")
+
+
+def _scene_errors(folders: Sequence[Path], runs: Sequence[dict[str, Any]]
+                  ) -> list[dict[str, Any]]:
+    """The scene files that did not load (``validate run --keep-going``), each once: every shard
+    loads every scene file, so they report the same ones, and the whole run exits 2 for them."""
+    out: list[dict[str, Any]] = []
+    for folder, data in zip(folders, runs, strict=True):
+        errors = data.get("scene_errors") or []
+        if not isinstance(errors, list):
+            raise ShardError(f"{folder / 'results.json'}: scene_errors: must be a list")
+        out += [e for e in errors if e not in out]
+    return out
 
 
 def _copy_scene(src: Path, entry: dict[str, Any], staging: Path, taken: set[str]
@@ -187,6 +249,8 @@ def merge_runs(folders: Sequence[str | os.PathLike[str]], out_dir: str | os.Path
     scenes = _collect(paths, runs, "scenes")
     sweeps = _collect(paths, runs, "sweeps")
     out_dir = Path(out_dir)
+    _check_out(out_dir, paths)
+    scene_errors = _scene_errors(paths, runs)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     run_folder.remove_abandoned(out_dir)
     staging = Path(tempfile.mkdtemp(prefix=run_folder.owned_prefix(out_dir.name),
@@ -212,16 +276,19 @@ def merge_runs(folders: Sequence[str | os.PathLike[str]], out_dir: str | os.Path
         if command:
             provenance["command"] = command
         known = {"schema", "summary", "provenance", "scenes", "sweeps", "regression", "cache",
-                 SHARD_KEY}
+                 "scene_errors", SHARD_KEY}
         data: dict[str, Any] = {
             "schema": runs[0].get("schema", run_folder.SCHEMA_VERSION),
-            "summary": run_folder.run_summary(outcomes, regression, sweep_entries),
+            "summary": run_folder.run_summary(outcomes, regression, sweep_entries,
+                                              len(scene_errors)),
             "provenance": provenance,
             "scenes": entries,
             "sweeps": sweep_entries,
             # other top-level records (added by later work) are kept from the first shard
             **{k: v for k, v in runs[0].items() if k not in known},
         }
+        if scene_errors:
+            data["scene_errors"] = scene_errors
         if regression is not None:
             data["regression"] = regression
         cache = _merged_cache(runs)
