@@ -132,3 +132,30 @@ def test_plots_are_svg_with_text_and_the_same_bytes_each_time() -> None:
 ])
 def test_log_tick_labels_in_plain_text(label: str, plain: str) -> None:
     assert plots.unicode_label(label) == plain
+
+
+@pytest.mark.parametrize("path", DEFAULT_SWEEPS, ids=lambda p: p.stem)
+def test_a_sweep_whose_errors_are_all_zero_plots(path: Any) -> None:
+    """Found by a probe: a raster sweep whose raster matches the reference at every point (an
+    ambient-only scene, swept over reference.spp) ended, after every point had rendered, in
+    matplotlib's "Data cannot be log-scaled": no error had a place on the log axes, so the x
+    axis had no data and its default range [0, 1] was log-scaled. Now the plots are written,
+    the cost (and x) axis log-scaled over every point's value."""
+    spec = sweeps.load_sweep(path)
+    result = made_up(spec)
+    for p in result.points:
+        p.metrics = {r: _metrics(0.0) for r in spec.regions}
+        p.floor = None
+    result.analysis = sweeps.analyse(result)
+    assert plots.plot_error_vs_cost(result).startswith(b"<?xml")
+    if spec.analysis.x is not None:
+        assert plots.plot_convergence(result).startswith(b"<?xml")
+    with matplotlib.rc_context(plots.RC):
+        for fig, xs in zip(_figures(result), (result.costs(), [
+                float(p.point.values[spec.analysis.x]) for p in result.points]), strict=False):
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+            FigureCanvasAgg(fig).draw()
+            (ax,) = fig.axes
+            lo, hi = ax.get_xlim()
+            assert ax.get_xscale() == "log" and lo <= min(xs) and max(xs) <= hi

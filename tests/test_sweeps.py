@@ -159,6 +159,45 @@ def test_definition_errors_name_the_key(tmp_path: Path) -> None:
         _spec(path, [("segments", [8], [])], target="light[0]")
 
 
+def test_analysis_and_convergence_errors_are_found_before_anything_renders(
+        tmp_path: Path) -> None:
+    """Found by a probe: each of these rendered the whole sweep and then ended in a traceback
+    (a fit of an unknown metric: AttributeError; an error target <= 0: a math domain error),
+    or measured a stochastic pass against itself (no ``converged`` seed: every error 0, and the
+    log-scaled plot raised)."""
+    from validate.sweeps.spec import CommandLine, spec_from_command_line
+
+    path = _write(tmp_path, SPHERE.format(extra=""))
+    ao = _write(tmp_path, AO, "ao.toml")
+    axes = [("segments", [8, 16], [])]
+    for metric in ("bogus", "psnr"):
+        with pytest.raises(SweepError, match=rf"test: analysis.fit_metrics: unknown metric "
+                                             rf"'{metric}' \(fitted metrics: rel_mae, rmse, "
+                                             r"max_rel\)"):
+            _spec(path, axes, analysis=sweeps.Analysis(x="segments", fit_metrics=(metric,)))
+    for target in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(SweepError, match=r"analysis.error_target: must be a finite number"):
+            _spec(path, axes, analysis=sweeps.Analysis(x="segments", error_target=target))
+        with pytest.raises(SweepError, match=r"command line: --error-target: must be a finite "
+                                             r"number > 0"):
+            spec_from_command_line(CommandLine(file=path, axes=(("vary", "segments=8,16"),),
+                                               error_target=target))
+    # the converged reference of a stochastic pass needs a seed no point uses
+    spp = [("reference.spp", [1, 4], [])]
+    for converged in ({}, {"reference.spp": 64}, {"reference.spp": 64, "reference.seed": 0}):
+        with pytest.raises(SweepError, match=r"test: converged: reference.seed 0 is also a "
+                                             r"point's seed"):
+            _spec(ao, spp, target="ambient_occlusion", converged=converged)
+    with pytest.raises(SweepError, match=r"converged: reference.seed 3 is also a point's seed"):
+        _spec(ao, [("reference.seed", [2, 3], [])], target="ambient_occlusion",
+              converged={"reference.seed": 3})
+    ok = _spec(ao, spp, target="ambient_occlusion", converged={"reference.seed": 1})
+    assert ok.converged == {"reference.seed": 1}
+    # on the command line it defaults to the next seed
+    cli = spec_from_command_line(CommandLine(file=ao, axes=(("vary", "reference.spp=1,4"),)))
+    assert cli.target == "ambient_occlusion" and cli.converged["reference.seed"] == 1
+
+
 def test_a_bad_point_is_an_error_naming_file_key_and_point(tmp_path: Path) -> None:
     path = _write(tmp_path, SPHERE.format(extra=""))
     spec = _spec(path, [("segments", [8, 2], [])])
@@ -336,7 +375,8 @@ def test_reference_convergence_sweep(tmp_path: Path, gl_context, mitsuba_variant
 
 def test_convergence_target_needs_its_pass(tmp_path: Path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     path = _write(tmp_path, SPHERE.format(extra=""))
-    spec = _spec(path, [("reference.spp", [1, 4], [])], target="ambient_occlusion")
+    spec = _spec(path, [("reference.spp", [1, 4], [])], target="ambient_occlusion",
+                 converged={"reference.seed": 1})
     with pytest.raises(SweepError, match="has no ambient_occlusion pass"):
         sweeps.run_sweep(spec)
 
@@ -405,6 +445,8 @@ def test_run_includes_the_folders_sweeps(tmp_path: Path, gl_context, mitsuba_var
         name = "broken"
         scene = "../scene.toml"
         target = "ambient_occlusion"
+        [converged]
+        "reference.seed" = 1
         [[vary]]
         key = "reference.spp"
         values = [1, 2]

@@ -208,8 +208,14 @@ def _floor_lines(ax: Any, result: SweepResult, labels: dict[str, str]) -> list[A
 
 
 def _log_axes(ax: Any, xs: list[float], ys: list[float]) -> None:
-    """Log scales where there are positive values, their tick labels in plain text."""
-    if any(math.isfinite(v) and v > 0 for v in xs):
+    """Log scales where there are positive values, their tick labels in plain text. The x
+    range spans every positive x, also those whose error is not drawn (an error of 0 has no
+    place on a log axis): with no error drawn at all the axis would have no data, and
+    matplotlib refuses to log-scale the default range [0, 1]."""
+    pos_x = [v for v in xs if math.isfinite(v) and v > 0]
+    if pos_x:
+        ax.update_datalim([(v, 1.0) for v in pos_x], updatex=True, updatey=False)
+        ax.autoscale_view()
         ax.set_xscale("log")
         _plain_log_labels(ax.xaxis)
     if any(math.isfinite(v) and v > 0 for v in ys):

@@ -4,6 +4,7 @@ read from a sweep definition file (docs/sweeps.md) or built from the command lin
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -12,12 +13,14 @@ from typing import Any
 
 from validate.errors import SceneError, SweepError
 from validate.scene import keys
+from validate.scene.model import ReferenceOptions
 from validate.scene.passes import STOCHASTIC_KINDS
 
 SCHEMA_VERSION = 1
 REGIONS = ("interior", "highlight", "elsewhere")
 STOCHASTIC_PASSES = STOCHASTIC_KINDS  # the targets whose own convergence a sweep measures
 DEFAULT_ERROR_TARGET = 1e-2  # rel_mae the cost-at-target summary looks for
+FIT_METRICS = ("rel_mae", "rmse", "max_rel")  # the errors analysis.fit_metrics may name
 
 @dataclass(frozen=True)
 class Axis:
@@ -222,7 +225,16 @@ def make_spec(*, name: str, file: str, scene_path: Path,
     if target != "raster" and set(regions) - {"interior"}:
         raise SweepError(file, "regions", "a reference-convergence sweep measures the interior "
                                           "only")
+    if target != "raster":
+        _check_independent_seed(doc, converged, resolved, file)
     analysis = analysis or default_analysis(resolved)
+    if not (math.isfinite(analysis.error_target) and analysis.error_target > 0):
+        raise SweepError(file, "analysis.error_target", f"must be a finite number > 0, got "
+                                                        f"{analysis.error_target!r}")
+    bad = [f for f in analysis.fit_metrics if f not in FIT_METRICS]
+    if bad:
+        raise SweepError(file, "analysis.fit_metrics", f"unknown metric {bad[0]!r} (fitted "
+                                                       f"metrics: {', '.join(FIT_METRICS)})")
     names = {a.name for a in resolved}
     for label, value in (("analysis.x", analysis.x), ("analysis.group", analysis.group)):
         if value is not None and value not in names:
@@ -232,6 +244,27 @@ def make_spec(*, name: str, file: str, scene_path: Path,
                      description=description, set_values=set_values, converged=converged,
                      floor=floor, target=target, frames=frames, warmup=warmup,
                      regions=tuple(regions), analysis=analysis)
+
+
+def _check_independent_seed(doc: dict[str, Any], converged: dict[str, Any],
+                            axes: Sequence[Axis], file: str) -> None:
+    """A stochastic pass is measured against the same pass rendered with the ``converged``
+    values: with the points' own ``reference.seed`` the two share their samples (without
+    ``converged`` they are the same image, every error 0), so the converged reference must
+    use another seed than every point."""
+    table = doc.get("reference")
+    seed = table.get("seed", ReferenceOptions.seed) if isinstance(table, dict) else 0
+    seeds = [seed]
+    for axis in axes:
+        if "reference.seed" in axis.keys:
+            j = axis.keys.index("reference.seed")
+            seeds = [step[j] for step in axis.steps]
+    theirs = converged.get("reference.seed", seed)
+    if theirs in seeds:
+        raise SweepError(file, "converged", f"reference.seed {theirs!r} is also a point's seed: "
+                                            "the converged reference must be rendered with "
+                                            "another seed (set converged reference.seed), or "
+                                            "it shares the points' samples")
 
 
 def default_analysis(axes: Sequence[Axis]) -> Analysis:
@@ -334,6 +367,10 @@ def spec_from_command_line(args: CommandLine) -> SweepSpec:
         raise SweepError("command line", "--frames", f"must be >= 1, got {args.frames}")
     if args.warmup is not None and args.warmup < 0:
         raise SweepError("command line", "--warmup", f"must be >= 0, got {args.warmup}")
+    if args.error_target is not None and not (math.isfinite(args.error_target)
+                                              and args.error_target > 0):
+        raise SweepError("command line", "--error-target", f"must be a finite number > 0, "
+                                                           f"got {args.error_target:g}")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
@@ -371,11 +408,12 @@ def spec_from_command_line(args: CommandLine) -> SweepSpec:
         converged.setdefault("reference.seed", 1 + int(data.get("reference", {}).get("seed", 0))
                              if isinstance(data.get("reference"), dict) else 1)
     analysis = None
-    if args.x or args.group or args.error_target:
+    if args.x or args.group or args.error_target is not None:
         default = default_analysis([Axis(k, (k,), tuple((v,) for v in vals))
                                            for k, vals, _ in axes])
         analysis = Analysis(x=args.x or default.x, group=args.group or default.group,
-                                   error_target=args.error_target or DEFAULT_ERROR_TARGET)
+                            error_target=(DEFAULT_ERROR_TARGET if args.error_target is None
+                                          else args.error_target))
     name = args.name or "-".join([path.stem, *(k.split(".")[-1] for k in varied)])
     return make_spec(
         name=name, file="command line", scene_path=path.resolve(), axes=axes,
