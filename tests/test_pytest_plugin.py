@@ -122,6 +122,28 @@ def test_xdist_workers_share_the_cache_and_the_variant_option(
     assert store.verify() == []
 
 
+def test_rt_accept_under_xdist_is_refused_before_any_test_runs(
+        pytester: pytest.Pytester, scene_files, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: ``pytest -n 2 --rt-accept`` passed (exit 0) and left the baseline as it
+    was, with nothing said: the workers, which hold the results, only noted that they ignore
+    the option, and their notes never reach the controller's terminal."""
+    pytester.makepyfile(test_accept=textwrap.dedent(f"""
+        def test_good(rt_validate):
+            rt_validate(r"{scene_files['good']}")
+        """))
+    baseline = scene_files["good"].parent / "baseline.json"
+    res = pytester.runpytest_subprocess("-n", "2", "--rt-accept", "--rt-cache-dir",
+                                        str(tmp_path / "cache"), "-p", "no:cacheprovider")
+    assert res.ret == pytest.ExitCode.USAGE_ERROR
+    assert "--rt-accept needs a run without pytest-xdist's -n" in res.stderr.str()
+    assert not baseline.exists()
+    # without workers (-n 0) it accepts
+    res = pytester.runpytest_subprocess("-n", "0", "--rt-accept", "--rt-cache-dir",
+                                        str(tmp_path / "cache"), "-p", "no:cacheprovider")
+    res.assert_outcomes(passed=1)
+    assert "accepted 1 scene(s) into" in res.stdout.str() and baseline.is_file()
+
+
 BROKEN = """
 name = "broken"
 [render]

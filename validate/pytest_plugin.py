@@ -35,7 +35,8 @@ the baseline), ``--rt-accept`` (accept the metrics of every scene checked into t
 ``baseline.json`` in the scenes' folder unless ``--rt-baseline FILE``; pytest-mpl's
 ``--mpl-generate-path``). Under pytest-xdist every worker opens the same cache (its per-entry
 locks make concurrent workers render each reference once) and writes its own report,
-``DIR/<worker id>``; ``--rt-accept`` is refused there (one writer per baseline).
+``DIR/<worker id>``; ``--rt-accept`` is refused there (one writer per baseline: a usage error,
+pytest's exit status 4, before any test runs).
 
 Energy-violating materials (``validate.scene.energy``) are listed in the terminal summary.
 
@@ -85,6 +86,22 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 def pytest_configure(config: pytest.Config) -> None:
     config.stash[_RESULTS] = []
+    if config.getoption("rt_accept") and _distributed(config):
+        # the workers hold the results and the controller writes nothing: refused here, or
+        # the baseline would silently stay as it was (the workers' notes never reach the user)
+        raise pytest.UsageError("--rt-accept needs a run without pytest-xdist's -n/--dist (one "
+                                "process writes the baseline); run the accepting session "
+                                "with -n 0")
+
+
+def _distributed(config: pytest.Config) -> bool:
+    """Whether this session hands its tests to pytest-xdist workers (its controller), or is
+    one of those workers."""
+    if hasattr(config, "workerinput"):
+        return True
+    option = config.option
+    return bool(getattr(option, "numprocesses", None) or getattr(option, "tx", None)
+                or getattr(option, "dist", "no") != "no")
 
 
 def _cache(config: pytest.Config) -> Any:
