@@ -220,3 +220,20 @@ def test_run_keeps_the_exrs_of_scenes_that_did_not_pass_only(tmp_path: Path, gl_
     assert not list((out / "scenes" / "good").glob("*.exr"))
     for key in ("raster_exr", "reference_exr"):
         assert (out / entries["bad"]["images"][key]).is_file()
+
+
+def test_run_refuses_an_out_folder_that_is_or_holds_the_scenes(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: `validate run scenes --out scenes` passed and replaced the scene folder
+    by the run folder, deleting the user's scene files; so did an --out above a scene file."""
+    from validate.cli.main import main as cli_main
+
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    scene = scenes / "a.toml"
+    scene.write_text("not even TOML: refused before anything is read")
+    for given, out in ((scenes, scenes), (scene, tmp_path), (scene, scenes)):
+        assert cli_main(["run", str(given), "--out", str(out), "--no-sweeps", "-q"]) == 2
+        err = capsys.readouterr().err.replace("\n", "")
+        assert f"--out {out}:" in err and "would delete them" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scenes"]
+    assert [p.name for p in scenes.iterdir()] == ["a.toml"]

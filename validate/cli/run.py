@@ -41,6 +41,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from validate.runner import RunSettings, run_verdict
 
     console = make_console()
+    _check_out_folder(Path(args.out), args.scenes or [DEFAULT_SCENES])
     # Every scene file that does not load is named. Bad input leaves no partial output: by
     # default nothing is rendered and the previous report stays as it was; with --keep-going
     # the others run, results.json lists the broken files ("scene_errors") and the run exits 2.
@@ -153,6 +154,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         return code
 
 
+def _check_out_folder(out: Path, inputs: Sequence[str]) -> None:
+    """Refuse an ``--out`` that is a scene folder given, or holds a scene file or folder given:
+    the run folder replaces ``--out`` whole, which would delete the scenes (``validate run
+    scenes --out scenes``)."""
+    target = out.resolve()
+    for given in inputs:
+        path = Path(given).resolve()
+        if path == target or target in path.parents:
+            raise ValidateError(f"--out {out}: " + ("is" if path == target else "holds")
+                                + f" the scenes {given}; the run folder replaces --out, which "
+                                  "would delete them: write it elsewhere")
+
+
 def _portable(path: Path) -> str:
     """``path`` relative to the working directory when it lies below it (the shards of a CI
     matrix run in checkouts at different places; ``validate merge`` runs in another)."""
@@ -226,7 +240,8 @@ def add_parser(sub: Any) -> None:
                   decide (raise its [reference] spp)""")
     scene_arguments(p)
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
-                   help=f"output folder, replaced atomically (default: {DEFAULT_OUT})")
+                   help=f"output folder, replaced atomically (default: {DEFAULT_OUT}); "
+                        "refused when it is or holds a scene file or folder given")
     variant_options(p)
     p.add_argument("--frames", type=int, default=10, metavar="N",
                    help="timed raster frames per scene; the median is reported (default 10)")
