@@ -67,3 +67,22 @@ def test_a_wrong_specular_normalisation_in_rt_phong_fails_it(gl_context, mitsuba
         assert r.mitsuba > r.bound, r
     worst = max(r.mitsuba for r in lobes)
     assert worst == pytest.approx(1 / 3, rel=1e-3), worst  # n = 1: (n+1)/(n+2) = 2/3, off 1/3
+
+
+def test_selfcheck_runs_on_the_scalar_fallback_variant(tmp_path: Path) -> None:
+    # scalar_rgb is what Mitsuba falls back to where LLVM is unusable: the lobe integrals
+    # evaluated the BSDF on numpy arrays, which a scalar variant's Vector3f cannot hold
+    # (TypeError traceback). In a subprocess: the variant is process-global.
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, VALIDATE_CACHE_DIR=str(tmp_path / "cache"))
+    result = subprocess.run([sys.executable, "-m", "validate.cli", "selfcheck", "--json",
+                             "--variant", "scalar_rgb"], capture_output=True, text=True,
+                            env=env, check=False, timeout=600)
+    assert "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert result.returncode == 0, result.stderr[-2000:]
+    cases = json.loads(result.stdout)
+    lobes = [c for c in cases if "lobe energy" in c["case"]]
+    assert len(lobes) == 8 and all(c["ok"] for c in lobes), lobes

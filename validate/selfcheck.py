@@ -295,6 +295,25 @@ def _highlight_cases(folder: Path, variant: str | None) -> list[CaseResult]:
     return out
 
 
+def _eval_cos(mi, bsdf, wo: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The red channel of ``bsdf.eval`` (f cos) for wi along the normal and each column of
+    ``wo`` (3, N): one vectorised call on a JIT variant (llvm_*, cuda_*), one call per direction
+    on a scalar one (``scalar_rgb``, the fallback where LLVM is unusable), whose vectors hold a
+    single value."""
+    ctx = mi.BSDFContext()
+    si = mi.SurfaceInteraction3f()
+    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
+    if mi.variant().startswith("scalar"):
+        si.wi = mi.Vector3f(0, 0, 1)
+        return np.array([float(bsdf.eval(ctx, si, mi.Vector3f(*map(float, w)))[0])
+                         for w in wo.T.astype(np.float32)], np.float64)
+    n = wo.shape[1]
+    si.wi = mi.Vector3f(np.zeros(n, np.float32), np.zeros(n, np.float32),
+                        np.ones(n, np.float32))
+    value = np.array(bsdf.eval(ctx, si, mi.Vector3f(wo.astype(np.float32))), np.float64)
+    return value[0]
+
+
 def _lobe_cases(folder: Path, variant: str | None) -> list[CaseResult]:
     """The integral of ``rt_phong.eval`` (f cos) over the hemisphere, wi along the normal,
     by a product rule: Gauss-Legendre in cos(theta) (exact for Phong's polynomial cos^n up to
@@ -322,14 +341,7 @@ def _lobe_cases(folder: Path, variant: str | None) -> list[CaseResult]:
             scene = _scene(text, folder)
             obj = scene.objects[0]
             bsdf = mi.load_dict(adapter.model_bsdf(scene.material_of(obj), obj))
-            si = mi.SurfaceInteraction3f()
-            si.wi = mi.Vector3f(np.zeros(wo.shape[1], np.float32),
-                                np.zeros(wo.shape[1], np.float32),
-                                np.ones(wo.shape[1], np.float32))
-            si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
-            value = np.array(bsdf.eval(mi.BSDFContext(), si,
-                                       mi.Vector3f(wo.astype(np.float32))), np.float64)
-            energy = float(np.sum(value[0] * weights))
+            energy = float(np.sum(_eval_cos(mi, bsdf, wo) * weights))
             exact = lobe_energy(n_exp, model)
             bound = exact_bounds(scene).max_rel
             error = abs(energy - exact) / exact
