@@ -150,6 +150,29 @@ def test_render_writes_the_format_its_extension_names(tmp_path: Path, gl_context
     assert not tif.exists()
 
 
+def test_render_refuses_an_out_that_cannot_be_an_image_file(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    # an existing folder, a name ending in a separator and a path below a file were rendered
+    # and then ended in IsADirectoryError / FileExistsError tracebacks; now exit 2, before
+    # anything renders, naming what is wrong
+    scene = scene_dir(tmp_path, one="") / "one.toml"
+    folder = tmp_path / "img.exr"
+    folder.mkdir()
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for out, why in ((str(folder), "is a folder"), (f"{tmp_path / 'new.exr'}/", "is a folder"),
+                     (str(a_file / "x.exr"), "is a file, not a folder"),
+                     (str(a_file / "deeper" / "x.png"), "is a file, not a folder")):
+        assert main(["render", str(scene), "--renderer", "raster", "--out", out]) == 2, out
+        err = capsys.readouterr().err
+        assert "--out: " in err and why in err, err
+    assert list(folder.iterdir()) == [] and not (tmp_path / "new.exr").exists()
+    assert a_file.read_text() == ""
+    with pytest.raises(SystemExit) as info:  # a negative frame count is a usage error
+        main(["render", str(scene), "--renderer", "raster", "--out", str(tmp_path / "f.exr"),
+              "--frames", "-3"])
+    assert info.value.code == 2 and "must be >= 0" in capsys.readouterr().err
+
+
 def test_version(capsys) -> None:  # type: ignore[no-untyped-def]
     from importlib.metadata import version
 

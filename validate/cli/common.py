@@ -33,6 +33,17 @@ class _ArgumentParser(argparse.ArgumentParser):
         raise UsageError(self, message)
 
 
+def nonneg_int(text: str) -> int:
+    """argparse type: an integer >= 0 (``--frames``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
 def esc(text: object) -> str:
     """Escape rich markup in user-provided text (scene names, messages with [brackets])."""
     from rich.markup import escape

@@ -3,7 +3,8 @@
 The file's extension picks the format: ``.exr`` (linear float32 RGB; the raster's also carries
 the ``interior`` mask channel, docs/compare.md says how other tools treat it) or ``.png``
 (8-bit sRGB at exposure 0, clamped: for looking at, not for measuring). Any other extension is
-refused before anything is rendered.
+refused before anything is rendered, as is an ``--out`` that is a folder or lies below a
+file.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 from validate.cli.common import (
     EXIT_OK,
     make_console,
+    nonneg_int,
     renderer_options,
     renderer_under_test,
     variant_options,
@@ -34,6 +36,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     if fmt not in OUTPUT_FORMATS:
         raise ValidateError(f"{args.out}: --out: unknown image format {fmt or '(none)'!r} "
                             f"(use {' or '.join(OUTPUT_FORMATS)})")
+    _check_out_file(args.out)
     scene = load_scene(args.scene)
     console = make_console()
 
@@ -80,6 +83,24 @@ def cmd_render(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _check_out_file(out: str) -> None:
+    """Refuse, before anything renders, an ``--out`` that cannot become an image file: an
+    existing folder (or a name ending in a separator), or a path below an existing file."""
+    import os
+
+    from validate.errors import ValidateError
+
+    path = Path(out)
+    if path.is_dir() or out.endswith(("/", os.sep)):
+        raise ValidateError(f"{out}: --out: is a folder; name the image file to write "
+                            f"(e.g. {path / ('image' + path.suffix.lower())})")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValidateError(f"{out}: --out: {parent} is a file, not a folder")
+            break
+
+
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("render", help="render one scene to a linear float EXR (or a PNG)",
                        description="Render one scene with one renderer to a linear float32 EXR "
@@ -90,7 +111,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--out", required=True, metavar="FILE.exr|FILE.png",
                    help="output image; its extension picks the format")
     variant_options(p, "Mitsuba variant (mitsuba renderer only)")
-    p.add_argument("--frames", type=int, default=0, metavar="N",
+    p.add_argument("--frames", type=nonneg_int, default=0, metavar="N",
                    help="timed raster frames (raster renderer only; default 0)")
     renderer_options(p, command=False)
     p.set_defaults(func=cmd_render)

@@ -18,6 +18,7 @@ from validate.cli.common import (
     esc,
     load_each,
     make_console,
+    nonneg_int,
     print_regression,
     print_scene_errors,
     quiet_option,
@@ -243,7 +244,7 @@ def add_parser(sub: Any) -> None:
                    help=f"output folder, replaced atomically (default: {DEFAULT_OUT}); "
                         "refused when it is or holds a scene file or folder given")
     variant_options(p)
-    p.add_argument("--frames", type=int, default=10, metavar="N",
+    p.add_argument("--frames", type=nonneg_int, default=10, metavar="N",
                    help="timed raster frames per scene; the median is reported (default 10)")
     reference_spp_option(p)
     renderer_options(p)
