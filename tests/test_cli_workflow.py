@@ -164,6 +164,36 @@ def test_baseline_without_from_reads_the_default_run_folder(tmp_path, monkeypatc
     assert not (tmp_path / "reference_scenes").exists()
 
 
+def test_baseline_refuses_to_guess_the_baseline_of_scenes_not_found(tmp_path, monkeypatch,
+                                                                    capsys) -> None:  # type: ignore[no-untyped-def]
+    # results.json names the scene files as `validate run` was given them, relative to its
+    # working directory; from another one the default baseline was looked for (and, with
+    # --update, written) in an unrelated folder: "no baseline" and exit 0, or a stray
+    # elsewhere/scenes/baseline.json
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    record = {"name": "a", "file": "scenes/a.toml", "status": "pass", "metrics": {}}
+    (run_dir / "results.json").write_text(json.dumps(
+        {"scenes": [{"name": "a", "baseline_record": record}]}))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    results_json = str(run_dir / "results.json")
+    for extra in ([], ["--update", "--spread-target", "none"]):
+        assert run("baseline", "--from", results_json, *extra) == 2
+        err = capsys.readouterr().err
+        assert "scene file(s) are not found from" in err and "--baseline FILE" in err, err
+    assert list(elsewhere.iterdir()) == []
+    # a run folder for --from: named, with its results.json as the hint (was a traceback)
+    assert run("baseline", "--from", str(run_dir)) == 2
+    assert f"--from {run_dir / 'results.json'}" in capsys.readouterr().err
+    # a run without scenes has nothing to accept (it wrote reference_scenes/baseline.json)
+    (run_dir / "results.json").write_text(json.dumps({"scenes": []}))
+    assert run("baseline", "--from", results_json, "--update", "--spread-target", "none") == 2
+    assert "nothing to accept" in capsys.readouterr().err
+    assert list(elsewhere.iterdir()) == []
+
+
 def test_too_noisy_reference_exits_3(make_scene, tmp_path, capsys, gl_context,
                                      mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     scene = make_scene("""

@@ -11,6 +11,10 @@ spread between numeric targets: the accepted records against those of the same s
 another target (a second ``--from``, or a run under ``--spread-target``, default another
 machine's round-off, in a subprocess: a render of the OTHER target only).
 validate/judge/baselines.py derives the margins.
+
+The default baseline is baseline.json beside the run's scene files, which results.json names as
+``validate run`` was given them (relative to its working directory): when they are not found
+from here, the command refuses to guess (exit 2) unless ``--baseline`` names the file.
 """
 
 from __future__ import annotations
@@ -27,7 +31,6 @@ from validate.cli.common import (
     DEFAULT_OUT,
     EXIT_FAILED,
     EXIT_OK,
-    baseline_options,
     esc,
     make_console,
     print_regression,
@@ -46,6 +49,13 @@ def read_records(source: Path) -> tuple[dict[str, dict[str, Any]], dict[str, Any
     except FileNotFoundError:
         raise ValidateError(f"{source}: results file not found (run `validate run` first, "
                             "or name one with --from)") from None
+    except IsADirectoryError:
+        hint = (f": name its results.json, --from {source / 'results.json'}"
+                if (source / "results.json").is_file() else "")
+        raise ValidateError(f"{source}: --from: is a folder, not a results.json{hint}") from None
+    except OSError as err:
+        raise ValidateError(f"{source}: cannot read the results file ({err.strerror or err})"
+                            ) from None
     except (ValueError, KeyError, TypeError) as err:
         raise ValidateError(f"{source}: not a results.json with baseline records "
                             f"({err})") from None
@@ -69,6 +79,20 @@ def select(records: dict[str, dict[str, Any]], wanted: list[str], source: Path
         raise ValidateError(f"{source}: scenes: no results for {', '.join(missing)} (the run "
                             f"has {', '.join(sorted(records)) or 'none'})")
     return {n: records[n] for n in names}
+
+
+def _check_scene_files(files: list[Path], source: Path) -> None:
+    """The default baseline lies beside the run's scene files, which results.json names as
+    ``validate run`` was given them (relative to its working directory): refuse to guess it
+    when they are not found from here (another working directory, scenes moved since), which
+    would compare with, or write, a baseline.json in an unrelated folder."""
+    missing = [f for f in files if not f.is_file()]
+    if missing:
+        raise ValidateError(
+            f"{source}: {len(missing)} of the run's {len(files)} scene file(s) are not found "
+            f"from {Path.cwd()} (e.g. {missing[0]}): the baseline's folder is theirs. Run "
+            "`validate baseline` in the folder `validate run` ran in, or name the baseline "
+            "with --baseline FILE")
 
 
 def _spread_run(args: argparse.Namespace, files: list[Path], console: Any) -> Path:
@@ -102,6 +126,10 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     records, provenance = read_records(source)
     scene_files = [Path(r["file"]) for r in records.values()]
     records = select(records, args.scenes, source)
+    if args.update and not records:
+        raise ValidateError(f"{source}: the run has no scene results: nothing to accept")
+    if not args.baseline:
+        _check_scene_files(scene_files, source)
     path = Path(args.baseline) if args.baseline else baselines.default_path(scene_files)
     console.print(f"metrics of {len(records)} scene(s) from {esc(source)} (run of "
                   f"{esc(provenance.get('created', '?'))}); baseline {esc(path)}")
@@ -168,5 +196,8 @@ def add_parser(sub: Any) -> None:
     variant_options(p, "Mitsuba variant of the spread run")
     p.add_argument("--cache-dir", default=None, metavar="DIR",
                    help="reference cache folder of the spread run")
-    baseline_options(p)
+    p.add_argument("--baseline", default=None, metavar="FILE",
+                   help="baseline file (default: baseline.json in the folder of the run's "
+                        "scene files, as results.json names them: run the command where "
+                        "`validate run` ran, or name the file)")
     p.set_defaults(func=cmd_baseline)
