@@ -260,3 +260,21 @@ def test_run_refuses_an_out_folder_that_is_or_holds_the_scenes(tmp_path, capsys)
         assert f"--out {out}:" in err and "would delete them" in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scenes"]
     assert [p.name for p in scenes.iterdir()] == ["a.toml"]
+
+
+@pytest.mark.parametrize("command", ["refs", "run"])
+@pytest.mark.parametrize("value", ["0", "-5", "65537"])
+def test_reference_spp_out_of_range_is_a_usage_error(command, value, tmp_path: Path,
+                                                     capsys) -> None:  # type: ignore[no-untyped-def]
+    # 0 was silently the scene's own spp (recorded as an override of 0, cached under its own
+    # key); a negative count failed in Mitsuba after the other passes had rendered
+    scene = scene_dir(tmp_path, one="") / "one.toml"
+    cache = tmp_path / "cache"
+    argv = [command, str(scene), "--cache-dir", str(cache), "--reference-spp", value]
+    if command == "run":
+        argv += ["--out", str(tmp_path / "out")]
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    assert "--reference-spp: must be in [1, 65536]" in capsys.readouterr().err
+    assert not cache.exists() and not (tmp_path / "out").exists()

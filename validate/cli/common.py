@@ -223,9 +223,24 @@ def quiet_option(p: argparse.ArgumentParser, what: str = "no progress output") -
     p.add_argument("-q", "--quiet", action="store_true", help=what)
 
 
+def _reference_spp(text: str) -> int:
+    """argparse type of --reference-spp: the range a scene's ``[reference] spp`` allows (0 was
+    silently the scene's own spp, a negative count Mitsuba's error after rendering)."""
+    from validate.scene.loader import MAX_REFERENCE_SPP
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 1 <= value <= MAX_REFERENCE_SPP:
+        raise argparse.ArgumentTypeError(f"must be in [1, {MAX_REFERENCE_SPP}], got {text}")
+    return value
+
+
 def reference_spp_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--reference-spp", type=int, default=None, metavar="N",
-                   help="samples per pixel of stochastic reference passes (ambient occlusion)")
+    p.add_argument("--reference-spp", type=_reference_spp, default=None, metavar="N",
+                   help="samples per pixel of stochastic reference passes (ambient occlusion; "
+                        "1 to 65536)")
 
 
 def variant_options(p: argparse.ArgumentParser, what: str = "Mitsuba variant") -> None:
