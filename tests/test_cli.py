@@ -278,3 +278,22 @@ def test_reference_spp_out_of_range_is_a_usage_error(command, value, tmp_path: P
     assert info.value.code == 2
     assert "--reference-spp: must be in [1, 65536]" in capsys.readouterr().err
     assert not cache.exists() and not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_inside_an_extension_module_is_reported_as_interrupted(monkeypatch, capsys
+                                                                     ) -> None:  # type: ignore[no-untyped-def]
+    # SIGINT while mi.set_variant imported Mitsuba's integrators reached the user as a
+    # "SystemError: <built-in function __import__> returned a result with an exception set"
+    # traceback (exit 1) instead of "interrupted" (130)
+    from validate.cli import scenes
+
+    def interrupted(args):  # type: ignore[no-untyped-def]
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as err:
+            raise SystemError("<built-in function __import__> returned a result with an "
+                              "exception set") from err
+
+    monkeypatch.setattr(scenes, "cmd_scenes", interrupted)
+    assert main(["scenes"]) == 130
+    assert "interrupted" in capsys.readouterr().err

@@ -138,10 +138,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(err, RtShadingError):
             out.print(f"[red]error:[/] {esc(err)}")
             return EXIT_ERROR
+        if _interrupted(err):
+            out.print("[red]interrupted[/]")
+            return 130
         raise
     finally:
         if remove_handler is not None:
             remove_handler()
+
+
+def _interrupted(err: BaseException) -> bool:
+    """Whether ``err`` comes of a KeyboardInterrupt: Ctrl-C while an extension module runs
+    Python code (Mitsuba's ``set_variant`` importing its integrators) reaches us as the
+    extension's SystemError or RuntimeError with the KeyboardInterrupt as its cause."""
+    seen: set[int] = set()
+    cause: BaseException | None = err
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def _exit_at_once(code: int) -> None:
