@@ -297,3 +297,16 @@ def test_ctrl_c_inside_an_extension_module_is_reported_as_interrupted(monkeypatc
     monkeypatch.setattr(scenes, "cmd_scenes", interrupted)
     assert main(["scenes"]) == 130
     assert "interrupted" in capsys.readouterr().err
+
+
+def test_scenes_names_each_bad_file_once_and_lists_a_file_given_twice_once(
+        tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    folder = scene_dir(tmp_path, a="")
+    # every file bad: each error was printed twice (one by one, then in the summary)
+    assert main(["scenes", str(tmp_path / "missing.toml")]) == 2
+    assert capsys.readouterr().err.count("missing.toml: scene file not found") == 1
+    # the same file through its folder and by name: listed once, not "'a' is also the name
+    # of .../a.toml" (exit 2)
+    assert main(["scenes", str(folder), str(folder / "a.toml")]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.count("a\t") == 1 and "error" not in captured.err, captured

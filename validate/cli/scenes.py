@@ -25,6 +25,8 @@ from validate.cli.common import (
 
 def cmd_scenes(args: argparse.Namespace) -> int:
     scenes, errors = load_each(args.scenes or [DEFAULT_SCENES])
+    if errors and not scenes:  # nothing to list: the errors once (main prints them)
+        raise errors[0] if len(errors) == 1 else SceneFilesError(errors)
     if sys.stdout.isatty():
         from rich.console import Console
         from rich.table import Table
@@ -40,8 +42,6 @@ def cmd_scenes(args: argparse.Namespace) -> int:
             fields = (s.name, ",".join(s.tags), s.description)
             sys.stdout.write("\t".join(" ".join(f.split()) for f in fields) + "\n")
     print_scene_errors(make_console(), errors)
-    if errors and not scenes:
-        raise SceneFilesError(errors)
     return EXIT_ERROR if errors else EXIT_OK
 
 

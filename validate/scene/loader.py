@@ -410,12 +410,17 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
 
 
 def scene_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """Expand files and folders (``*.toml`` inside, sorted) into a list of scene files."""
+    """Expand files and folders (``*.toml`` inside, sorted) into a list of scene files, each
+    file once however often it is given (``scenes scenes/a.toml``: a.toml was an error of
+    its own, "'a' is also the name of scenes/a.toml")."""
     out: list[Path] = []
+    seen: set[Path] = set()
     for p in paths:
         p = Path(p)
-        if p.is_dir():
-            out.extend(sorted(q for q in p.glob("*.toml") if q.is_file()))
-        else:
-            out.append(p)
+        found = sorted(q for q in p.glob("*.toml") if q.is_file()) if p.is_dir() else [p]
+        for q in found:
+            key = q.resolve()
+            if key not in seen:
+                seen.add(key)
+                out.append(q)
     return out
