@@ -183,6 +183,12 @@ def test_jobs_are_a_positive_number_or_auto(tmp_path: Path, monkeypatch, capsys)
     monkeypatch.setenv(JOBS_VAR, "many")
     with pytest.raises(ValidateError, match="'many'"):
         default_jobs(RunSettings())
+    # the message names the variable: nothing on the command line said "many"
+    capsys.readouterr()
+    assert cli.main(["run", str(REFERENCE_SCENES / "point_plane_red.toml"),
+                     "--out", str(tmp_path / "o"), "--no-sweeps"]) == 2
+    assert "$VALIDATE_JOBS: 'many': a number of workers" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def _files(folder: Path) -> dict[str, bytes]:

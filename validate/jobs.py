@@ -81,7 +81,10 @@ def default_jobs(settings: RunSettings) -> int:
     from validate.renderers import ExternalCommand
 
     env = os.environ.get(JOBS_VAR, "").strip()
-    chosen = parse_jobs(env) if env else None
+    try:
+        chosen = parse_jobs(env) if env else None
+    except ValidateError as err:  # name where it came from: a variable set long ago
+        raise ValidateError(f"${JOBS_VAR}: {err} (unset it, or give --jobs)") from None
     if chosen is not None:
         return chosen
     if isinstance(settings.renderer, ExternalCommand):

@@ -82,11 +82,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                         "sweeps": all_sweeps, "baseline": None, "code": baselines.code_digest()}
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp, renderer=renderer)
-    references = references_for(args)
     from validate.jobs import RunJobs, default_jobs
 
     jobs = getattr(args, "jobs", None)
-    jobs = default_jobs(settings) if jobs is None else jobs
+    jobs = default_jobs(settings) if jobs is None else jobs  # a bad $VALIDATE_JOBS: before
+    references = references_for(args)  # the cache is opened (made)
     out = []
     # the run folder is staged from the start: each scene's and sweep's files are written into
     # it as the item finishes (by its worker); results.json and the page last, then the swap
