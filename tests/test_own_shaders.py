@@ -106,6 +106,9 @@ def test_user_frame_carries_the_models_coverage(tmp_path: Path) -> None:
 def test_scene_needing_an_undeclared_feature_is_not_applicable(tmp_path: Path) -> None:
     r = run_with(small_copy("bumpmap_brick_sphere", tmp_path), SHADERS / "lambert.frag")
     assert r.status == "not_applicable" and not r.passed
+    # never judged: its verdict is not "pass ... judged by the noise-aware checks"
+    assert r.judgement.verdict == "not_applicable"
+    assert r.judgement.why == f"not applicable: {r.not_applicable}"
     assert "materials.brick.bump_map needs 'bump_map'" in r.not_applicable
     assert "materials.brick.model needs 'phong'" in r.not_applicable
 

@@ -96,7 +96,12 @@ class SceneResult:
 
     @property
     def judgement(self) -> bounds.SceneJudgement:
-        """pass, warn or fail, and why (``validate.judge.bounds.scene_verdict``)."""
+        """pass, warn or fail, and why (``validate.judge.bounds.scene_verdict``);
+        not_applicable, with the reason, for a scene the renderer under test cannot render."""
+        if self.not_applicable:
+            return bounds.SceneJudgement("not_applicable",
+                                         f"not applicable: {self.not_applicable}",
+                                         bounds.scene_class(self.scene))
         return bounds.scene_verdict(self.scene, self.verdict, self.bound_use, self.metrics,
                                     self.max_rel_excess, self.judged)
     not_applicable: str = ""  # why the renderer under test cannot be judged on this scene

@@ -31,7 +31,7 @@ LOOSE = 2.0
 # thirds of the exact bound) can take such a scene over its bound on another machine.
 WARN_USE = 0.8
 
-SceneVerdict = Literal["pass", "warn", "fail"]
+SceneVerdict = Literal["pass", "warn", "fail", "not_applicable"]
 
 
 # -- judged fraction -------------------------------------------------------------------------
@@ -174,7 +174,8 @@ def bound_use(scene: Scene, tol: Tolerance | None, metrics: m.Metrics | None,
 
 @dataclass(frozen=True)
 class SceneJudgement:
-    """A scene's three-way verdict (dEQP's pass / quality warning / fail) and why."""
+    """A scene's three-way verdict (dEQP's pass / quality warning / fail) and why; a scene the
+    renderer under test cannot be judged on is ``not_applicable`` (never judged at all)."""
 
     verdict: SceneVerdict
     why: str

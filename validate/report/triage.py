@@ -15,8 +15,9 @@ from typing import Any
 VERDICTS = ("error", "fail", "regressed", "too_noisy", "pass")
 VERDICT_TEXT = {"error": "ERROR", "fail": "FAIL", "regressed": "REGRESSED",
                 "too_noisy": "TOO NOISY", "pass": "PASS"}
-# Overview order: failed, then regressed (but passing), then too noisy, then passed scenes.
-_RANK = {"fail": 0, "regressed": 1, "too_noisy": 2, "pass": 3}
+# Overview order: failed, then regressed (but passing), then too noisy, then passed scenes,
+# then those not applicable to the renderer under test (never judged: neither pass nor fail).
+_RANK = {"fail": 0, "regressed": 1, "too_noisy": 2, "pass": 3, "not_applicable": 4}
 
 
 def regressed_names(data: dict[str, Any]) -> set[str]:
@@ -29,8 +30,11 @@ def regressed_names(data: dict[str, Any]) -> set[str]:
 
 
 def scene_state(scene: dict[str, Any], regressed: set[str]) -> str:
-    """``fail``, ``regressed``, ``too_noisy`` or ``pass`` (a failure outranks a regression)."""
+    """``fail``, ``regressed``, ``too_noisy``, ``pass`` or ``not_applicable`` (a failure
+    outranks a regression; a scene the renderer under test cannot render is not a failure)."""
     status = scene.get("status") or ("pass" if scene.get("passed") else "fail")
+    if status == "not_applicable":
+        return "not_applicable"
     if status == "fail" or (status != "too_noisy" and not scene.get("passed")):
         return "fail"
     if scene.get("name") in regressed:
@@ -39,7 +43,8 @@ def scene_state(scene: dict[str, Any], regressed: set[str]) -> str:
 
 
 def overview_order(scenes: list[dict[str, Any]], regressed: set[str]) -> list[int]:
-    """Indices of ``scenes``: failures first, then regressions, too noisy, passes; by name."""
+    """Indices of ``scenes``: failures first, then regressions, too noisy, passes, not
+    applicable; by name."""
     return sorted(range(len(scenes)),
                   key=lambda i: (_RANK[scene_state(scenes[i], regressed)],
                                  str(scenes[i].get("name", ""))))

@@ -1,0 +1,81 @@
+"""The report of a run of a renderer under test (``--shader``, ``--renderer-cmd``) in headless
+Chromium, on a synthetic run folder (``tests/runfolder.py``):
+- ``user_pass``: passes;
+- ``user_fail``: fails (the raster is 1.5 x the reference);
+- ``needs_spot``: not applicable to the renderer under test (no images, no metrics), recorded
+  as ``validate run`` records it: status ``not_applicable``, passed false.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests import runfolder
+from tests.test_report_browser import Page, assert_offline_and_clean, open_report
+
+pytestmark = pytest.mark.browser
+
+NA_REASON = "/scenes/needs_spot.toml: lights[0].type needs 'spot' (spot lights)"
+RENDERER = {"kind": "shader", "fragment": "shaders/my_phong.frag", "vertex": None}
+
+
+def _scenes() -> list[runfolder.Synthetic]:
+    return [
+        runfolder.Synthetic("user_pass", lambda r: r, True, ["point"]),
+        runfolder.Synthetic("user_fail", lambda r: (r * np.float32(1.5)).astype(np.float32),
+                            False, ["point"]),
+        # what results.json holds for a scene the renderer under test cannot render
+        runfolder.Synthetic(
+            "needs_spot", lambda r: r, False, ["spot"], None, None, with_reference=False,
+            with_raster=False,
+            extra={"status": "not_applicable", "not_applicable": NA_REASON, "reasons": [],
+                   "error": None, "tolerance": None, "raster": None, "verdict": "pass",
+                   "verdict_why": "judged by the noise-aware checks", "class": "exact"}),
+    ]
+
+
+@pytest.fixture(scope="module")
+def renderer_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return runfolder.make_run(tmp_path_factory.mktemp("renderer") / "run", _scenes(),
+                              {"renderer": RENDERER,
+                               "summary": {"scenes": 3, "passed": 1, "failed": 1,
+                                           "not_applicable": 1, "verdict": "fail",
+                                           "exit_code": 1}})
+
+
+@pytest.fixture
+def page(browser: Any, renderer_run: Path) -> Iterator[Page]:
+    yield from open_report(browser, renderer_run)
+
+
+def names(p: Page) -> list[str]:
+    return p.page.locator("#overview-table tbody tr:not([hidden]) td.name").all_inner_texts()
+
+
+def article(p: Page, name: str) -> Any:
+    return p.page.locator("article.scene").filter(
+        has=p.page.locator(".scene-name", has_text=name))
+
+
+def test_not_applicable_scenes_are_not_failures(page: Page) -> None:
+    """A scene the renderer under test cannot render is neither triaged nor filtered as a
+    failure, nor offered for the baseline: it was never judged."""
+    p = page
+    assert names(p) == ["user_fail", "user_pass", "needs_spot"]  # failures first, n/a last
+    row = p.page.locator("#overview-table tbody tr", has_text="needs_spot")
+    assert row.locator("td").nth(1).inner_text() == "not applicable"
+    assert row.locator("td.why").inner_text() == f"not applicable: {NA_REASON}"
+    p.page.locator("#failures-only").check()
+    assert names(p) == ["user_fail"]
+    p.page.locator("#failures-only").uncheck()
+    p.page.locator("#filter").fill("fail")
+    assert names(p) == ["user_fail"]
+    p.page.locator("#filter").fill("not applicable")
+    assert names(p) == ["needs_spot"]
+    assert article(p, "needs_spot").locator(".accept").count() == 0
+    assert_offline_and_clean(p)
