@@ -164,6 +164,26 @@ def test_baseline_without_from_reads_the_default_run_folder(tmp_path, monkeypatc
     assert not (tmp_path / "reference_scenes").exists()
 
 
+def test_baseline_refuses_a_run_of_a_renderer_under_test(tmp_path, capsys
+                                                         ) -> None:  # type: ignore[no-untyped-def]
+    """A --shader / --renderer-cmd run's metrics are not rt_shading's: accepting them would
+    write a user shader's failing errors into rt_shading's baseline (its report offered it)."""
+    scene = tmp_path / "scenes" / "s.toml"
+    scene.parent.mkdir()
+    scene.write_text("")
+    source = tmp_path / "results.json"
+    source.write_text(json.dumps({
+        "renderer": {"kind": "shader", "fragment": "bugs/missing_inv_pi.frag"},
+        "scenes": [{"name": "s", "file": str(scene),
+                    "baseline_record": {"file": str(scene), "status": "fail", "exact": True,
+                                        "metrics": {}}}]}))
+    for extra in (["--update"], []):
+        assert run("baseline", "--from", str(source), *extra, "--spread-target", "none") == 2
+        err = capsys.readouterr().err
+        assert "a run of a renderer under test (shader bugs/missing_inv_pi.frag)" in err
+    assert not (scene.parent / "baseline.json").exists()
+
+
 def test_too_noisy_reference_exits_3(make_scene, tmp_path, capsys, gl_context,
                                      mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     scene = make_scene("""

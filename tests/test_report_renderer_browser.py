@@ -79,3 +79,13 @@ def test_not_applicable_scenes_are_not_failures(page: Page) -> None:
     assert names(p) == ["needs_spot"]
     assert article(p, "needs_spot").locator(".accept").count() == 0
     assert_offline_and_clean(p)
+
+
+def test_no_baseline_command_for_a_renderer_under_test(page: Page) -> None:
+    """The baseline holds rt_shading's metrics: a failing scene of a user's shader offers no
+    command accepting its results into it (the command wrote them there)."""
+    p = page
+    assert article(p, "user_fail").locator(".reasons").count() == 1
+    assert p.page.locator(".accept, button.copy").count() == 0
+    assert "not compared with the baseline" in p.page.locator("p.summary").inner_text()
+    assert_offline_and_clean(p)

@@ -49,6 +49,12 @@ def read_records(source: Path) -> tuple[dict[str, dict[str, Any]], dict[str, Any
     except (ValueError, KeyError, TypeError) as err:
         raise ValidateError(f"{source}: not a results.json with baseline records "
                             f"({err})") from None
+    renderer = data.get("renderer")
+    if isinstance(renderer, dict):  # validate run --shader / --renderer-cmd
+        what = renderer.get("fragment") or renderer.get("command") or "?"
+        raise ValidateError(f"{source}: a run of a renderer under test ({renderer.get('kind')} "
+                            f"{what}): the baseline holds rt_shading's metrics, not another "
+                            "renderer's")
     provenance = data.get("provenance") if isinstance(data.get("provenance"), dict) else {}
     return records, provenance
 

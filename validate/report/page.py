@@ -298,6 +298,9 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
     scenes = [s for s in data["scenes"] if isinstance(s, dict)]
     regressed = triage.regressed_names(data)
     order = triage.overview_order(scenes, regressed)
+    # a run of a renderer under test (--shader, --renderer-cmd): the baseline holds
+    # rt_shading's accepted metrics, so the page offers no command accepting these into it
+    test_renderer = isinstance(data.get("renderer"), dict)
     views: dict[int, dict[str, Any] | None] = {}
     problems: dict[int, str] = {}
 
@@ -321,8 +324,8 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
                     "state": triage.scene_state(scenes[i], regressed),
                     "class": triage.scene_class(scenes[i]),
                     "accept": (triage.accept_command(results_path, str(scenes[i].get("name")))
-                               if triage.scene_state(scenes[i], regressed) in
-                               ("fail", "regressed") else ""),
+                               if not test_renderer and triage.scene_state(scenes[i], regressed)
+                               in ("fail", "regressed") else ""),
                     "tolerance_note": _tolerance_note(scenes[i]),
                     "extras": _scalar_items(scenes[i], KNOWN_SCENE_KEYS),
                     "pass_extras": {n: _scalar_items(p, KNOWN_PASS_KEYS)
