@@ -89,3 +89,20 @@ def test_no_baseline_command_for_a_renderer_under_test(page: Page) -> None:
     assert p.page.locator(".accept, button.copy").count() == 0
     assert "not compared with the baseline" in p.page.locator("p.summary").inner_text()
     assert_offline_and_clean(p)
+
+
+def test_colour_scale_labels_are_not_cut_off(page: Page) -> None:
+    """Every label of the colour bars (the end ones read "<=1e-7", ">=1e-1") lies inside its
+    SVG: nothing of the scale's ends is clipped."""
+    p = page
+    for name in ("user_pass", "user_fail"):
+        p.viewer(article(p, name).locator(".viewer").get_attribute("data-view-id"))
+    outside = p.page.evaluate("""() => Array.from(document.querySelectorAll('svg.legend'))
+      .flatMap(svg => { const vb = svg.viewBox.baseVal;
+        return Array.from(svg.querySelectorAll('text')).map(t => [t.textContent, t.getBBox()])
+          .filter(([, b]) => b.x < vb.x || b.x + b.width > vb.x + vb.width)
+          .map(([text, b]) => `${text}: ${b.x.toFixed(1)}..${(b.x + b.width).toFixed(1)}`
+                              + ` outside 0..${vb.width}`); })""")
+    assert outside == []
+    labels = p.page.locator("svg.legend text").all_text_contents()
+    assert "\u22651e-1" in labels and "\u22641e-7" in labels  # the open ends were checked
