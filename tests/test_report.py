@@ -353,3 +353,21 @@ def test_exr_sets_and_a_folder_without_view_data(tmp_path: Path) -> None:
     assert viewdata.read_meta(folder / "scenes" / "a" / "view.js") == meta
     with pytest.raises(ReportError, match="exrs"):
         run_folder.write_image_set(tmp_path / "x", raster, interior, exrs="some")
+
+
+def test_scene_files_that_did_not_load_are_in_the_title_and_the_summary(tmp_path: Path) -> None:
+    """A --keep-going run whose scenes all passed but whose scene files did not all load: the
+    title and the summary line say so (they read "2/2 passed", in green, and nothing else)."""
+    errors = [{"file": "/scenes/broken.toml", "key": "render.width", "message": "<bad>"},
+              {"file": "/scenes/other.toml", "key": None, "message": "TOML syntax error"}]
+    scenes = [runfolder.Synthetic("ok", lambda r: r, True)]
+    folder = runfolder.make_run(tmp_path / "run", scenes, {
+        "scene_errors": errors, "summary": {"scenes": 1, "passed": 1, "failed": 0,
+                                            "verdict": "error", "exit_code": 2}})
+    html = _html(folder)
+    title = html[html.index("<title>"):html.index("</title>")]
+    assert "ERROR: 1/1 passed, 2 scene file(s) did not load" in title
+    summary = html[html.index('<p class="summary">'):]
+    summary = summary[:summary.index("</p>")]
+    assert '<a class="fail" href="#scene-errors">2 scene file(s) did not load</a>' in summary
+    assert 'id="scene-errors"' in html
