@@ -106,3 +106,14 @@ def test_colour_scale_labels_are_not_cut_off(page: Page) -> None:
     assert outside == []
     labels = p.page.locator("svg.legend text").all_text_contents()
     assert "\u22651e-1" in labels and "\u22641e-7" in labels  # the open ends were checked
+
+
+def test_the_image_under_test_is_named_after_the_renderer(page: Page) -> None:
+    """A user shader's image is not labelled rt_shading (title, heading, viewer)."""
+    p = page
+    assert p.page.title().startswith("shader my_phong.frag vs Mitsuba - FAIL")
+    assert p.page.locator("h1").inner_text() == "shader my_phong.frag against Mitsuba 3"
+    viewer = p.viewer(article(p, "user_fail").locator(".viewer").get_attribute("data-view-id"))
+    assert "shader my_phong.frag" in viewer.locator(".ab-b option").all_inner_texts()
+    assert "rt_shading" not in viewer.inner_text()
+    assert_offline_and_clean(p)

@@ -272,6 +272,17 @@ def _tolerance_note(scene: dict[str, Any]) -> dict[str, str]:
     return {"why": why, "note": note}
 
 
+def tested_name(data: dict[str, Any]) -> str:
+    """What the page calls the renderer under test: rt_shading, or a run's ``--shader`` (its
+    file name) or ``--renderer-cmd`` (results.json ``renderer``)."""
+    renderer = data.get("renderer")
+    if not isinstance(renderer, dict):
+        return "rt_shading"
+    if renderer.get("kind") == "shader" and renderer.get("fragment"):
+        return f"shader {Path(str(renderer['fragment'])).name}"
+    return "the renderer under test"
+
+
 def load_run(folder: Path) -> dict[str, Any]:
     path = folder / RESULTS_FILE
     try:
@@ -301,6 +312,7 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
     # a run of a renderer under test (--shader, --renderer-cmd): the baseline holds
     # rt_shading's accepted metrics, so the page offers no command accepting these into it
     test_renderer = isinstance(data.get("renderer"), dict)
+    tested = tested_name(data)
     views: dict[int, dict[str, Any] | None] = {}
     problems: dict[int, str] = {}
 
@@ -311,6 +323,10 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
             return None, f"the interactive viewer is unavailable: {err}"
 
     for i, (v, problem) in zip(order, in_pool(view, order), strict=True):  # threads
+        if v is not None and test_renderer:  # view.js labels the image under test rt_shading
+            for layer in v["layers"]:
+                if layer["name"] == "raster":
+                    layer["label"] = tested
         views[i] = v
         if problem:
             problems[i] = problem
@@ -335,6 +351,7 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
                                          for n, d in (scenes[i].get("deviations") or {}).items()
                                          if isinstance(d, dict)}}
                    for i in order],
+        "tested": tested,
         "run_extras": _scalar_items(data, KNOWN_RUN_KEYS),
         "run_verdict": triage.run_verdict(data),
         "verdict_text": triage.VERDICT_TEXT,

@@ -234,8 +234,13 @@
       const n = this.width * this.height;
       this.layers = {};
       const blob = await inflate(data.blob); // every array of the scene, one stream
+      // the page's labels (its A / B options) over view.js's: a run of a renderer under test
+      // names its image after that renderer, where view.js says rt_shading
+      const labels = new Map(Array.from(this.root.querySelectorAll(".ab-a option"))
+        .map((o) => [o.value, o.textContent]));
       for (const layer of data.layers) {
-        this.layers[layer.name] = { label: layer.label, ...halvesOf(blob, layer) };
+        this.layers[layer.name] = { label: labels.get(layer.name) || layer.label,
+                                    ...halvesOf(blob, layer) };
         if (this.layers[layer.name].codes.length !== 3 * n) throw new Error("view data size mismatch");
       }
       const m = data.interior;
