@@ -117,3 +117,22 @@ def test_the_image_under_test_is_named_after_the_renderer(page: Page) -> None:
     assert "shader my_phong.frag" in viewer.locator(".ab-b option").all_inner_texts()
     assert "rt_shading" not in viewer.inner_text()
     assert_offline_and_clean(p)
+
+
+def test_long_names_and_reasons_wrap_inside_the_window(browser: Any, tmp_path: Path) -> None:
+    """A long scene name and a not-applicable reason naming a long path (no spaces to break
+    at) wrap: the page is no wider than the window, so no column of the overview is out of
+    sight (it was 1750 px wide at 1400)."""
+    long_name = "scene_" + "with_a_long_snake_case_name_" * 4
+    reason = "/" + "/".join(["a_deeply_nested_folder_of_scenes"] * 6) + "/s.toml: needs 'spot'"
+    scenes = [runfolder.Synthetic(long_name, lambda r: r, True, ["point"]),
+              runfolder.Synthetic("na", lambda r: r, False, [], None, None,
+                                  with_reference=False, with_raster=False,
+                                  extra={"status": "not_applicable", "not_applicable": reason,
+                                         "reasons": [], "error": None, "raster": None})]
+    folder = runfolder.make_run(tmp_path / "run", scenes, {"renderer": RENDERER})
+    for p in open_report(browser, folder):
+        widths = p.page.evaluate(
+            "() => [document.documentElement.scrollWidth, document.documentElement.clientWidth]")
+        assert widths[0] <= widths[1], widths
+        assert_offline_and_clean(p)
