@@ -163,6 +163,7 @@ class UserPrograms:
                     f"{shader.fragment_path}: the shader does not compile (defines: "
                     f"{active or 'none'}):\n"
                     + _log_with_files(str(err), vertex_path, shader.fragment_path)) from None
+            check_interface(shader, defines)
             self._programs[key] = program
         return program
 
@@ -186,9 +187,118 @@ def _output_locations(source: str) -> list[int | None]:
     return found
 
 
+def _global_variables(source: str, qualifier: str) -> dict[str, int] | None:
+    """name -> line of each global ``in`` / ``out`` (``qualifier``) variable ``source``
+    declares, whatever ``#if`` it is under; None where one is an interface block (``out Name {
+    ... }``: not matched by variable name, so not checked). A function's parameter is not one."""
+    bare = _without_comments(source)
+    found: dict[str, int] = {}
+    for match in re.finditer(rf"\b{qualifier}\b", bare):
+        before = bare[:match.start()]
+        if before.count("(") != before.count(")") or before.count("{") != before.count("}"):
+            continue
+        end = bare.find(";", match.end())
+        declaration = bare[match.end():end if end >= 0 else len(bare)]
+        if "{" in declaration:
+            return None
+        for part in re.sub(r"\[[^\]]*\]", "", declaration).split(","):
+            names = re.findall(r"[A-Za-z_]\w*", part)
+            if names:
+                found.setdefault(names[-1], before.count("\n") + 1)
+    return found
+
+
+def _mentions(source: str, name: str) -> int:
+    return len(re.findall(rf"\b{re.escape(name)}\b", _without_comments(source)))
+
+
+_DIRECTIVE = re.compile(r"^[ \t]*#[ \t]*(\w+)(.*)$")
+
+
+def _active_text(source: str, defines: dict[str, int]) -> str | None:
+    """``source`` (comments blanked) with the lines that ``#if`` / ``#ifdef`` / ``#elif`` /
+    ``#else`` leave out under ``defines`` (and the source's own integer ``#define``s) blanked,
+    line numbers kept; None where a condition is beyond this small evaluator (then the caller
+    checks nothing rather than guess)."""
+    known: dict[str, int] = dict(defines)
+    stack: list[tuple[bool, bool]] = []   # (this branch active, some branch of it taken)
+    out = []
+
+    def value(expr: str) -> bool:
+        expr = re.sub(r"\bdefined\s*\(?\s*(\w+)\s*\)?",
+                      lambda m: str(int(m.group(1) in known)), expr)
+        expr = re.sub(r"[A-Za-z_]\w*", lambda m: str(known.get(m.group(0), 0)), expr)
+        expr = expr.replace("&&", " and ").replace("||", " or ")
+        expr = re.sub(r"!(?!=)", " not ", expr)
+        if not re.fullmatch(r"[\d\s()<>=!+\-*/%]*", re.sub(r"\b(and|or|not)\b", "", expr)):
+            raise ValueError(expr)
+        return bool(eval(expr, {"__builtins__": {}}, {}))  # digits, operators, and/or/not only
+
+    try:
+        for line in _without_comments(source).split("\n"):
+            active = all(a for a, _ in stack)
+            d = _DIRECTIVE.match(line)
+            word, rest = (d.group(1), d.group(2).strip()) if d else ("", "")
+            if word in ("if", "ifdef", "ifndef"):
+                cond = (value(rest) if word == "if" else (rest.split()[0] in known) ^
+                        (word == "ifndef")) if active else False
+                stack.append((cond, cond))
+            elif word == "elif":
+                _, taken = stack[-1]
+                outer = all(a for a, _ in stack[:-1])
+                cond = outer and not taken and value(rest)
+                stack[-1] = (cond, taken or cond)
+            elif word == "else":
+                _, taken = stack[-1]
+                stack[-1] = (not taken, True)
+            elif word == "endif":
+                stack.pop()
+            elif word == "define" and active:
+                parts = rest.split(None, 1)
+                known[parts[0]] = int(parts[1]) if len(parts) > 1 and parts[1].isdigit() else 1
+            elif word == "undef" and active:
+                known.pop(rest.split()[0], None)
+            out.append(line if active and not d else "")
+    except (ValueError, IndexError, SyntaxError, TypeError, ZeroDivisionError):
+        return None
+    return "\n".join(out) if not stack else None
+
+
+def check_interface(shader: UserShader, defines: dict[str, int]) -> None:
+    """Every input the fragment stage reads must be an output the vertex stage (the user's, or
+    ``shaders/user.vert``) declares and writes. GLSL 3.30 leaves such an input undefined and
+    drivers differ (Mesa links it and reads zero, others refuse to link): without this check a
+    misspelt or forgotten varying is a driver-dependent wrong image with a diagnosis of an
+    unrelated bug (a zero normal shades black: "light reversed")."""
+    vertex_path = shader.vertex_path or "rt_shading/shaders/user.vert"
+    fragment = _active_text(shader.fragment_source, defines)
+    vertex = _active_text(shader.vertex_source if shader.vertex_source is not None
+                          else shader_source("user.vert"), defines)
+    if fragment is None or vertex is None:
+        return
+    inputs = _global_variables(fragment, "in")
+    outputs = _global_variables(vertex, "out")
+    if inputs is None or outputs is None:
+        return
+    for name, line in inputs.items():
+        if _mentions(fragment, name) < 2:
+            continue  # declared, never read: GLSL allows it unwritten
+        where = f"{shader.fragment_path}:{line}: the fragment shader reads input '{name}'"
+        if name not in outputs:
+            raise UserShaderError(
+                f"{where}, which {vertex_path} does not declare as an output (it declares: "
+                f"{', '.join(outputs) or 'none'}): what it would read is undefined "
+                "(docs/own-shaders.md)")
+        if _mentions(vertex, name) < 2:
+            raise UserShaderError(
+                f"{where}, which {vertex_path}:{outputs[name]} declares but never writes: "
+                "what it would read is undefined (docs/own-shaders.md)")
+
+
 def check_compiles(shader: UserShader) -> None:
     """Compile ``shader`` once with every term off (raises ``UserShaderError`` with the log),
-    and check that its fragment stage writes location 0: without an output there, what the
+    check that every input its fragment stage reads is written by its vertex stage
+    (``check_interface``, under every pass's defines as each is compiled), and that its fragment stage writes location 0: without an output there, what the
     suite reads is undefined (garbage that differs between drivers), not a wrong shading."""
     user_programs.get(shader, {name: 0 for name in DEFINE_NAMES})
     locations = _output_locations(shader.fragment_source)

@@ -197,6 +197,77 @@ def test_vertex_shader_error_names_the_vertex_file(tmp_path: Path) -> None:
         check_compiles(load_user_shader(PHONG, vert))
 
 
+OWN_VERT = """#version 330 core
+in vec3 in_position;
+in vec3 in_normal;
+uniform mat4 world_from_object;
+uniform mat3 world_normal_from_object;
+uniform mat4 clip_from_world;
+out vec3 wpos;
+{normal_out}
+void main() {{
+    vec4 p = world_from_object * vec4(in_position, 1.0);
+    wpos = p.xyz;
+    {normal_write}
+    gl_Position = clip_from_world * p;
+}}
+"""
+OWN_FRAG = """#version 330 core
+in vec3 wpos;
+in vec3 {normal};
+uniform vec3 kd;
+#if NUM_POINT > 0
+uniform vec3 point_position_world[NUM_POINT];
+uniform vec3 point_intensity[NUM_POINT];
+#endif
+#if HAS_NORMAL_MAP
+flat in vec3 v_dp_du_world;   // read only under a define no scene here sets
+#endif
+layout(location = 0) out vec4 o;
+void main() {{
+    vec3 n = normalize({normal});
+    vec3 c = vec3(0.0);
+#if NUM_POINT > 0
+    vec3 d = point_position_world[0] - wpos;
+    c = kd / 3.14159265 * point_intensity[0] * max(dot(n, normalize(d)), 0.0) / dot(d, d);
+#endif
+#if HAS_NORMAL_MAP
+    c += v_dp_du_world;
+#endif
+    o = vec4(c, 1.0);
+}}
+"""
+
+
+@pytest.mark.parametrize(("normal_out", "normal_write", "normal", "missing"), [
+    ("out vec3 wnrm;", "wnrm = world_normal_from_object * in_normal;", "wnrm", None),
+    ("", "", "wnrm", "does not declare"),              # the output forgotten
+    ("out vec3 wnrm;", "", "wnrm", "declares but never writes"),
+    (None, None, "v_normal_wrld", "does not declare")])  # a typo, with the suite's user.vert
+def test_fragment_input_the_vertex_stage_does_not_write_stops_the_run_with_exit_2(
+        normal_out: str | None, normal_write: str | None, normal: str, missing: str | None,
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Mesa links such a pair and reads zero (a black image, diagnosed as "light reversed");
+    # other drivers refuse to link it: the verdict must not depend on the driver
+    frag = tmp_path / "mine.frag"
+    frag.write_text(OWN_FRAG.format(normal=normal))
+    args = ["--shader", str(frag)]
+    if normal_out is not None:
+        vert = tmp_path / "mine.vert"
+        vert.write_text(OWN_VERT.format(normal_out=normal_out, normal_write=normal_write))
+        args += ["--vertex", str(vert)]
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path, 16)), *args,
+                 "--out", str(out), "--no-sweeps", "-q", "--no-cache"])
+    err = capsys.readouterr().err
+    if missing is None:  # the complete pair passes (v_dp_du_world is read under a 0 define)
+        assert code == 0, err
+        return
+    assert code == 2, err
+    assert f"{frag}:3: the fragment shader reads input '{normal}'" in err and missing in err
+    assert "Traceback" not in err and not out.exists()
+
+
 def test_shader_failing_under_a_pass_define_stops_the_run_with_exit_2(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # compiles with every define 0 (the up-front check), not with the point light's pass
