@@ -138,6 +138,23 @@ def _log_with_files(log: str, vertex_path: str, fragment_path: str) -> str:
     return "\n".join(line for line in out if line.strip() and not set(line.strip()) <= {"="})
 
 
+def _link_declarations(log: str, shader: UserShader, vertex_path: str) -> str:
+    """For a link error (whose log names variables, not lines: Mesa's "vertex shader output
+    `x' declared as type ..."), the file:line where each varying it names is declared in either
+    stage."""
+    vertex = (shader.vertex_source if shader.vertex_source is not None
+              else shader_source("user.vert"))
+    outs = _global_variables(vertex, "out") or {}
+    ins = _global_variables(shader.fragment_source, "in") or {}
+    lines = []
+    for name in dict.fromkeys(re.findall(r"[`'\"](\w+)['\"]", log)):
+        if name in outs:
+            lines.append(f"{vertex_path}:{outs[name]}: '{name}' is declared here (output)")
+        if name in ins:
+            lines.append(f"{shader.fragment_path}:{ins[name]}: '{name}' is declared here (input)")
+    return "".join("\n" + line for line in lines)
+
+
 class UserPrograms:
     """Compiled specializations of user shaders, per (shader, defines)."""
 
@@ -159,10 +176,12 @@ class UserPrograms:
                 program = get_context().program(vertex_shader=vertex, fragment_shader=fragment)
             except moderngl.Error as err:
                 active = ", ".join(f"{k}={v}" for k, v in sorted(defines.items()) if v)
+                files = shader.fragment_path + (f" with {shader.vertex_path}"
+                                                if shader.vertex_path else "")
                 raise UserShaderError(
-                    f"{shader.fragment_path}: the shader does not compile (defines: "
-                    f"{active or 'none'}):\n"
-                    + _log_with_files(str(err), vertex_path, shader.fragment_path)) from None
+                    f"{files}: the shader does not compile (defines: {active or 'none'}):\n"
+                    + _log_with_files(str(err), vertex_path, shader.fragment_path)
+                    + _link_declarations(str(err), shader, vertex_path)) from None
             check_interface(shader, defines)
             self._programs[key] = program
         return program

@@ -268,6 +268,21 @@ def test_fragment_input_the_vertex_stage_does_not_write_stops_the_run_with_exit_
     assert "Traceback" not in err and not out.exists()
 
 
+def test_link_error_names_both_files_and_the_varyings_declarations(tmp_path: Path) -> None:
+    # the linker's log names the variable, not a line (Mesa: "vertex shader output `wnrm'
+    # declared as type `vec4', but fragment shader input declared as type `vec3'")
+    vert = tmp_path / "mine.vert"
+    vert.write_text(OWN_VERT.format(normal_out="out vec4 wnrm;",
+                                    normal_write="wnrm = vec4(in_normal, 0.0);"))
+    frag = tmp_path / "mine.frag"
+    frag.write_text(OWN_FRAG.format(normal="wnrm"))
+    with pytest.raises(UserShaderError) as err:
+        check_compiles(load_user_shader(frag, vert))
+    text = str(err.value)
+    assert text.startswith(f"{frag} with {vert}: the shader does not compile")
+    assert f"{vert}:8: 'wnrm'" in text and f"{frag}:3: 'wnrm'" in text, text
+
+
 def test_shader_failing_under_a_pass_define_stops_the_run_with_exit_2(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # compiles with every define 0 (the up-front check), not with the point light's pass
