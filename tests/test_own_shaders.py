@@ -503,3 +503,17 @@ def test_cli_render_with_shader_writes_the_users_frame(tmp_path: Path) -> None:
     # a diffuse-only scene: the bug multiplies every lit pixel by pi exactly, up to a few float32
     # roundings (6e-8 each) on either side, far inside 1e-5
     np.testing.assert_allclose(imageio.read_exr_rgb(bugged)[lit], np.pi * b[lit], rtol=1e-5)
+
+
+@pytest.mark.parametrize("scene", ["sphere_highlight", "nonuniform_scale_ellipsoid"])
+def test_a_black_image_is_not_diagnosed_as_the_light_reversed(scene: str, tmp_path: Path) -> None:
+    # the reversed light reaches a sliver of the sphere in view: a black test was "fitted" by
+    # it with residual ~ how dim that sliver is (0.09, 0.04), though nothing is lit where the
+    # reference is dark
+    frag = tmp_path / "black.frag"
+    frag.write_text("#version 330 core\nlayout(location = 0) out vec4 o;\n"
+                    "void main() { o = vec4(0.0, 0.0, 0.0, 1.0); }\n")
+    r = run_with(small_copy(scene, tmp_path), frag)
+    assert r.status == "fail"
+    assert "light_reversed" not in [d["bug"] for d in r.diagnosis], \
+        [d["summary"] for d in r.diagnosis]

@@ -174,6 +174,12 @@ def _reversed_finding(scene: Scene, name: str, test: np.ndarray, good: np.ndarra
     scale = max(_rms(t), _rms(right))
     if scale == 0:
         return None
+    # "lit where the reference is dark": the reversed model must explain the test better than
+    # a black image does (EXPLAINS, as against the no-bug model). A black test (a zero normal,
+    # nothing written) is otherwise "fitted" by whatever little the reversed light reaches in
+    # view, its score only how dim that is
+    if _rms(t - wrong) > EXPLAINS * _rms(t):
+        return None
     return Finding("light_reversed", name, {"direction_to_light": "negated"},
                    _rms(t - wrong) / scale, _rms(t - right) / scale,
                    "the test matches the model lit from the opposite direction")
