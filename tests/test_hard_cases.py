@@ -537,6 +537,62 @@ def test_f16_saturation_is_clamped_flagged_and_fails_the_scene(gl_context, mitsu
     assert any("65504" in reason for reason in result.verdict.reasons), result.verdict.reasons
 
 
+# -- the Phong lobe's cut at r.v = 0 with a fractional shininess ----------------------------
+def _phong_cut_scene(folder: Path, shininess: float) -> Scene:
+    """A ks-only plane under a directional light l = (sin a, cos a, 0), seen from the direction
+    (cos a, sin a, 0): r = (-sin a, cos a, 0) is the camera's up' and is perpendicular to its
+    forward and right axes, so r.v = 0 exactly (in exact arithmetic) along the centre row of an
+    image of odd height; float32 puts it at +-round-off there, on either side in either
+    renderer."""
+    a = math.radians(30.0)
+    (folder / "cut.toml").write_text(textwrap.dedent(f"""\
+        [render]
+        width = 33
+        height = 33
+        [camera]
+        position = [{3 * math.cos(a)!r}, {3 * math.sin(a)!r}, 0.0]
+        target = [0.0, 0.0, 0.0]
+        fov = 30.0
+        [[lights]]
+        type = "directional"
+        direction = [{-math.sin(a)!r}, {-math.cos(a)!r}, 0.0]
+        irradiance = 1.0
+        [materials.m]
+        kd = 0.0
+        ks = 1.0
+        shininess = {shininess!r}
+        [[objects]]
+        shape = "plane"
+        material = "m"
+        scale = 4.0
+        """))
+    return load_scene(folder / "cut.toml")
+
+
+@pytest.mark.parametrize("shininess", [0.001, 0.1, 0.5])
+def test_fractional_shininess_cut_is_flagged(tmp_path: Path, gl_context, mitsuba_variant,
+                                             shininess: float) -> None:  # type: ignore[no-untyped-def]
+    # For 0 < n < 1, x^n rises from 0 to (1e-5)^n within the shader's cosine reach of x = 0 (a
+    # step of 0.99 at n = 0.001): a discontinuity to float32. Before the raster flagged it, the
+    # centre row was interior and the runner failed the scene by max_rel 985 at n = 0.001.
+    scene = _phong_cut_scene(tmp_path, shininess)
+    raster = _raster(scene)
+    mitsuba = _mitsuba(scene)
+    assert np.all(np.isfinite(raster.rgb)) and np.all(np.isfinite(mitsuba))
+    centre = np.zeros_like(raster.interior)
+    centre[16, :] = True
+    on_plane = ~raster.background
+    assert (centre & on_plane).sum() == 33
+    assert not (raster.interior & centre).any(), "samples on the lobe's cut must be edge samples"
+    # every other row is at least one pixel (about 0.016 in r.v) from the cut: still interior,
+    # and the two renderers agree there to the exact scenes' bound
+    assert (raster.interior & ~centre).sum() == (on_plane & ~centre).sum()
+    mask = raster.interior
+    assert m.relative_error(raster.rgb, mitsuba, mask)[0][mask].max() <= compare.EXACT_MAX_REL
+    result = run_scene(scene, EXACT)
+    assert result.passed, result.verdict.reasons
+
+
 # -- very bright HDR values through every metric -------------------------------------------
 def test_hdr_scene_is_exact_and_its_metrics_are_scale_free(gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     result = run_scene(_load("hard_hdr_bright"), EXACT)

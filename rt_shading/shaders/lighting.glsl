@@ -122,7 +122,13 @@ vec3 brdf_cos(vec3 n, vec3 n_base, vec3 l, vec3 v, vec3 kd_eff) {
     float x = max(dot(n, h), 0.0);
 #else
     vec3 r = reflect(-l, n);
-    float x = max(dot(r, v), 0.0);
+    float r_dot_v = dot(r, v);
+    // For 0 < shininess < 1, x^shininess has an unbounded slope at x = 0: within float32
+    // reach of the cut r.v = 0 the lobe rises from 0 to DISCONTINUITY_EPS^shininess (3e-3 at
+    // 0.5, 0.99 at 0.001), a jump to float32, which the other renderer's round-off may take
+    // either way. (Blinn-Phong's n.h = (n.l + n.v) / |l + v| never reaches 0 where lit.)
+    if (shininess > 0.0 && shininess < 1.0) mark_if_near(r_dot_v, 0.0);
+    float x = max(r_dot_v, 0.0);
 #endif
     value += ks * (specular_norm * specular_lobe(x));
 #endif
