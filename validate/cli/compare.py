@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from validate.cli.common import LazyConsole, esc
+from validate.cli.common import LazyConsole, esc, nonneg_int
 
 if TYPE_CHECKING:
     from validate.judge.imagecompare import ImageComparison
@@ -247,16 +247,6 @@ def _percent(text: str) -> float:
     return value
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
 def _positive_float(text: str) -> float:
     value = _nonneg_float(text)
     if not value > 0 or value == float("inf"):
@@ -287,7 +277,7 @@ def add_parser(sub: Any) -> None:
                    help="allow this percentage of masked pixels to fail (default 0)")
     g.add_argument("--hard-fail", type=_nonneg_float, default=float("inf"), metavar="H",
                    help="fail if any channel differs by more than H (default inf)")
-    g.add_argument("--allow-failures", type=_nonneg_int, default=0, metavar="N",
+    g.add_argument("--allow-failures", type=nonneg_int, default=0, metavar="N",
                    help="allow this many pixels to fail by any amount (default 0)")
     g.add_argument("--warn", type=_nonneg_float, default=DEFAULT_THRESHOLD, metavar="A",
                    help=f"absolute warning threshold (default {DEFAULT_THRESHOLD:g})")
