@@ -41,25 +41,31 @@ def test_a_smooth_spheres_neighbours_are_joined() -> None:
     assert 0 < seam.sum() < 0.1 * len(a)
 
 
-def _cube_scene(make_scene):  # type: ignore[no-untyped-def]
-    return make_scene("""
-        [render]
-        width = 4
-        height = 2
-        ssaa = 1
-        [camera]
-        position = [0.0, 0.0, 3.0]
-        target = [0.0, 0.0, 0.0]
-        [[lights]]
-        type = "point"
-        position = [2.0, 1.0, 2.0]
-        intensity = 5.0
-        [materials.m]
-        kd = [0.5, 0.5, 0.5]
-        [[objects]]
-        shape = "cube"
-        material = "m"
-        """)
+CUBE = """\
+[render]
+width = {width}
+height = {height}
+ssaa = {ssaa}
+[camera]
+position = {camera}
+target = [0.0, 0.0, 0.0]
+[[lights]]
+type = "point"
+position = [2.0, 1.0, 2.0]
+intensity = 5.0
+[materials.m]
+kd = [0.5, 0.5, 0.5]
+[[objects]]
+shape = "cube"
+material = "m"
+rotation = {rotation}
+"""
+
+
+def _cube_scene(make_scene, width=4, height=2, ssaa=1, camera=(0.0, 0.0, 3.0),  # type: ignore[no-untyped-def]
+                rotation=(0.0, 0.0, 0.0)):
+    return make_scene(CUBE.format(width=width, height=height, ssaa=ssaa, camera=list(camera),
+                                  rotation=list(rotation)))
 
 
 def test_coverage_masks_leave_out_a_sample_across_a_crease_and_keep_one_across_a_diagonal(
@@ -103,25 +109,8 @@ def test_both_renderers_number_the_same_triangles(gl_context, mitsuba_variant,  
     from validate.reference.mitsuba.adapter import render_pass
     from validate.scene.passes import COVERAGE
 
-    scene = make_scene("""
-        [render]
-        width = 48
-        height = 40
-        ssaa = 2
-        [camera]
-        position = [2.0, 1.5, 3.0]
-        target = [0.0, 0.0, 0.0]
-        [[lights]]
-        type = "point"
-        position = [2.0, 1.0, 2.0]
-        intensity = 5.0
-        [materials.m]
-        kd = [0.5, 0.5, 0.5]
-        [[objects]]
-        shape = "cube"
-        material = "m"
-        rotation = [10.0, 20.0, 0.0]
-        """)
+    scene = _cube_scene(make_scene, width=48, height=40, ssaa=2, camera=(2.0, 1.5, 3.0),
+                        rotation=(10.0, 20.0, 0.0))
     raster = rt_shading.render(scene, rt_shading.RenderOptions(primitive_ids=True))
     np.testing.assert_array_equal(raster.primitive_ids >= 0, raster.object_ids > 0)
     coverage = render_pass(scene, COVERAGE).rgb
