@@ -33,8 +33,7 @@ class MaterialMaps:
 
     @property
     def any(self) -> bool:
-        m = self.material
-        return m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None
+        return self.material.has_maps
 
     def program_features(self) -> dict[str, int | bool]:
         """ProgramKey fields (all maps of a material share its filter, wrap and mode)."""

@@ -66,16 +66,14 @@ def across_creases(scene: Scene, object_ids: np.ndarray, raster_triangles: np.nd
               & (raster_triangles != reference_triangles))
     for index in np.unique(object_ids[differ]):
         obj = scene.objects[int(index) - 1]
-        if obj.shape == "sphere" and obj.reference_geometry == "analytic":
+        if obj.analytic_reference:
             continue
         mesh = shapes.object_mesh(obj)
         here = differ & (object_ids == index)
         a, b = raster_triangles[here], reference_triangles[here]
         valid = (a < mesh.triangle_count) & (b < mesh.triangle_count)
         crossing = np.ones(a.shape, bool)  # a triangle index outside the mesh: not the same
-        material = scene.material_of(obj)
-        mapped = any(m is not None for m in (material.diffuse_map, material.normal_map,
-                                              material.bump_map))
-        crossing[valid] = ~smoothly_joined(mesh, a[valid], b[valid], with_uv=mapped)
+        crossing[valid] = ~smoothly_joined(mesh, a[valid], b[valid],
+                                           with_uv=scene.material_of(obj).has_maps)
         out[here] = crossing
     return out

@@ -42,7 +42,7 @@ def _normal_transform_finding(scene: Scene, name: str, test: np.ndarray, mask: n
         m = scene.material_of(obj)
         if not (sel & mask).any():
             continue
-        if m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None:
+        if m.has_maps:
             return None
         linear = shapes.world_from_object(obj)[:3, :3]
         sv = np.linalg.svd(linear, compute_uv=False)
@@ -74,8 +74,7 @@ def _renormalise_finding(scene: Scene, name: str, test: np.ndarray, mask: np.nda
         return None  # flat triangles: the raw normal is already unit
     for obj in scene.objects:
         m = scene.material_of(obj)
-        if (g.ids[mask] == obj.index + 1).any() and (
-                m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None):
+        if (g.ids[mask] == obj.index + 1).any() and m.has_maps:
             return None
     t = test[mask]
     scale = _rms(t)

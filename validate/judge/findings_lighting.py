@@ -162,8 +162,7 @@ def _reversed_finding(scene: Scene, name: str, test: np.ndarray, good: np.ndarra
         return None
     for obj in scene.objects:
         m = scene.material_of(obj)
-        if (g.ids[good] == obj.index + 1).any() and (
-                m.diffuse_map is not None or m.normal_map is not None or m.bump_map is not None):
+        if (g.ids[good] == obj.index + 1).any() and m.has_maps:
             return None
     flipped = LightField(-light.to_light, light.r, light.e, light.e_unramped)
     wrong = pass_model(scene, g, flipped, g.normal)[good]

@@ -45,10 +45,9 @@ def approximations(scene: Scene) -> list[str]:
         mat = scene.material_of(obj)
         if obj.shading != "phong":
             out.append(f"{obj.key} uses {obj.shading} shading")
-        if obj.shape == "sphere" and obj.reference_geometry == "analytic":
+        if obj.analytic_reference:
             out.append(f"{obj.key} is compared against Mitsuba's analytic sphere")
-        has_maps = any(p is not None for p in (mat.diffuse_map, mat.normal_map, mat.bump_map))
-        if has_maps and (
+        if mat.has_maps and (
             mat.texture_mode != "exact" or mat.texture_filter not in ("nearest", "bilinear")
         ):
             out.append(f"{mat.key} uses the {mat.texture_mode}/{mat.texture_filter} texture path")

@@ -111,6 +111,11 @@ class Material:
         return any(c > 0.0 for c in self.ka)
 
     @property
+    def has_maps(self) -> bool:
+        """A diffuse, normal or bump map is read (the shading then depends on the uv)."""
+        return any(m is not None for m in (self.diffuse_map, self.normal_map, self.bump_map))
+
+    @property
     def specular_norm(self) -> float:
         """S of DESIGN.md: 1/pi, or (n+2)/(2 pi) for Phong and (n+8)/(8 pi) for Blinn-Phong
         when ``normalized``."""
@@ -138,6 +143,12 @@ class SceneObject:
     rings: int = 32
     reference_geometry: ReferenceGeometry = "mesh"
     path: Path | None = None  # mesh: OBJ file
+
+    @property
+    def analytic_reference(self) -> bool:
+        """Mitsuba renders this object as its analytic sphere (the raster's tessellation is
+        then not the reference's geometry)."""
+        return self.shape == "sphere" and self.reference_geometry == "analytic"
 
 
 @dataclass(frozen=True)

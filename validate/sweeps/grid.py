@@ -84,7 +84,7 @@ def reference_fingerprint(scene: Scene, *, stochastic: bool = False) -> str:
     objects = []
     for obj in scene.objects:
         names = list(RASTER_ONLY_OBJECT)
-        if obj.shape == "sphere" and obj.reference_geometry == "analytic":
+        if obj.analytic_reference:
             names += RASTER_ONLY_ANALYTIC_SPHERE
         objects.append(without(obj, names))
     materials = [without(v, RASTER_ONLY_MATERIAL) for _, v in sorted(scene.materials.items())]

@@ -259,7 +259,7 @@ def mesh_shape(mesh: shapes.TriangleMesh, bsdf: Any, name: str) -> Any:
 def object_shape(obj: SceneObject, bsdf: dict[str, Any]) -> Any:
     mi = _mi()
     world_from_object = shapes.world_from_object(obj)
-    if obj.shape == "sphere" and obj.reference_geometry == "analytic":
+    if obj.analytic_reference:
         # Mitsuba's sphere has its poles on local +-Z; rotating it -90 degrees about X puts them
         # on +-Y with the uv layout of DESIGN.md.
         m = world_from_object @ np.diag([obj.radius, obj.radius, obj.radius, 1.0])
