@@ -306,25 +306,29 @@ def _vertex_array(ctx: moderngl.Context, key: ProgramKey, obj: SceneObject,
     return gpu.vao(ctx, program), gpu.vbo.size + gpu.ibo.size
 
 
+def _begin_frame(ctx: moderngl.Context, fbo: moderngl.Framebuffer) -> None:
+    """Bind ``fbo``, set the frame's fixed state (depth test "<", no blending, no culling) and
+    clear it: every frame starts so (the model's, and its primitive twin)."""
+    fbo.use()
+    ctx.enable(moderngl.DEPTH_TEST)
+    ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+    ctx.depth_func = "<"
+    fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+
+
 def _primitive_ids(ctx: moderngl.Context, scene: Scene, options: RenderOptions,
                    draws: Sequence[_Draw], fbo: moderngl.Framebuffer) -> np.ndarray:
     """(kH, kW) int32: the triangle each sample of the model's frame shows (-1: no object).
     Each draw again with its fragment stage replaced by primitive.frag: the same vertex stage
     (the key's defines are unchanged) and vertex stream, the same order and depth test, so the
     same fragment wins every sample."""
-    fbo.use()
-    ctx.enable(moderngl.DEPTH_TEST)
-    ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-    ctx.depth_func = "<"
-    fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+    _begin_frame(ctx, fbo)
     for obj, draw in zip(scene.objects, draws, strict=True):
         key = dataclasses.replace(draw.key, fragment="primitive.frag")
         program = programs.get(key)
         vao, _ = _vertex_array(ctx, key, obj, options, program)
         _Draw(program, vao, draw.uniforms, [], key)()
-    kw, kh = fbo.size
-    info = np.frombuffer(fbo.read(components=2, dtype="f4", attachment=1), dtype=np.float32)
-    info = np.flipud(info.reshape(kh, kw, 2))
+    info = _read_sample_info(fbo, *fbo.size)
     return np.where(info[..., 0] > 0.5, np.rint(info[..., 1]), -1).astype(np.int32)
 
 
@@ -359,13 +363,18 @@ def _gpu_bytes(draws: Sequence[_Draw], width: int, height: int, dtype: str,
 
 def _read_back(fbo: moderngl.Framebuffer, width: int, height: int, dtype: str
                ) -> tuple[np.ndarray, np.ndarray]:
-    """(radiance (kH, kW, 3), sample info (kH, kW, 2)) float32, row 0 = top: the one place
-    where GL's bottom-up rows are flipped."""
+    """(radiance (kH, kW, 3), sample info (kH, kW, 2)) float32, row 0 = top: with
+    ``_read_sample_info``, the one place where GL's bottom-up rows are flipped."""
     data = fbo.read(components=4, dtype=dtype, attachment=0)
     rgba = np.frombuffer(data, dtype=np.float16 if dtype == "f2" else np.float32)
-    info = np.frombuffer(fbo.read(components=2, dtype="f4", attachment=1), dtype=np.float32)
     rgba = np.flipud(rgba.reshape(height, width, 4)).astype(np.float32)
-    return rgba[..., :3], np.flipud(info.reshape(height, width, 2))
+    return rgba[..., :3], _read_sample_info(fbo, width, height)
+
+
+def _read_sample_info(fbo: moderngl.Framebuffer, width: int, height: int) -> np.ndarray:
+    """The sample-info target (kH, kW, 2) float32, row 0 = top."""
+    info = np.frombuffer(fbo.read(components=2, dtype="f4", attachment=1), dtype=np.float32)
+    return np.flipud(info.reshape(height, width, 2))
 
 
 @dataclass
@@ -402,7 +411,7 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     # camera-relative: the scene moved so that the camera is near the origin
     # (validate.scene.shapes.camera_relative), so that float32 resolves what the camera sees
     # however far from the origin it is; world_origin is where that frame's origin lies
-    original = scene
+    origin = tuple(shapes.rebase_offset(scene))
     scene = shapes.camera_relative(scene)
     ctx = get_context()
     width, height, k = scene.render.width, scene.render.height, scene.render.ssaa
@@ -421,7 +430,7 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
     frame_uniforms: dict[str, object] = {
         "clip_from_world": _mat_bytes(clip_from_world),
         "camera_position_world": scene.camera.position,
-        "world_origin": tuple(shapes.rebase_offset(original)),  # (position.frag)
+        "world_origin": origin,  # (position.frag)
     }
     start = time.perf_counter()
     gpu_cache.trim_all()  # between frames: never while this frame's draws hold resources
@@ -437,11 +446,7 @@ def render(scene: Scene, options: RenderOptions | None = None) -> RasterImage:
                   if env is not None and options.background else None)
 
     def frame() -> None:
-        fbo.use()
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-        ctx.depth_func = "<"
-        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        _begin_frame(ctx, fbo)
         if env is not None:
             environments.enable_seamless(ctx)
         if background is not None:
