@@ -16,6 +16,7 @@ model's discontinuities) is the built-in program's, drawn over the same geometry
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -190,32 +191,34 @@ class UserPrograms:
 user_programs = UserPrograms()
 
 
+def _global_qualifiers(bare: str, qualifier: str) -> Iterator[re.Match[str]]:
+    """Each ``qualifier`` keyword (``in``, ``out``) of comment-blanked GLSL ``bare`` at global
+    scope: outside any parentheses or braces, so a function's ``out`` parameter is not one."""
+    for match in re.finditer(rf"\b{qualifier}\b", bare):
+        before = bare[:match.start()]
+        if before.count("(") == before.count(")") and before.count("{") == before.count("}"):
+            yield match
+
+
 def _output_locations(source: str) -> list[int | None]:
     """The location of each ``out`` the fragment source declares at global scope (None: no
-    ``layout(location = N)``); a function's ``out`` parameter is not one."""
+    ``layout(location = N)``)."""
     bare = _without_comments(source)
     found: list[int | None] = []
-    for match in re.finditer(r"\bout\b", bare):
-        before = bare[:match.start()]
-        if before.count("(") != before.count(")") or before.count("{") != before.count("}"):
-            continue
-        statement = re.split(r"[;}]", before)[-1]
+    for match in _global_qualifiers(bare, "out"):
+        statement = re.split(r"[;}]", bare[:match.start()])[-1]
         layout = re.search(r"\blayout\s*\(([^)]*)\)\s*$", statement)
         location = re.search(r"\blocation\s*=\s*(\d+)", layout.group(1)) if layout else None
         found.append(int(location.group(1)) if location else None)
     return found
 
 
-def _global_variables(source: str, qualifier: str) -> dict[str, int] | None:
-    """name -> line of each global ``in`` / ``out`` (``qualifier``) variable ``source``
-    declares, whatever ``#if`` it is under; None where one is an interface block (``out Name {
-    ... }``: not matched by variable name, so not checked). A function's parameter is not one."""
-    bare = _without_comments(source)
+def _global_variables(bare: str, qualifier: str) -> dict[str, int] | None:
+    """name -> line of each global ``in`` / ``out`` (``qualifier``) variable the comment-blanked
+    source ``bare`` declares; None where one is an interface block (``out Name { ... }``: not
+    matched by variable name, so not checked)."""
     found: dict[str, int] = {}
-    for match in re.finditer(rf"\b{qualifier}\b", bare):
-        before = bare[:match.start()]
-        if before.count("(") != before.count(")") or before.count("{") != before.count("}"):
-            continue
+    for match in _global_qualifiers(bare, qualifier):
         end = bare.find(";", match.end())
         declaration = bare[match.end():end if end >= 0 else len(bare)]
         if "{" in declaration:
@@ -223,12 +226,13 @@ def _global_variables(source: str, qualifier: str) -> dict[str, int] | None:
         for part in re.sub(r"\[[^\]]*\]", "", declaration).split(","):
             names = re.findall(r"[A-Za-z_]\w*", part)
             if names:
-                found.setdefault(names[-1], before.count("\n") + 1)
+                found.setdefault(names[-1], bare.count("\n", 0, match.start()) + 1)
     return found
 
 
-def _mentions(source: str, name: str) -> int:
-    return len(re.findall(rf"\b{re.escape(name)}\b", _without_comments(source)))
+def _mentions(bare: str, name: str) -> int:
+    """How often comment-blanked ``bare`` names ``name``."""
+    return len(re.findall(rf"\b{re.escape(name)}\b", bare))
 
 
 _DIRECTIVE = re.compile(r"^[ \t]*#[ \t]*(\w+)(.*)$")
@@ -317,8 +321,9 @@ def check_interface(shader: UserShader, defines: dict[str, int]) -> None:
 def check_compiles(shader: UserShader) -> None:
     """Compile ``shader`` once with every term off (raises ``UserShaderError`` with the log),
     check that every input its fragment stage reads is written by its vertex stage
-    (``check_interface``, under every pass's defines as each is compiled), and that its fragment stage writes location 0: without an output there, what the
-    suite reads is undefined (garbage that differs between drivers), not a wrong shading."""
+    (``check_interface``, under every pass's defines as each is compiled), and that its
+    fragment stage writes location 0: without an output there, what the suite reads is
+    undefined (garbage that differs between drivers), not a wrong shading."""
     user_programs.get(shader, {name: 0 for name in DEFINE_NAMES})
     locations = _output_locations(shader.fragment_source)
     if not locations or all(loc is not None and loc != 0 for loc in locations):
