@@ -74,6 +74,14 @@ def test_refs_builds_then_reads_and_update_rerenders(scenes, tmp_path, capsys,
     assert run("refs", "--verify", "--cache-dir", cache) == 0
 
 
+def test_verify_of_a_missing_cache_is_an_error_and_creates_nothing(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    missing = tmp_path / "no-such-cache"
+    assert run("refs", "--verify", "--cache-dir", str(missing)) == 2
+    err = capsys.readouterr().err.replace("\n", "")
+    assert str(missing) in err and "no reference cache" in err
+    assert not missing.exists()
+
+
 def test_no_cache_neither_reads_nor_writes(scenes, tmp_path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     cache = tmp_path / "cache"
     out = tmp_path / "out"

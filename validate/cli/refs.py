@@ -27,7 +27,8 @@ def cmd_refs(args: argparse.Namespace) -> int:
     from validate.runner import RunSettings, reference_requests
 
     console = make_console()
-    cache = ReferenceCache.open(args.cache_dir, variant=args.variant, update=args.update)
+    cache = ReferenceCache.open(args.cache_dir, variant=args.variant, update=args.update,
+                                create=not args.verify)
     if args.verify:
         bad = cache.verify()
         for path, why in bad:

@@ -358,9 +358,15 @@ class ReferenceCache:
     _produced: dict[str, ReferenceImage] = field(default_factory=dict, init=False)
 
     @classmethod
-    def open(cls, cache_dir: str | os.PathLike[str] | None = None, **kwargs: Any
-             ) -> ReferenceCache:
+    def open(cls, cache_dir: str | os.PathLike[str] | None = None, *, create: bool = True,
+             **kwargs: Any) -> ReferenceCache:
+        """The cache at ``cache_dir`` (``cache_root``); ``create=False``: one that must exist
+        (``refs --verify`` of a mistyped folder is an error, not an empty cache it made)."""
         root = cache_root(cache_dir)
+        if not create:
+            if not (root / "references").is_dir():
+                raise CacheError(f"{root}: no reference cache there (no references/ folder)")
+            return cls(root=root, **kwargs)
         try:
             (root / "references").mkdir(parents=True, exist_ok=True)
         except OSError as err:
