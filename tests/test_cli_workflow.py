@@ -362,3 +362,20 @@ def test_malformed_baseline_names_file_and_key(tmp_path) -> None:  # type: ignor
     with pytest.raises(baselines.BaselineError, match=r"format: must be 2, got 1 .*--update"):
         baselines.load(path)
     assert baselines.load(tmp_path / "absent.json") is None
+
+
+def test_cache_dir_holds_the_variant_probe_record(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """--cache-dir is where everything the suite caches goes: the variant probe's verdict too
+    (a machine fact, keyed by the LLVM library and versions), not the user's cache folder."""
+    import argparse
+
+    from rt_shading import cubecache
+    from validate.cli.common import references_for
+    from validate.reference.mitsuba import variants
+
+    monkeypatch.setattr(variants, "_record_folder", [])
+    monkeypatch.setattr(cubecache, "_configured", [])
+    monkeypatch.delenv("VALIDATE_CACHE_DIR", raising=False)
+    references_for(argparse.Namespace(cache_dir=str(tmp_path / "c"), variant=None))
+    assert variants._probe_cache_file() == tmp_path / "c" / "variant-probe.json"
+    assert variants.record_folder() == tmp_path / "c"

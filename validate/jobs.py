@@ -149,11 +149,14 @@ _worker: dict[str, Any] = {}
 
 
 def _init_worker(settings: RunSettings, references: Any, cube_root: Any,
-                 raster_threads: int, folder: Any = None) -> None:
+                 raster_threads: int, folder: Any = None, probe_record: Any = None) -> None:
     from rt_shading import cubecache
+    from validate.reference.mitsuba import variants
 
     # the raster's cube-face cache (and the error models beside it) as the parent has it
     cubecache.configure(None if cube_root is None else cube_root.parent)
+    if probe_record is not None:  # the variant probe's verdict where the parent keeps it
+        variants.configure_record(probe_record)
     # llvmpipe starts one rasteriser thread per CPU in every process: N workers share the CPUs
     # (before the worker's GL context exists; a value the user set is kept)
     os.environ.setdefault("LP_NUM_THREADS", str(raster_threads))
@@ -239,12 +242,14 @@ class RunJobs:
         import multiprocessing
 
         from rt_shading import cubecache
+        from validate.reference.mitsuba import variants
 
         return ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_worker,
             initargs=(self.settings, self.references, cubecache.root(),
-                      max(1, (os.cpu_count() or 1) // workers), self.folder))
+                      max(1, (os.cpu_count() or 1) // workers), self.folder,
+                      variants.record_folder()))
 
     def _start(self) -> None:
         self._pool = self._new_pool(self.jobs)

@@ -130,8 +130,10 @@ def references_for(args: argparse.Namespace, update: bool = False):  # type: ign
         cubecache.configure(None)
         return DirectReferences(args.variant)
     from validate.reference.cache import ReferenceCache, cache_root
+    from validate.reference.mitsuba import variants
 
     cubecache.configure(cache_root(args.cache_dir))  # the raster's cube faces beside them
+    variants.configure_record(cache_root(args.cache_dir))  # and the variant probe's verdict
 
     return ReferenceCache.open(args.cache_dir, variant=args.variant, update=update)
 

@@ -135,9 +135,24 @@ def _versions() -> dict[str, str]:
     return package_versions(("mitsuba", "drjit"), with_python=False)
 
 
+_record_folder: list[Path] = []  # configure_record's folder, when one was given
+
+
+def configure_record(folder: str | os.PathLike[str]) -> None:
+    """Keep the probe's verdict in ``folder`` (the reference cache's root: ``--cache-dir``)."""
+    _record_folder[:] = [Path(folder)]
+
+
+def record_folder() -> Path | None:
+    """The folder configure_record gave (None: $VALIDATE_CACHE_DIR, else the user's cache)."""
+    return _record_folder[0] if _record_folder else None
+
+
 def _probe_cache_file() -> Path:
     from platformdirs import user_cache_dir
 
+    if _record_folder:
+        return _record_folder[0] / "variant-probe.json"
     root = os.environ.get("VALIDATE_CACHE_DIR") or user_cache_dir("rt-shading-validate")
     return Path(root) / "variant-probe.json"
 
