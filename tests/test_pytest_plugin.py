@@ -120,6 +120,11 @@ def test_xdist_workers_share_the_cache_and_the_variant_option(
     store = c.ReferenceCache(root=cache)
     assert len(store.entries()) == 6  # 2 scenes x (coverage, light, shadow), each stored once
     assert store.verify() == []
+    # the workers' summary reaches the controller's terminal: 4 tests asked for 3 passes each,
+    # 6 were rendered (each once), the other 6 requests read from the cache
+    out = res.stdout.str()
+    assert "rt_validate" in out
+    assert f"reference cache {cache / 'references'}: 6 rendered, 6 cached" in out
 
 
 def test_rt_accept_under_xdist_is_refused_before_any_test_runs(

@@ -55,6 +55,7 @@ import pytest
 _CACHE = pytest.StashKey[Any]()
 _RESULTS = pytest.StashKey[list[Any]]()
 _NOTES = pytest.StashKey[list[str]]()
+_FROM_WORKERS = pytest.StashKey[list[dict[str, Any]]]()  # the xdist controller's: their summaries
 REPORT_PAGE = "index.html"
 MAX_MESSAGE_LINES = 5
 
@@ -271,23 +272,52 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
                 baselines.write(path, baselines.build(records, path, {}, previous))
                 notes.append(f"accepted {len(records)} scene(s) into {path}")
     config.stash[_NOTES] = notes
+    if hasattr(config, "workeroutput"):  # an xdist worker's terminal is not shown: tell the
+        config.workeroutput["rt_validate"] = _summary(config)  # controller (plain types)
+
+
+def _summary(config: pytest.Config) -> dict[str, Any]:
+    """This process's part of the summary: its lines (warnings, notes, cache messages) and its
+    reference cache's counts, kept apart so that the xdist controller can add workers' up."""
+    from validate.scene.energy import energy_warnings
+
+    lines = [f"warning: {warning}"
+             for r in _scene_results(config) for warning in energy_warnings(r.scene)]
+    lines += config.stash.get(_NOTES, [])
+    cache = config.stash.get(_CACHE, None)
+    counts = None
+    if cache is not None:
+        lines += cache.messages
+        counts = {"folder": str(cache.folder), "rendered": cache.stats.rendered,
+                  "hits": cache.stats.hits, "corrupt": cache.stats.corrupt}
+    return {"lines": lines, "cache": counts}
+
+
+@pytest.hookimpl(optionalhook=True)  # pytest-xdist's hook: absent without it
+def pytest_testnodedown(node: Any, error: Any) -> None:
+    """In the xdist controller: keep what a finished worker summarised (pytest_sessionfinish)."""
+    summary = getattr(node, "workeroutput", {}).get("rt_validate")
+    if summary is not None:
+        node.config.stash.setdefault(_FROM_WORKERS, []).append(summary)
 
 
 def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config
                             ) -> None:
     """The plugin's warnings, notes and cache statistics, in a section of their own (so that
-    they never read as part of the last failure's report)."""
-    from validate.scene.energy import energy_warnings
-
-    lines = [f"rt_validate: warning: {warning}"
-             for r in _scene_results(config) for warning in energy_warnings(r.scene)]
-    lines += [f"rt_validate: {note}" for note in config.stash.get(_NOTES, [])]
-    cache = config.stash.get(_CACHE, None)
-    if cache is not None:
-        s = cache.stats
-        lines.append(f"rt_validate: reference cache {cache.folder}: {s.rendered} rendered, "
-                     f"{s.hits} cached, {s.corrupt} corrupt replaced")
-        lines += [f"rt_validate: {message}" for message in cache.messages]
+    they never read as part of the last failure's report); under xdist the controller shows
+    its workers' (each line once, the cache counts added up per folder)."""
+    lines: list[str] = []
+    totals: dict[str, list[int]] = {}
+    for summary in [_summary(config), *config.stash.get(_FROM_WORKERS, [])]:
+        lines += [line for line in summary["lines"] if line not in lines]
+        if summary["cache"] is not None:
+            c = summary["cache"]
+            total = totals.setdefault(c["folder"], [0, 0, 0])
+            for i, name in enumerate(("rendered", "hits", "corrupt")):
+                total[i] += c[name]
+    lines = [f"rt_validate: {line}" for line in lines]
+    lines += [f"rt_validate: reference cache {folder}: {rendered} rendered, {hits} cached, "
+              f"{corrupt} corrupt replaced" for folder, (rendered, hits, corrupt) in totals.items()]
     if lines:
         terminalreporter.section("rt_validate")
         for line in lines:
