@@ -230,3 +230,42 @@ def test_the_cube_map_model_bounds_the_resampling_error_and_a_wrong_cube_breaks_
     shifted = np.roll(faces, 1, axis=2)
     wrong = np.abs(environments.sample_cube(shifted, d) - exact)
     assert np.any(wrong > bound + 1e-6 * np.abs(exact) + 1e-7)
+
+
+def test_a_light_in_the_surface_plane_is_named_when_its_cut_flags_every_pixel(
+        make_scene, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+    """A point light exactly in a specular plane's plane puts every sample on the n.l = 0 cut
+    of the specular term (the reference's ray hit points land either side of it by round-off),
+    so nothing can be judged exactly and the floor fails; the failure says which light does it
+    (found by a probe: it named only "near_discontinuity"). The directional light flags none."""
+    scene = make_scene("""
+        name = "light_in_plane_specular"
+        [render]
+        width = 32
+        height = 24
+        [camera]
+        position = [0.0, 2.0, 2.5]
+        target = [0.0, 0.0, 0.0]
+        [[lights]]
+        type = "point"
+        position = [2.5, 0.0, 0.5]
+        intensity = 50.0
+        [[lights]]
+        type = "directional"
+        direction = [0.3, -1.0, -0.2]
+        irradiance = 2.0
+        [materials.m]
+        kd = [0.8, 0.7, 0.6]
+        ks = [0.5, 0.5, 0.5]
+        shininess = 20.0
+        [[objects]]
+        shape = "plane"
+        material = "m"
+        scale = 3.0
+        """)
+    result = run_scene(scene, EXACT)
+    assert not result.passed
+    reason = " ".join(result.verdict.reasons)
+    flagged = result.mask_counts["near_discontinuity"]
+    assert flagged == result.mask_counts["covered"] > 0, result.mask_counts
+    assert f"light[0] (point) {flagged}" in reason and "light[1] (directional) 0" in reason, reason

@@ -242,7 +242,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         result.mask_counts["judged_edges"] = 0
     result.judged = bounds.judged_fraction(scene, result.mask_counts)
     if not result.judged.ok:
-        result.verdict.fail(result.judged.reason())
+        result.verdict.fail(result.judged.reason() + _flag_sources(scene, full))
     if stochastic:
         # A noisy sum of passes: the noise-aware verdict replaces the fixed thresholds. The
         # passes share a seed, so their errors may be correlated: the standard deviation of
@@ -302,6 +302,31 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             elif dev.status == "too_noisy":
                 result.verdict.undecided(dev.reason)
     result.reference_s = ref_time
+
+
+def _flag_sources(scene: Scene, full: Any) -> str:
+    """Which delta light's pass flags the pixels left unjudged near a discontinuity (for the
+    judged-fraction failure): each light drawn alone by rt_shading's model, which sets the
+    flags for every renderer under test. A light whose n.l = 0 cut or spot edge crosses the
+    whole surface (a light in its plane, a directional light along it) flags nearly all; the
+    n.v = 0 band is in every pass alike. "" when no such flags were counted."""
+    flagged = np.asarray(getattr(full, "flagged", np.zeros((0, 0), bool)), bool)
+    total = int(np.count_nonzero(flagged))
+    lights = [s for s in model_passes(scene) if s.kind == "delta"]
+    if total == 0 or len(lights) == 0:
+        return ""
+    import rt_shading
+    from rt_shading.passes import raster_options_for
+
+    counts = []
+    for spec in lights:
+        own = rt_shading.render(scene, raster_options_for(spec)).flagged
+        if own.shape == flagged.shape:
+            light = scene.lights[spec.light_index] if spec.light_index is not None else None
+            kind = f" ({light.type})" if light is not None else ""
+            counts.append(f"{spec.name}{kind} {int(np.count_nonzero(own & flagged))}")
+    return (f"; of the {total} pixels near a discontinuity, each light's own pass flags: "
+            f"{', '.join(counts)}") if counts else ""
 
 
 def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: Any,
