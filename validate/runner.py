@@ -15,7 +15,7 @@ import numpy as np
 
 from rt_shading.user_shaders import UserShaderError
 from validate.errors import ExternalRendererError, ValidateError
-from validate.judge import bounds
+from validate.judge import bounds, spot_ramps
 from validate.judge import metrics as m
 from validate.judge import tolerances as compare
 from validate.judge.masks import background_mask, coverage_masks, erode, pass_mask
@@ -75,6 +75,9 @@ class SceneResult:
     background: m.Metrics | None = None  # full frame over the background mask (environments)
     environment: dict[str, Any] | None = None  # environment_diagnostics()
     max_rel_excess: float | None = None  # max_rel beyond each pixel's float32 budget
+    # rel_mae beyond the budget and the spot ramps' (only where rel_mae alone breaks its bound
+    # and the scene has a soft spot: validate.judge.spot_ramps)
+    rel_mae_excess: float | None = None
     interior: np.ndarray | None = None  # (H, W) bool: the mask both renderers agree on
     mask_counts: dict[str, int] = field(default_factory=dict)
     passes: dict[str, PassResult] = field(default_factory=dict)
@@ -92,7 +95,8 @@ class SceneResult:
 
     @property
     def bound_use(self) -> bounds.BoundUse | None:
-        return bounds.bound_use(self.scene, self.tolerance, self.metrics, self.max_rel_excess)
+        return bounds.bound_use(self.scene, self.tolerance, self.metrics, self.max_rel_excess,
+                                self.rel_mae_excess)
 
     @property
     def judgement(self) -> bounds.SceneJudgement:
@@ -103,7 +107,7 @@ class SceneResult:
                                          f"not applicable: {self.not_applicable}",
                                          bounds.scene_class(self.scene))
         return bounds.scene_verdict(self.scene, self.verdict, self.bound_use, self.metrics,
-                                    self.max_rel_excess, self.judged)
+                                    self.max_rel_excess, self.judged, self.rel_mae_excess)
     not_applicable: str = ""  # why the renderer under test cannot be judged on this scene
     diagnosis: list[dict[str, Any]] = field(default_factory=list)  # most likely first
 
@@ -232,8 +236,17 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
               + compare.framebuffer_budget(scene, reference))
     result.max_rel_excess, _ = compare.excess_error(full.rgb, reference, interior, budget)
     if not stochastic:
+        tol = result.tolerance
+        if (tol is not None and result.metrics.pixels
+                and not result.metrics.rel_mae <= tol.rel_mae):
+            # rel_mae's fixed bound assumes unamplified round-off: a narrow spot ramp amplifies
+            # it (validate.judge.spot_ramps); judge beyond that budget, as max_rel is
+            ramps = spot_ramps.ramp_budget(scene)
+            if ramps is not None:
+                result.rel_mae_excess = compare.mean_excess(full.rgb, reference, interior,
+                                                            ramps)
         compare.check_metrics("interior", result.metrics, result.tolerance, result.verdict,
-                              result.max_rel_excess)
+                              result.max_rel_excess, result.rel_mae_excess)
         _judge_edges(scene, full.rgb, reference, masks, displacement, result)
         _judge_model(scene, full, reference, interior, budget, displacement, result)
     else:

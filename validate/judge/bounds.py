@@ -154,11 +154,12 @@ class BoundUse:
 
 
 def bound_use(scene: Scene, tol: Tolerance | None, metrics: m.Metrics | None,
-              excess: float | None) -> BoundUse | None:
+              excess: float | None, mae_excess: float | None = None) -> BoundUse | None:
     if tol is None or metrics is None or metrics.pixels == 0:
         return None
     judged_max = metrics.max_rel if excess is None else min(metrics.max_rel, excess)
-    use_mae = metrics.rel_mae / tol.rel_mae if tol.rel_mae > 0 else float("inf")
+    judged_mae = metrics.rel_mae if mae_excess is None else min(metrics.rel_mae, mae_excess)
+    use_mae = judged_mae / tol.rel_mae if tol.rel_mae > 0 else float("inf")
     use_max = judged_max / tol.max_rel if tol.max_rel > 0 else float("inf")
     e = scene.expect
     basis = ("float32" if tol.source == "default" else "derivation" if e.derivation.strip()
@@ -187,7 +188,8 @@ class SceneJudgement:
 
 def scene_verdict(scene: Scene, verdict: Verdict, use: BoundUse | None,
                   metrics: m.Metrics | None, excess: float | None,
-                  fraction: JudgedFraction | None) -> SceneJudgement:
+                  fraction: JudgedFraction | None, mae_excess: float | None = None
+                  ) -> SceneJudgement:
     """fail: the verdict failed, or a stochastic reference could not decide (``status``
     too_noisy says which); warn: within the bound but over ``WARN_USE`` of it, or an
     approximation that would fail the exact scenes' float32 bounds (it passes only under its
@@ -207,8 +209,9 @@ def scene_verdict(scene: Scene, verdict: Verdict, use: BoundUse | None,
     if cls == "approximation":
         exact = exact_bounds(scene)
         judged_max = metrics.max_rel if excess is None else min(metrics.max_rel, excess)
+        judged_mae = metrics.rel_mae if mae_excess is None else min(metrics.rel_mae, mae_excess)
         over = [f"{name} {value:.3g} > {bound:.3g}" for name, value, bound in (
-            ("rel_mae", metrics.rel_mae, exact.rel_mae), ("max_rel", judged_max, exact.max_rel))
+            ("rel_mae", judged_mae, exact.rel_mae), ("max_rel", judged_max, exact.max_rel))
             if value > bound]
         if over:
             return SceneJudgement("warn", "passes only under the approximation's relaxed "

@@ -7,7 +7,9 @@ Which tolerance applies and why (DESIGN.md: "tolerances follow what float32 can 
 - a spot light whose ramp is narrow amplifies the float32 error of cos(theta): the falloff's
   slope is 1 / (cutoff - beam) per radian and d(theta) = d(cos) / sin(theta), so near the cutoff
   (where the metric's floor tau * P is the denominator) max_rel can reach
-  8 eps / (sin(cutoff) (cutoff - beam) tau), with 8 eps the cos error of both renderers;
+  8 eps / (sin(cutoff) (cutoff - beam) tau), with 8 eps the cos error of both renderers; the
+  same amplification can lift rel_mae over its bound where the ramp fills much of the image,
+  so rel_mae is then judged beyond each pixel's ramp budget (``validate.judge.spot_ramps``);
 - a half-float framebuffer (``render.framebuffer = "f16"``) rounds every sample to 11
   significant bits: at most one half-float ulp, 2^-10 of the value (llvmpipe rounds toward
   zero; round-to-nearest loses half that), plus 2^-24 absolute below 2^-14 (subnormals). That
@@ -129,11 +131,13 @@ class Verdict:
 
 
 def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict: Verdict,
-                  excess: float | None = None) -> None:
+                  excess: float | None = None, mae_excess: float | None = None) -> None:
     """Fail ``verdict`` where ``metrics`` break ``tol`` (or contain non-finite values).
 
     ``excess`` is the max_rel left after each pixel's float32 budget (``excess_error``); when
     given, max_rel fails only if the error beyond that budget also exceeds the bound.
+    ``mae_excess`` likewise for rel_mae (``mean_excess`` beyond the spot ramps' budget,
+    ``validate.judge.spot_ramps``).
     """
     if metrics.nonfinite:
         # counted over the whole image, not only the pixels ``name`` judges (DESIGN.md: a
@@ -147,8 +151,11 @@ def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict:
     if metrics.pixels == 0:
         verdict.fail(f"{name}: no interior pixels to compare")
         return
-    if not metrics.rel_mae <= tol.rel_mae:
-        verdict.fail(f"{name}: rel_mae {metrics.rel_mae:.3g} > {tol.rel_mae:.3g}")
+    if not (metrics.rel_mae <= tol.rel_mae
+            or (mae_excess is not None and mae_excess <= tol.rel_mae)):
+        extra = ("" if mae_excess is None
+                 else f" ({mae_excess:.3g} beyond the spot ramps' float32 budget)")
+        verdict.fail(f"{name}: rel_mae {metrics.rel_mae:.3g}{extra} > {tol.rel_mae:.3g}")
     beyond = metrics.max_rel if excess is None else excess
     if not (metrics.max_rel <= tol.max_rel or beyond <= tol.max_rel):
         where = f" at pixel {metrics.max_rel_pixel}" if metrics.max_rel_pixel else ""
@@ -321,16 +328,33 @@ def framebuffer_budget(scene: Scene, reference: np.ndarray) -> np.ndarray | floa
     return F16_REL * np.abs(np.asarray(reference, np.float64)) + F16_SUBNORMAL
 
 
-def excess_error(test: np.ndarray, ref: np.ndarray, mask: np.ndarray,
-                 budget: np.ndarray) -> tuple[float, tuple[int, int] | None]:
-    """max over the mask of max(0, |test - ref| - budget) / max(|ref|, tau P), and where."""
+def _excess(test: np.ndarray, ref: np.ndarray, mask: np.ndarray,
+            budget: np.ndarray | float) -> np.ndarray:
+    """(H, W, 3) max(0, |test - ref| - budget) / max(|ref|, tau P): the relative error left
+    beyond ``budget``, 0 outside the mask and where non-finite (counted apart)."""
     _, peak = m.relative_error(test, ref, mask)
     t = np.asarray(test, np.float64)
     r = np.asarray(ref, np.float64)
     with np.errstate(invalid="ignore"):  # non-finite pixels are counted apart, not here
         excess = np.maximum(np.abs(t - r) - budget, 0.0) / np.maximum(
             np.abs(r), m.TAU * peak if peak > 0 else 1e-30)
-    excess = np.where(mask[..., None] & np.isfinite(excess), excess, 0.0)
+    return np.where(mask[..., None] & np.isfinite(excess), excess, 0.0)
+
+
+def mean_excess(test: np.ndarray, ref: np.ndarray, mask: np.ndarray,
+                budget: np.ndarray | float) -> float:
+    """rel_mae beyond ``budget``: the mean over the mask's pixels and channels of ``_excess``
+    (``metrics.compute``'s rel_mae with each pixel's error reduced by its budget)."""
+    if not mask.any():
+        return 0.0
+    excess = _excess(test, ref, mask, budget)
+    return float(excess[mask].mean())
+
+
+def excess_error(test: np.ndarray, ref: np.ndarray, mask: np.ndarray,
+                 budget: np.ndarray) -> tuple[float, tuple[int, int] | None]:
+    """max over the mask of max(0, |test - ref| - budget) / max(|ref|, tau P), and where."""
+    excess = _excess(test, ref, mask, budget)
     if not mask.any():
         return 0.0, None
     y, x, _ = np.unravel_index(int(np.argmax(excess)), excess.shape)

@@ -49,7 +49,8 @@ KNOWN_SCENE_KEYS = frozenset({
     "name", "file", "description", "tags", "passed", "reasons", "error", "tolerance",
     "metrics", "silhouette", "passes", "deviations", "raster_ms", "reference_s", "cached",
     "images", "expect_note", "raster", "reference", "source_text", "flip", "max_rel_excess",
-    "pixel_counts", "status", "too_noisy", "noise", "warnings", "not_applicable", "diagnosis",
+    "rel_mae_excess", "pixel_counts", "status", "too_noisy", "noise", "warnings",
+    "not_applicable", "diagnosis",
 })
 KNOWN_RUN_KEYS = frozenset({"schema", "summary", "provenance", "scenes", "regression", "cache",
                             "sweeps", "scene_errors", "renderer"})
