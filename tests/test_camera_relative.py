@@ -53,7 +53,7 @@ def test_a_scene_near_the_origin_is_left_as_it_is(make_scene) -> None:  # type: 
     assert shapes.camera_relative(scene) is scene
 
 
-def test_the_offset_is_a_coarse_power_of_two_multiple_and_moves_every_point(make_scene) -> None:  # type: ignore[no-untyped-def]
+def test_the_offset_is_a_power_of_two_multiple_and_moves_every_point(make_scene) -> None:  # type: ignore[no-untyped-def]
     scene = make_scene(FAR)
     offset = shapes.rebase_offset(scene)
     # distance camera -> target: sqrt(1 + 9) = 3.16, so G = 4: 50000 and -30000 are multiples
@@ -90,3 +90,47 @@ def test_far_from_the_origin_the_renderers_agree_as_near_it(  # type: ignore[no-
     # of the sphere: within 1 cm of it in all
     distance = np.linalg.norm(p - np.array(scene.objects[0].position), axis=1)
     assert sphere.sum() > 50 and np.all(np.abs(distance - 0.5) < 0.01)
+
+
+NARROW_FAR = """\
+[render]
+width = 64
+height = 48
+[camera]
+position = [1000.0, 500.0, -2000.0]
+target = [1000.0, 500.0, -2100.0]
+fov = 0.8
+near = 1.0
+far = 1000.0
+[[lights]]
+type = "point"
+position = [1001.0, 501.0, -2098.0]
+intensity = 3.0
+[materials.m]
+kd = 0.7
+ks = 0.3
+shininess = 20.0
+[[objects]]
+shape = "sphere"
+material = "m"
+position = [1000.0, 500.0, -2100.0]
+radius = 0.6
+"""
+
+
+def test_what_the_camera_looks_at_is_moved_to_the_origin(make_scene, gl_context,  # type: ignore[no-untyped-def]
+                                                         mitsuba_variant) -> None:
+    """Found by a probe: a 0.6 m sphere 100 m from a narrow camera, 2300 m from the origin.
+    A camera-centred offset on a grid of 128 left the sphere 240 m out, where float32 steps
+    (1.5e-5 m) are 2.5e-5 of its radius, and the exact scene failed rel_mae (6.8e-5). The
+    offset is the target's, to a step of d/32 .. d/16 (d = 100: 4 m): the sphere lands at the
+    origin and the scene passes as an exact one."""
+    from validate.runner import RunSettings, run_scene
+
+    scene = make_scene(NARROW_FAR)
+    np.testing.assert_array_equal(shapes.rebase_offset(scene), [1000.0, 500.0, -2100.0])
+    moved = shapes.camera_relative(scene)
+    assert moved.objects[0].position == (0.0, 0.0, 0.0)
+    assert moved.camera.position == (0.0, 0.0, 100.0)
+    result = run_scene(scene, RunSettings(timing_frames=0))
+    assert result.verdict.passed, result.verdict.reasons

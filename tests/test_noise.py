@@ -189,3 +189,28 @@ def test_detect_bias_key_is_validated(make_scene) -> None:  # type: ignore[no-un
     assert make_scene(text.format("0.05")).expect.detect_bias == 0.05
     with pytest.raises(SceneError, match=r"expect.detect_bias: must be in \(0, 1\), got 2"):
         make_scene(text.format("2.0"))
+
+
+def test_errors_of_both_signs_beyond_the_rel_mae_bound_fail() -> None:
+    """A blur-like error, +-30 % in a checkerboard, has no global bias: the pooled test cannot
+    see it, but its rel_mae (beyond the reference's noise) is 3x the stated bound of 0.1."""
+    truth = smooth_image()
+    y, x = np.mgrid[0:48, 0:48]
+    sign = np.where((x + y) % 2 == 0, 1.0, -1.0)[..., None]
+    raster = truth * (1.0 + 0.3 * sign)
+    ref, var, sample = synthetic_reference(truth, 256, 7)
+    c = noise.check("blur", raster, ref, var, MASK, spp=256, noise_sample=sample,
+                    rel_mae_tol=0.1, max_rel_tol=1.0)
+    assert max(abs(b) for b in c.bias) < 0.1 and c.outliers <= c.outliers_allowed
+    assert c.status == "fail" and "rel_mae beyond noise" in c.reason, c.reason
+
+
+def test_excess_rel_mae_test_has_no_false_alarms_on_a_perfect_image() -> None:
+    truth = smooth_image((24, 24))
+    mask = np.ones((24, 24), bool)
+    alarms = 0
+    for seed in range(100):
+        ref, var, sample = synthetic_reference(truth, 256, 3000 + seed)
+        c = noise.check("null", truth, ref, var, mask, spp=256, noise_sample=sample, **EXACT)
+        alarms += c.excess_mae_z > 0 and c.status == "fail" and "rel_mae beyond" in c.reason
+    assert alarms <= 4, f"{alarms} false alarms of the excess rel_mae test in 100 trials"

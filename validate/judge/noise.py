@@ -31,6 +31,11 @@ One epsilon cannot judge such a pair; ``check`` runs three tests and reports wha
    where single pixels missed a rare event (the pixels that caught it carry its variance). Denominators d_i = max(|e_i|, tau * P_e) come from the
    DETERMINISTIC side: dividing by the noisy r would bias the mean by about the squared relative
    standard error (Jensen: E[1/r] > 1/E[r]), which at 256 spp is larger than the effects sought.
+2b. Excess mean error, for errors of both signs (which cancel in the pooled bias of test 2: a
+   blur is too bright in some pixels and too dark in others): the excess rel_mae below (the
+   metric minus what the reference's own noise scores) must not exceed A by more than
+   z * 2 * sd(rel_mae), z one-sided at ALPHA; 2 sd bounds the sd of the difference of the two
+   noisy metrics (Cauchy-Schwarz). Needs the independent noise draw; skipped without it.
 3. Convergence of the reference: the pooled test must detect a global relative bias of
    ``detect_bias`` (beyond the allowance) with probability POWER, i.e.
    se <= detect_bias / (z_alpha + z_power). When it is larger and neither test rejects, the
@@ -106,12 +111,14 @@ class NoiseCheck:
     noise_floor: dict[str, float] = field(default_factory=dict)  # metric(r - noise, r)
     excess: dict[str, float] = field(default_factory=dict)
     metric_sd: dict[str, float] = field(default_factory=dict)  # noise sd of metric(e, r)
+    excess_mae_z: float = 0.0  # (excess rel_mae - allowance) / (2 sd), test 2b (0: not run)
 
     @property
     def rejected(self) -> bool:
         """Did a test find a difference beyond noise and allowance?"""
         return (self.outliers > self.outliers_allowed
-                or any(p < _sidak(ALPHA, 3) for p in self.bias_p))
+                or any(p < _sidak(ALPHA, 3) for p in self.bias_p)
+                or self.excess_mae_z > _one_sided_z(ALPHA))
 
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)
@@ -131,6 +138,12 @@ def _two_sided_z(level: float) -> float:
     from scipy.special import ndtri
 
     return float(-ndtri(level / 2.0))
+
+
+def _one_sided_z(level: float) -> float:
+    from scipy.special import ndtri
+
+    return float(-ndtri(level))
 
 
 def se_required(detect_bias: float) -> float:
@@ -261,6 +274,12 @@ def check(
                                   / (3 * count)),
                  "max_rel": float(rel_se[sel].max())}
     converged = bool(np.max(bias_se) <= required) and spp >= MIN_SPP
+    # 2b. excess mean error beyond the allowance (errors of both signs cancel in test 2)
+    excess_mae_z = 0.0
+    if excess and spp >= MIN_SPP:
+        over = excess["rel_mae"] - allow_pool
+        sd2 = 2.0 * metric_sd["rel_mae"]
+        excess_mae_z = (math.inf if over > 0 else 0.0) if sd2 <= 0 else max(over / sd2, 0.0)
     if spp < MIN_SPP:
         allowed = n_tests  # too few samples to trust per-pixel variances: report, do not judge
     partial = NoiseCheck(
@@ -270,7 +289,7 @@ def check(
         bias_se=tuple(float(s) for s in bias_se), bias_p=tuple(float(q) for q in bias_p),
         converged=converged, median_rel_se=float(np.median(rel_se[sel])),
         allowance_pixel=allow_px, allowance_pooled=allow_pool, metric_sd=metric_sd,
-        **base,  # type: ignore[arg-type]
+        excess_mae_z=excess_mae_z, **base,  # type: ignore[arg-type]
     )
     return _decide(partial)
 
@@ -288,6 +307,10 @@ def _decide(c: NoiseCheck) -> NoiseCheck:
         found.append(f"global relative bias {c.bias[worst_bias]:+.3g} in channel "
                      f"{'RGB'[worst_bias]} (standard error {c.bias_se[worst_bias]:.2g}, "
                      f"p = {c.bias_p[worst_bias]:.2g})")
+    if c.excess_mae_z > _one_sided_z(ALPHA):
+        found.append(f"rel_mae beyond noise {c.excess.get('rel_mae', 0.0):.3g} > "
+                     f"{c.allowance_pooled:.3g} (z {c.excess_mae_z:.3g}; errors of both signs, "
+                     "which the pooled bias does not see)")
     why = []
     if c.spp < MIN_SPP:
         why.append(f"{c.spp} samples per pixel are too few to estimate its variance (at least "

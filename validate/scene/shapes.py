@@ -261,26 +261,36 @@ def _translated(item: object, offset: np.ndarray) -> object:
 
 
 def rebase_offset(scene: Scene) -> np.ndarray:
-    """(3,) float64: the translation ``camera_relative`` removes. The camera's position rounded
-    toward zero, per axis, to a multiple of G, the smallest power of two above the camera's
-    distance to its target (the scale of what it looks at). A camera nearer the origin than
-    that, as in every shipped scene, gives 0: the scene is left as it is. Otherwise the
-    camera ends within G of the origin, and since the offset is a multiple of a power of two
-    at least as large as the coordinates' own float32 steps, subtracting it rounds nothing a
-    float32 coordinate held exactly (x - o is exact for float32 x and o multiples of ulp(x),
-    with |x - o| <= |x|)."""
+    """(3,) float64: the translation ``camera_relative`` removes: the camera's target (what it
+    looks at) rounded, per axis, to a multiple of the step G = 2^(floor(log2 d) - 4), d the
+    camera's distance to its target (G is d/32 to d/16). A target or a camera nearer the origin
+    than d, as in every shipped scene, gives 0: the scene is left as it is. Otherwise the target ends
+    within G/2 per axis of the origin, and since the offset is a multiple of a power of two at
+    least as large as the coordinates' own float32 steps (for any coordinate below 2^19 d),
+    subtracting it rounds nothing a float32 coordinate held exactly (x - o is exact for float32
+    x and o multiples of ulp(x), with |x - o| <= |x|).
+
+    The target, not the camera: the hit points and the geometry need float32's resolution
+    (their errors move the shading point), the eye much less (its error tilts the view vector
+    by ulp / d). Measured on a 0.6 m sphere 100 m from the camera and 2300 m from the origin
+    (a probe's scene): rel_mae 6.5e-7 with the sphere at the origin, 7.6e-6 with the camera
+    there, 6.8e-5 (an exact scene's fail) where an earlier camera-centred offset on a grid of
+    128 left the sphere 240 m out."""
     camera = np.asarray(scene.camera.position, np.float64)
-    distance = float(np.linalg.norm(np.subtract(scene.camera.target, camera)))
+    target = np.asarray(scene.camera.target, np.float64)
+    distance = float(np.linalg.norm(target - camera))
     if not (distance > 0.0 and math.isfinite(distance)):
         return np.zeros(3)
-    grid = 2.0 ** (math.floor(math.log2(distance)) + 1)
-    return np.trunc(camera / grid) * grid
+    if not min(float(np.linalg.norm(target)), float(np.linalg.norm(camera))) > distance:
+        return np.zeros(3)
+    step = 2.0 ** (math.floor(math.log2(distance)) - 4)
+    return np.round(target / step) * step
 
 
 def camera_relative(scene: Scene) -> Scene:
-    """``scene`` translated by -``rebase_offset(scene)`` (in float64): moved so that the camera
-    is near the origin, every point of the scene with it. DESIGN.md's model depends on
-    differences of points only, so the image is the same; but both renderers compute in
+    """``scene`` translated by -``rebase_offset(scene)`` (in float64): moved so that what the
+    camera looks at is near the origin, every point of the scene with it. DESIGN.md's model
+    depends on differences of points only, so the image is the same; but both renderers compute in
     float32, whose resolution at a coordinate x is about x * 6e-8 (4 mm at 5e4 m), and near the
     origin what the camera sees is resolved finely (camera-relative rendering). Measured on a
     sphere and a cube 5e4 m from the origin, 3 m from the camera: rel_mae 7.4e-3 and max_rel 0.5
