@@ -65,7 +65,8 @@ def check_supported(obj: SceneObject, material: Material, where: str) -> None:
         needs.append("kr (cube-map reflection)")
     if needs:
         raise UnsupportedShadingError(
-            f"{where}: {obj.shading!r} shading evaluates the model per vertex and cannot use "
+            f"{where}: {obj.shading!r} shading evaluates the model per "
+            f"{'triangle' if obj.shading == 'flat' else 'vertex'} and cannot use "
             f"{material.key}'s {', '.join(needs)}; use shading = \"phong\"")
 
 

@@ -200,7 +200,8 @@ def _object(table: Table, index: int, materials: dict[str, Material]) -> SceneOb
                                          ("kr (cube-map reflection)", mat.has_reflection))
                  if used]
         if needs:
-            raise table.error("shading", f"{shading!r} shading evaluates the model per vertex "
+            raise table.error("shading", f"{shading!r} shading evaluates the model per "
+                                         f"{'triangle' if shading == 'flat' else 'vertex'} "
                                          f"and cannot use {mat.key}'s {', '.join(needs)}; use "
                                          "shading = \"phong\"")
     u, v = table.vector("uv_scale", (1.0, 1.0), n=2, limit=MAX_UV_SCALE)
