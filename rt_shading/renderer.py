@@ -24,7 +24,7 @@ from rt_shading.gpu_cache import ResourceCache, release_object
 from rt_shading.lights import LightUniforms, pack_lights
 from rt_shading.materials import material_maps, material_uniforms
 from rt_shading.programs import ProgramKey, programs
-from rt_shading.user_shaders import UserShader, draw_parts
+from rt_shading.user_shaders import UserShader, check_uniforms, draw_parts
 from validate.scene import shapes
 from validate.scene.model import Scene, SceneObject
 
@@ -199,7 +199,10 @@ def _set(program: moderngl.Program, name: str, value: object) -> None:
     if name in program:
         member = program[name]
         if isinstance(value, np.ndarray | list | tuple):
-            member.write(np.ascontiguousarray(value, np.float32).tobytes())  # type: ignore[union-attr]
+            data = np.ascontiguousarray(value, np.float32).tobytes()
+            if isinstance(value, list):  # an array the compiler trimmed to the elements read
+                data = data[:member.array_length * member.element_size]  # type: ignore[union-attr]
+            member.write(data)  # type: ignore[union-attr]
         else:
             member.value = value  # type: ignore[union-attr]
 
@@ -251,6 +254,7 @@ def _object_draw(
         program, vao, nbytes, extra, bound = draw_parts(
             ctx, scene, obj, options.user_shader, lights, options.reflection, env)
         uniforms.update(extra)
+        check_uniforms(options.user_shader, program, uniforms)
         return _Draw(program, vao, uniforms, bound, ProgramKey(fragment="user"), nbytes)
     if options.shader in ("constant", "uv", "position", "normal", "normal_raw"):
         key = ProgramKey(fragment=f"{options.shader}.frag")

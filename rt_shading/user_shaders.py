@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import moderngl
+import numpy as np
 
 from rt_shading import environments, normalmaps, textures
 from rt_shading.errors import RtShadingError
@@ -67,7 +68,9 @@ class UserShader:
 
 def _read(path: str | Path, what: str) -> str:
     try:
-        return Path(path).read_text("utf-8")
+        # utf-8-sig: a byte-order mark (some editors write one) is not GLSL; left in, it hides
+        # the #version line ("#version must appear on the first line") or is an invalid token
+        return Path(path).read_text("utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise UserShaderError(f"{path}: cannot read the {what} shader: {err}") from None
 
@@ -80,7 +83,9 @@ def load_user_shader(fragment: str | Path, vertex: str | Path | None = None) -> 
     declared: set[str] = set()
     found = False
     for text, path in ((frag, fragment), (vert or "", vertex)):
-        for match in _PRAGMA.finditer(text):
+        # comments blanked (offsets kept): a comment on the pragma's line is not a feature,
+        # and a pragma inside a comment declares nothing
+        for match in _PRAGMA.finditer(_without_comments(text)):
             found = True
             declared.update(w for w in re.split(r"[\s,()]+", match.group(1)) if w)
             try:
@@ -240,17 +245,36 @@ _DIRECTIVE = re.compile(r"^[ \t]*#[ \t]*(\w+)(.*)$")
 
 def _active_text(source: str, defines: dict[str, int]) -> str | None:
     """``source`` (comments blanked) with the lines that ``#if`` / ``#ifdef`` / ``#elif`` /
-    ``#else`` leave out under ``defines`` (and the source's own integer ``#define``s) blanked,
+    ``#else`` leave out under ``defines`` (and the source's own object-like ``#define``s, expanded) blanked,
     line numbers kept; None where a condition is beyond this small evaluator (then the caller
     checks nothing rather than guess)."""
-    known: dict[str, int] = dict(defines)
+    # macro name -> its body (None: a function-like macro, beyond this evaluator in an #if)
+    known: dict[str, str | None] = {k: str(v) for k, v in defines.items()}
+    known.update(__VERSION__="330", GL_core_profile="1")
+
+    def expand(expr: str, depth: int = 0) -> str:
+        """``expr`` with every identifier replaced by its macro body, expanded in turn (an
+        undefined one is 0, as the C preprocessor has it)."""
+        if depth > 32:
+            raise ValueError(expr)  # a self-referential macro
+
+        def one(m: re.Match[str]) -> str:
+            if m.group(0) not in known:
+                return "0"
+            body = known[m.group(0)]
+            if body is None:
+                raise ValueError(m.group(0))
+            return "(" + expand(body, depth + 1) + ")"
+
+        return re.sub(r"\b[A-Za-z_]\w*", one, expr)
+
     stack: list[tuple[bool, bool]] = []   # (this branch active, some branch of it taken)
     out = []
 
     def value(expr: str) -> bool:
         expr = re.sub(r"\bdefined\s*\(?\s*(\w+)\s*\)?",
                       lambda m: str(int(m.group(1) in known)), expr)
-        expr = re.sub(r"[A-Za-z_]\w*", lambda m: str(known.get(m.group(0), 0)), expr)
+        expr = expand(expr)
         expr = expr.replace("&&", " and ").replace("||", " or ")
         expr = re.sub(r"!(?!=)", " not ", expr)
         if not re.fullmatch(r"[\d\s()<>=!+\-*/%]*", re.sub(r"\b(and|or|not)\b", "", expr)):
@@ -277,8 +301,11 @@ def _active_text(source: str, defines: dict[str, int]) -> str | None:
             elif word == "endif":
                 stack.pop()
             elif word == "define" and active:
-                parts = rest.split(None, 1)
-                known[parts[0]] = int(parts[1]) if len(parts) > 1 and parts[1].isdigit() else 1
+                head = re.match(r"([A-Za-z_]\w*)(\()?\s*(.*)$", rest)
+                if head is None:
+                    raise ValueError(rest)
+                known[head.group(1)] = (None if head.group(2) else
+                                        head.group(3).strip() or "1")
             elif word == "undef" and active:
                 known.pop(rest.split()[0], None)
             out.append(line if active and not d else "")
@@ -332,6 +359,60 @@ def check_compiles(shader: UserShader) -> None:
                else "it declares no output")
         raise UserShaderError(f"{shader.fragment_path}: {got}: write the linear radiance to "
                               "'layout(location = 0) out vec4 NAME;' (docs/own-shaders.md)")
+    if len(locations) > 1 and None in locations:
+        raise UserShaderError(f"{shader.fragment_path}: it declares {len(locations)} outputs, "
+                              "not all with a layout location: which one the linker puts at "
+                              "location 0 is up to the driver. Write the linear radiance to "
+                              "'layout(location = 0) out vec4 NAME;' (docs/own-shaders.md)")
+
+
+_GL_TYPES = {0x1406: "float", 0x8B50: "vec2", 0x8B51: "vec3", 0x8B52: "vec4", 0x1404: "int",
+             0x8B53: "ivec2", 0x8B54: "ivec3", 0x8B55: "ivec4", 0x1405: "uint", 0x8B56: "bool",
+             0x8B5A: "mat2", 0x8B5B: "mat3", 0x8B5C: "mat4", 0x8B5E: "sampler2D",
+             0x8B60: "samplerCube"}
+
+
+def _suite_type(value: object) -> tuple[str, int | None]:
+    """(GLSL type, array length or None) of a value the suite sets (rt_shading.renderer._set:
+    a list is an array of lights' values, a tuple a vector, a 3x3 / 4x4 array a matrix)."""
+    if isinstance(value, list):
+        element, _ = _suite_type(value[0]) if value else ("float", None)
+        return element, len(value)
+    if isinstance(value, bool):
+        return "bool", None
+    if isinstance(value, int | float):
+        return "float", None
+    shape = np.shape(value)
+    if len(shape) == 2 and shape[0] == shape[1]:
+        return f"mat{shape[0]}", None
+    n = int(np.prod(shape))
+    return ("float" if n == 1 else f"vec{n}"), None
+
+
+def check_uniforms(shader: UserShader, program: moderngl.Program,
+                   uniforms: dict[str, object]) -> None:
+    """Every uniform of the interface that ``program`` keeps must have the type the suite sets
+    (docs/own-shaders.md): a ``vec4 kd`` or an ``int shininess`` would otherwise stop the draw
+    with the GL binding's bare "invalid uniform size" / "not an integer", naming no file. An
+    array may be shorter than the pass's lights (the compiler trims what is never read), not
+    longer (``[8]`` for a pass with one light: size it NUM_POINT etc.)."""
+    bare = _without_comments(shader.fragment_source)
+    for name, value in uniforms.items():
+        member = program.get(name, None)
+        if not isinstance(member, moderngl.Uniform):
+            continue
+        want, count = _suite_type(value)
+        got = _GL_TYPES.get(member.gl_type, f"GL type 0x{member.gl_type:x}")
+        length = member.array_length
+        if got == want and (length == 1 if count is None else length <= count):
+            continue
+        decl = re.search(rf"\buniform\b[^;]*\b{re.escape(name)}\b", bare)
+        where = (f"{shader.fragment_path}:{bare.count(chr(10), 0, decl.start()) + 1}" if decl
+                 else shader.vertex_path or shader.fragment_path)
+        declared = got + (f"[{length}]" if length > 1 or count is not None else "")
+        expected = want + (f"[{count}]" if count is not None else "")
+        raise UserShaderError(f"{where}: uniform '{name}' is declared {declared}; the suite "
+                              f"sets {expected} in this pass (docs/own-shaders.md)")
 
 
 def defines(scene: Scene, material: Material, lights: LightUniforms, reflects: bool

@@ -517,3 +517,82 @@ def test_a_black_image_is_not_diagnosed_as_the_light_reversed(scene: str, tmp_pa
     assert r.status == "fail"
     assert "light_reversed" not in [d["bug"] for d in r.diagnosis], \
         [d["summary"] for d in r.diagnosis]
+
+
+@pytest.mark.parametrize(("declaration", "use", "message"), [
+    ("uniform vec4 kd;", "kd.rgb", "uniform 'kd' is declared vec4; the suite sets vec3"),
+    ("uniform int kd;", "vec3(float(kd))", "uniform 'kd' is declared int; the suite sets vec3"),
+    ("uniform vec3 point_intensity[8];", "point_intensity[7]",
+     "uniform 'point_intensity' is declared vec3[8]; the suite sets vec3[1]"),
+])
+def test_a_uniform_of_another_type_names_file_line_and_types(
+        declaration: str, use: str, message: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    frag = tmp_path / "typed.frag"
+    frag.write_text("#version 330 core\nlayout(location = 0) out vec4 c;\n" + declaration
+                    + "\nvoid main() { c = vec4(" + use + ", 1.0); }\n")
+    out = tmp_path / "out"
+    code = main(["run", str(small_copy("point_plane_red", tmp_path, 16)), "--shader", str(frag),
+                 "--out", str(out), "--cache-dir", str(tmp_path / "cache"), "--jobs", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and not out.exists()
+    assert f"{frag}:3: " in err and message in err, err
+
+
+def test_interface_check_expands_the_shaders_own_macros(tmp_path: Path) -> None:
+    """A condition on a macro whose body is an expression is evaluated as that expression:
+    taking it as 1 made the check read an input the compiler left out, and refuse a valid
+    shader whose vertex stage (rightly) does not write it."""
+    from rt_shading.user_shaders import _active_text
+
+    src = ("#define USE_UV (HAS_DIFFUSE_MAP || HAS_NORMAL_MAP)\n#define TWICE USE_UV * 2\n"
+           "#if USE_UV\nin vec2 uv;\n#endif\n#if TWICE == 2\nin vec3 t;\n#endif\n"
+           "#define F(x) x\n#ifdef F\nin vec3 f;\n#endif\n")
+    off = _active_text(src, {"HAS_DIFFUSE_MAP": 0, "HAS_NORMAL_MAP": 0})
+    on = _active_text(src, {"HAS_DIFFUSE_MAP": 0, "HAS_NORMAL_MAP": 1})
+    assert off is not None and on is not None
+    assert "uv" not in off and "in vec3 t" not in off and "in vec3 f" in off
+    assert "uv" in on and "in vec3 t" in on
+    assert _active_text("#define A A\n#if A\nin vec3 a;\n#endif\n", {}) is None
+    assert _active_text("#define G(x) x\n#if G(1)\nin vec3 g;\n#endif\n", {}) is None
+
+
+def test_comments_on_or_around_the_features_pragma_are_not_features(tmp_path: Path) -> None:
+    frag = tmp_path / "f.frag"
+    frag.write_text("/*\n#pragma rt_features normal_map\n*/\n"
+                    "#pragma rt_features point, blinn /* what it does */ // and more\n"
+                    "layout(location = 0) out vec4 c;\nvoid main() { c = vec4(0.0); }\n")
+    assert load_user_shader(frag).features == {"point", "blinn"}
+
+
+def test_a_byte_order_mark_is_not_part_of_the_shader(tmp_path: Path) -> None:
+    frag = tmp_path / "bom.frag"
+    frag.write_bytes(b"\xef\xbb\xbf#version 330 core\r\nlayout(location = 0) out vec4 c;\r\n"
+                     b"void main() { c = vec4(0.0); }\r\n")
+    check_compiles(load_user_shader(frag))
+
+
+def test_two_outputs_without_layout_locations_are_refused(tmp_path: Path) -> None:
+    """The linker assigns the locations of outputs without a layout: which one the suite reads
+    is the driver's choice (Mesa put the first declared, a debug colour, at 0)."""
+    frag = tmp_path / "two.frag"
+    frag.write_text("out vec4 debug_colour;\nout vec4 radiance;\n"
+                    "void main() { debug_colour = vec4(1.0); radiance = vec4(0.0); }\n")
+    with pytest.raises(UserShaderError, match=r"two\.frag: it declares 2 outputs, not all"):
+        check_compiles(load_user_shader(frag))
+    frag.write_text("layout(location = 1) out vec4 debug_colour;\nout vec4 radiance;\n"
+                    "void main() { debug_colour = vec4(1.0); radiance = vec4(0.0); }\n")
+    with pytest.raises(UserShaderError, match="not all with a layout location"):
+        check_compiles(load_user_shader(frag))
+
+
+def test_lobe_findings_fit_the_one_specular_material_beside_a_diffuse_one(
+        tmp_path: Path) -> None:
+    """A glossy ball on a diffuse floor: the lobe is fitted over the ball alone (the floor
+    has none), so the n.l in the lobe is found there too."""
+    bug = tmp_path / "spec_cos.frag"
+    source = (SHADERS / "bugs" / "specular_times_cos.frag").read_text()
+    bug.write_text(source)
+    r = run_with(small_copy("mixed_lights_sphere_on_plane", tmp_path, 256), bug)
+    assert r.status == "fail"
+    assert r.diagnosis and r.diagnosis[0]["bug"] == "specular_times_cos", r.diagnosis

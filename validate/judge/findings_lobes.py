@@ -57,9 +57,14 @@ def _specular_findings(scene: Scene, name: str, test: np.ndarray, mask: np.ndarr
                        g: Geometry, light: LightField, cos: np.ndarray) -> list[Finding]:
     mats = {scene.material_of(o).name: scene.material_of(o) for o in scene.objects
             if (g.ids[mask] == o.index + 1).any()}
-    if len(mats) != 1:
+    specular = [k for k, x in mats.items() if x.has_specular]
+    if len(specular) != 1 and len(mats) != 1:
         return []  # one specular material in view: the fit has one exponent
-    m = next(iter(mats.values()))
+    m = mats[specular[0]] if len(specular) == 1 else next(iter(mats.values()))
+    # the fit over that material's objects alone: a diffuse-only floor beside a glossy ball
+    # has no lobe to fit, and its own kd would be read as the ball's
+    mask = mask & np.isin(g.ids, [o.index + 1 for o in scene.objects
+                                  if scene.material_of(o).name == m.name])
     if not m.has_specular or m.diffuse_map is not None or m.shininess <= 0:
         return []
     lit = cos > 0
