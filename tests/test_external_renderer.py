@@ -108,10 +108,25 @@ BAD_COMMANDS = {  # what the command does -> what the error must say
     "timeout": (f"{sys.executable} -c \"import time; time.sleep(30)\" {{out}}",
                 "timed out after 0.5 s"),
     "missing": ("/nonexistent/renderer {scene} {out}", "program '/nonexistent/renderer' not found"),
+    "not a program": (f"{Path(__file__).resolve().parent / '__init__.py'} {{scene}} {{out}}",
+                      "is not executable"),
+
+
+    "shifted window": (f"{sys.executable} -c \"import sys, numpy as np, OpenEXR; "
+                       "OpenEXR.File({'dataWindow': ((2, 1), (25, 16)), 'displayWindow': "
+                       "((0, 0), (23, 15))}, {'R': np.zeros((16, 24), np.float32), 'G': "
+                       "np.zeros((16, 24), np.float32), 'B': np.zeros((16, 24), np.float32)})"
+                       ".write(sys.argv[1])\" {out}",
+                       "data window starts at pixel (2, 1), not at (0, 0)"),
     "wrong size": (f"{sys.executable} -c \"import sys, numpy as np; "
                    "from validate.scene.imageio import write_exr; "
                    "write_exr(sys.argv[1], np.zeros((2, 3, 3)))\" {out}",
                    "wrote an image of shape (2, 3, 3), the film is (16, 24, 3)"),
+}
+BAD_PROGRAMS = {  # file content (made executable) -> what the error must say
+    "no #! line": (b"echo render\n", "cannot start: Exec format error"),
+    "missing #! interpreter": (b"#!/nonexistent/interpreter\n", "cannot start: the interpreter "
+                               "on its #! line was not found"),
 }
 
 
@@ -186,3 +201,77 @@ def test_a_run_where_no_scene_applies_says_so(make_scene, tmp_path: Path,  # typ
     assert code == 0
     assert "warning: no scene was judged: all 1 are not applicable" in text
     assert "planes only" in text
+
+
+def test_a_process_left_holding_the_output_does_not_hold_up_the_run(
+        make_scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # the renderer starts a helper in a session of its own (out of the group the timeout
+    # kills) that keeps the renderer's stdout and stderr open, writes its image and exits 0:
+    # the pass is done then, not when the helper ends, and never reported as timed out
+    pid_file = tmp_path / "helper.pid"
+    helper = f"import os, time; open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(60)"
+    renderer = ("import subprocess, sys, numpy as np; "
+                f"subprocess.Popen([sys.executable, '-c', {helper!r}], start_new_session=True); "
+                "from validate.scene.imageio import write_exr; "
+                "write_exr(sys.argv[1], np.zeros((16, 24, 3)))")
+    command = f"{sys.executable} -c {shlex.quote(renderer)} {{out}}"
+    scene = make_scene(SCENE)
+    start = time.monotonic()
+    try:
+        rgb = run_pass(command, scene, model_passes(scene)[0], timeout_s=20.0)
+        assert rgb.shape == (16, 24, 3)
+        assert time.monotonic() - start < 15.0
+    finally:
+        for _ in range(100):
+            if pid_file.exists() and pid_file.read_text():
+                os.kill(int(pid_file.read_text()), signal.SIGKILL)
+                break
+            time.sleep(0.05)
+
+
+def test_a_command_that_prints_a_lot_keeps_only_the_end_of_its_stderr(make_scene) -> None:  # type: ignore[no-untyped-def]
+    command = (f"{sys.executable} -c \"import sys; sys.stdout.write('x' * 50_000_000); "
+               "sys.stderr.write('y' * 1_000_000 + chr(10) + 'the real error'); sys.exit(1)\" {out}")
+    scene = make_scene(SCENE)
+    with pytest.raises(ExternalRendererError) as err:
+        run_pass(command, scene, model_passes(scene)[0])
+    text = str(err.value)
+    assert text.endswith("the real error") and len(text) < 70_000
+
+
+@pytest.mark.parametrize("case", sorted(BAD_PROGRAMS))
+def test_a_program_that_cannot_start_is_an_error_naming_it(case: str, make_scene,  # type: ignore[no-untyped-def]
+                                                           tmp_path: Path) -> None:
+    # not an internal error of the scene (the run would go on, and write a report)
+    content, message = BAD_PROGRAMS[case]
+    program = tmp_path / "render.sh"
+    program.write_bytes(content)
+    program.chmod(0o755)
+    scene = make_scene(SCENE)
+    with pytest.raises(ExternalRendererError, match=message):
+        run_pass(f"{program} {{scene}} {{out}}", scene, model_passes(scene)[0])
+
+
+@pytest.mark.parametrize("option", ["--renderer-cmd", "--shader", "--vertex"])
+def test_cli_refuses_an_empty_renderer_option(option: str, make_scene, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    # --renderer-cmd "$UNSET" must not validate rt_shading's own renderer in its place
+    scene = make_scene(SCENE)
+    out = tmp_path / "out"
+    code = main(["run", scene.file, f"{option}=", "--out", str(out), "--no-sweeps",
+                 "--no-cache", "-q"])
+    assert code == 2 and f"{option} is empty" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_cli_refuses_a_renderer_timeout_that_is_no_time_limit(value: str, tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]
+                                                              ) -> None:
+    # 0 and below timed every pass out at once; NaN and inf were an internal error per scene
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--renderer-cmd", RAYCAST, f"--renderer-timeout={value}",
+              "--out", str(out), "--no-sweeps", "--no-cache", "-q"])
+    assert exit_.value.code == 2
+    assert "argument --renderer-timeout: must be a finite number" in capsys.readouterr().err
+    assert not out.exists()

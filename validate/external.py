@@ -15,6 +15,7 @@ import contextlib
 import json
 import os
 import shlex
+import shutil
 import signal
 import subprocess
 import tempfile
@@ -54,31 +55,46 @@ def _tail(text: bytes, lines: int = 6) -> str:
     return "\n    ".join(out[-lines:])
 
 
-def _run_in_own_group(argv: list[str], timeout_s: float, where: str
+def _run_in_own_group(argv: list[str], timeout_s: float, where: str, stderr_path: Path
                       ) -> subprocess.CompletedProcess[bytes]:
     """Run ``argv`` to its end, in a process group of its own: past the timeout the whole group
     is killed, the processes the command started included (a wrapper script's renderer would
-    otherwise run on, holding the output pipes open, and the wait for them would never end)."""
-    try:
-        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                start_new_session=True)
-    except FileNotFoundError:
-        raise ExternalRendererError(f"{where}: program {argv[0]!r} not found") from None
-    except PermissionError:
-        raise ExternalRendererError(f"{where}: program {argv[0]!r} is not executable") from None
-    try:
-        stdout, stderr = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
+    otherwise run on after the suite gave up on it). Its stderr goes to ``stderr_path`` and its
+    stdout nowhere, never to pipes: the wait is for the program itself, not for the end of
+    its output, which a process it left running in another session (a daemon, a licence
+    server) may hold open for as long as it lives; and a verbose renderer's log costs no
+    memory. The result's stderr is the file's last 64 KiB."""
+    with open(stderr_path, "w+b") as err:
+        try:
+            proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err,
+                                    start_new_session=True)
+        except FileNotFoundError:
+            if shutil.which(argv[0]) is not None:  # it exists: its #! interpreter does not
+                raise ExternalRendererError(f"{where}: program {argv[0]!r} cannot start: the "
+                                            "interpreter on its #! line was not found") from None
+            raise ExternalRendererError(f"{where}: program {argv[0]!r} not found") from None
+        except PermissionError:
+            raise ExternalRendererError(f"{where}: program {argv[0]!r} is not executable"
+                                        ) from None
+        except OSError as err:  # ENOEXEC (a script without #!, a foreign binary), E2BIG, ...
+            raise ExternalRendererError(f"{where}: program {argv[0]!r} cannot start: "
+                                        f"{err.strerror or err}") from None
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc.pid)
+            proc.wait()
+            raise ExternalRendererError(f"{where}: timed out after {timeout_s:g} s") from None
+        except BaseException:  # KeyboardInterrupt: take the command's processes down too
+            _kill_group(proc.pid)
+            proc.wait()
+            raise
+        # what the command left running after its own exit holds nothing of ours: end it too
         _kill_group(proc.pid)
-        proc.communicate()
-        raise ExternalRendererError(f"{where}: timed out after {timeout_s:g} s") from None
-    except BaseException:  # KeyboardInterrupt: take the command's processes down too
-        _kill_group(proc.pid)
-        proc.communicate()
-        raise
-    # what the command left running after its own exit holds nothing of ours: end it too
-    _kill_group(proc.pid)
-    return subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr)
+        size = err.seek(0, os.SEEK_END)
+        err.seek(max(0, size - 65536))
+        stderr = err.read()
+    return subprocess.CompletedProcess(argv, proc.returncode, b"", stderr)
 
 
 def _kill_group(pgid: int) -> None:
@@ -95,7 +111,7 @@ def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.
         out = Path(tmp) / "out.exr"
         scene_json.write_text(json.dumps(pass_document(scene, spec)))
         argv = command_line(command, scene_json, out)
-        proc = _run_in_own_group(argv, timeout_s, where)
+        proc = _run_in_own_group(argv, timeout_s, where, Path(tmp) / "stderr.txt")
         if proc.returncode == EXIT_NOT_SUPPORTED:
             reason = _tail(proc.stderr, 1) or "no reason given"
             raise NotSupportedByCommand(f"--renderer-cmd {command!r} does not support this "
@@ -108,10 +124,14 @@ def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.
         if not out.is_file() or out.stat().st_size == 0:
             raise ExternalRendererError(f"{where}: exited 0 but wrote nothing to {{out}}")
         try:
-            rgb = imageio.read_exr_rgb(out)
+            channels, origin = imageio.read_exr_window(out)
+            rgb = imageio.rgb_of_channels(channels, out)
         except (ImageError, OSError, ValueError) as err:
             raise ExternalRendererError(f"{where}: wrote an unreadable image "
                                         f"(not a linear RGB EXR): {err}") from None
+        if origin != (0, 0):  # film pixel (0, 0) is the top-left: never a shifted window
+            raise ExternalRendererError(f"{where}: wrote an EXR whose data window starts at "
+                                        f"pixel {origin}, not at (0, 0) (the film's top-left)")
     want = (scene.render.height, scene.render.width, 3)
     if rgb.shape != want:
         raise ExternalRendererError(f"{where}: wrote an image of shape {rgb.shape}, the film "

@@ -5,6 +5,7 @@ exit codes (validate/cli/main.py documents them)."""
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,18 @@ def nonneg_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (``--renderer-timeout``; 0 or less would
+    time every call out at once, NaN and infinity are no limit the wait can take)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
     return value
 
 
@@ -270,7 +283,7 @@ def renderer_options(p: argparse.ArgumentParser, command: bool = True) -> None:
                        help="validate an external renderer: called once per pass with the "
                             "pass as JSON ({scene}, docs/scene-json.md); writes a linear EXR "
                             "to {out}")
-        p.add_argument("--renderer-timeout", type=float, default=120.0, metavar="S",
+        p.add_argument("--renderer-timeout", type=positive_seconds, default=120.0, metavar="S",
                        help="seconds one --renderer-cmd call may take (default 120)")
 
 
@@ -282,18 +295,23 @@ def renderer_under_test(args: argparse.Namespace):  # type: ignore[no-untyped-de
 
     shader, vertex = getattr(args, "shader", None), getattr(args, "vertex", None)
     command = getattr(args, "renderer_cmd", None)
-    if vertex and not shader:
+    # an empty value (an unset variable in a CI script: --renderer-cmd "$CMD") is an error,
+    # never "not given": that would validate rt_shading's own renderer in its place
+    for option, value in (("--shader", shader), ("--vertex", vertex)):
+        if value is not None and not value.strip():
+            raise ValidateError(f"{option} is empty")
+    if vertex is not None and shader is None:
         raise ValidateError("--vertex needs --shader (the fragment shader it feeds)")
-    if shader and command:
+    if shader is not None and command is not None:
         raise ValidateError("--shader and --renderer-cmd exclude each other")
-    if shader:
+    if shader is not None:
         from rt_shading.user_shaders import check_compiles, load_user_shader
         from validate.renderers import UserShaderRaster
 
         user = load_user_shader(shader, vertex)
         check_compiles(user)
         return UserShaderRaster(shader=user)
-    if command:
+    if command is not None:
         from validate.external import command_line
         from validate.renderers import ExternalCommand
 

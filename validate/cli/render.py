@@ -46,7 +46,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         else:
             imageio.write_exr(args.out, rgb, extra)
 
-    if args.shader and args.renderer != "raster":
+    if args.shader is not None and args.renderer != "raster":
         raise ValidateError("--shader renders with the raster: use --renderer raster")
     if args.renderer == "raster":
         import rt_shading

@@ -128,7 +128,11 @@ def read_exr_window(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray]
 
 def read_exr_rgb(path: str | os.PathLike[str]) -> np.ndarray:
     """The R, G, B channels of an EXR as ``(H, W, 3)`` float32 (Y is broadcast to grey)."""
-    channels = read_exr(path)
+    return rgb_of_channels(read_exr(path), path)
+
+
+def rgb_of_channels(channels: dict[str, np.ndarray], path: str | os.PathLike[str]) -> np.ndarray:
+    """``read_exr_rgb`` of channels already read (``read_exr_window``) from ``path``."""
     if all(c in channels for c in "RGB"):
         return np.stack([channels["R"], channels["G"], channels["B"]], axis=-1)
     if "Y" in channels:
