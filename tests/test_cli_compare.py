@@ -393,3 +393,34 @@ def test_json_document_for_bad_arguments_too(files: dict[str, Path],
         assert doc["reasons"] and doc["reasons"][0] in captured.err
     assert run(files["ref"], files["ref"], "--fail", "-1") == 4
     assert capsys.readouterr().out == ""  # no --json: no document
+
+
+def test_a_mask_selecting_no_pixel_is_an_error_not_a_pass(files: dict[str, Path], tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]
+                                                          ) -> None:
+    # found by a probe: an all-black (inverted, empty) mask compared nothing and passed
+    empty = tmp_path / "empty.png"
+    imageio.write_png(empty, np.zeros((16, 16), np.uint8))
+    capsys.readouterr()
+    assert run(files["ref"], files["big"], "--mask", empty) == 4
+    assert "selects no pixel" in capsys.readouterr().err.replace("\n", "")
+    nothing_inside = tmp_path / "nothing_inside.exr"
+    imageio.write_exr(nothing_inside, REF, {"interior": np.zeros((16, 16), np.float32)})
+    assert run(files["ref"], nothing_inside) == 4
+    assert run(files["ref"], nothing_inside, "--no-mask") == 0
+
+
+def test_heatmap_path_must_be_a_png_and_a_failed_comparison_keeps_its_code(
+        files: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # found by a probe: --heatmap x.exr wrote PNG bytes into a file named .exr
+    assert run(files["ref"], files["big"], "--heatmap", tmp_path / "h.exr") == 4
+    assert not (tmp_path / "h.exr").exists()
+    # NaN in the test image: the comparison fails (exit 2); no FLIP map can be drawn, which is
+    # a warning beside that verdict, not an exit 4 in its place
+    nan = REF.copy()
+    nan[0, 0, 0] = np.nan
+    bad = tmp_path / "nan.exr"
+    imageio.write_exr(bad, nan)
+    capsys.readouterr()
+    assert run(files["ref"], bad, "--heatmap", tmp_path / "f.png", "--heatmap-metric", "flip") == 2
+    assert "no heatmap written" in capsys.readouterr().err.replace("\n", "")

@@ -12,6 +12,7 @@ import os
 import re
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from validate.cli.common import LazyConsole, esc, nonneg_int
@@ -181,6 +182,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     png_values: ic.PngValues = "code" if args.idiff else "linear"
     peak = args.peak if args.peak is not None else (1.0 if args.idiff else None)
     use_stored_mask = not (args.no_mask or args.idiff)
+    if args.heatmap and Path(args.heatmap).suffix.lower() != ".png":
+        return refuse(COMPARE_EXIT_UNREADABLE, f"--heatmap {args.heatmap}: the heat map is a "
+                      "PNG: give a path ending in .png")
+    if args.heatmap and args.heatmap_metric == "flip" and args.no_flip:
+        return refuse(COMPARE_EXIT_UNREADABLE, "--heatmap-metric flip draws the FLIP map, "
+                      "which --no-flip turns off")
     try:
         thresholds = ic.Thresholds(
             fail=args.fail, fail_relative=args.fail_relative, fail_percent=args.fail_percent,
@@ -208,7 +215,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
         try:
             imageio.write_png(args.heatmap, ic.heatmap(result, args.heatmap_metric))
         except (ComparisonError, ImageError, OSError) as err:
-            return refuse(COMPARE_EXIT_UNREADABLE, f"heatmap {args.heatmap}: {err}")
+            if code != COMPARE_EXIT["fail"]:
+                return refuse(COMPARE_EXIT_UNREADABLE, f"heatmap {args.heatmap}: {err}")
+            # the comparison failed (non-finite values leave no FLIP map, say): that verdict
+            # is the answer, the missing heat map a note beside it
+            console.print(f"[yellow]warning:[/] no heatmap written to {esc(args.heatmap)}: "
+                          f"{esc(err)}")
+            args.heatmap = None
     if args.json:
         from validate.jsonio import dumps
 

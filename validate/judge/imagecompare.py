@@ -364,6 +364,11 @@ def compare_images(reference: InputImage, test: InputImage, *,
         raise ImageMismatchError(f"mask is {mask.shape[1]}x{mask.shape[0]}, images are {w}x{h}")
     full = np.ones((h, w), bool)
     sel2 = full if mask is None else np.asarray(mask, bool)
+    if not sel2.any():
+        # zero pixels compared would read as two identical images (no pixel fails): a mask
+        # inverted or left empty by mistake must not pass
+        raise ComparisonError(f"the mask ({source}) selects no pixel: there is nothing to "
+                              "compare (--no-mask compares every pixel)")
     timings: dict[str, float] = {}
     notes: dict[str, str] = {}
 
