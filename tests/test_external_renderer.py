@@ -101,11 +101,11 @@ def test_example_ray_caster_says_not_applicable_for_a_sphere(make_scene) -> None
 
 BAD_COMMANDS = {  # what the command does -> what the error must say
     "garbage": (f"{sys.executable} -c \"import sys; open(sys.argv[1], 'w').write('garbage')\" "
-                "{out}", "wrote an unreadable image"),
+                "{out} {scene}", "wrote an unreadable image"),
     "nothing": (f"{sys.executable} -c pass {{scene}} {{out}}", "wrote nothing"),
     "crash": (f"{sys.executable} -c \"import sys; sys.exit('boom: ' + sys.argv[1][-9:])\" "
               "{scene} {out}", "exited with status 1; its stderr ends:\n    boom: pass.json"),
-    "timeout": (f"{sys.executable} -c \"import time; time.sleep(30)\" {{out}}",
+    "timeout": (f"{sys.executable} -c \"import time; time.sleep(30)\" {{out}} {{scene}}",
                 "timed out after 0.5 s"),
     "missing": ("/nonexistent/renderer {scene} {out}", "program '/nonexistent/renderer' not found"),
     "not a program": (f"{Path(__file__).resolve().parent / '__init__.py'} {{scene}} {{out}}",
@@ -116,12 +116,19 @@ BAD_COMMANDS = {  # what the command does -> what the error must say
                        "OpenEXR.File({'dataWindow': ((2, 1), (25, 16)), 'displayWindow': "
                        "((0, 0), (23, 15))}, {'R': np.zeros((16, 24), np.float32), 'G': "
                        "np.zeros((16, 24), np.float32), 'B': np.zeros((16, 24), np.float32)})"
-                       ".write(sys.argv[1])\" {out}",
+                       ".write(sys.argv[1])\" {out} {scene}",
                        "data window starts at pixel (2, 1), not at (0, 0)"),
     "wrong size": (f"{sys.executable} -c \"import sys, numpy as np; "
                    "from validate.scene.imageio import write_exr; "
-                   "write_exr(sys.argv[1], np.zeros((2, 3, 3)))\" {out}",
+                   "write_exr(sys.argv[1], np.zeros((2, 3, 3)))\" {out} {scene}",
                    "wrote an image of shape (2, 3, 3), the film is (16, 24, 3)"),
+    "uint channels": (f"{sys.executable} -c \"import sys, numpy as np, OpenEXR; "
+                      "z = np.zeros((16, 24), np.uint32); "
+                      "OpenEXR.File({}, {c: z for c in 'RGB'}).write(sys.argv[1])\" "
+                      "{out} {scene}", "wrote integer (UINT) channels B, G, R"),
+    "escape sequences": (f"{sys.executable} -c \"import sys; "
+                         "sys.stderr.write(chr(27) + '[2J' + 'cleared'); sys.exit(1)\" "
+                         "{out} {scene}", "\\x1b[2Jcleared"),
 }
 BAD_PROGRAMS = {  # file content (made executable) -> what the error must say
     "no #! line": (b"echo render\n", "cannot start: Exec format error"),
@@ -172,7 +179,7 @@ def test_a_timed_out_command_takes_the_processes_it_started_down_with_it(
     child = ("import os, sys, time; os.close(1); os.close(2); "
              f"open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(60)")
     wrapper = (f"import subprocess, sys; subprocess.run([sys.executable, '-c', {child!r}])")
-    command = f"{sys.executable} -c {shlex.quote(wrapper)} {{out}}"
+    command = f"{sys.executable} -c {shlex.quote(wrapper)} {{out}} {{scene}}"
     scene = make_scene(SCENE)
     with pytest.raises(ExternalRendererError, match="timed out after 2 s"):
         run_pass(command, scene, model_passes(scene)[0], timeout_s=2.0)
@@ -214,7 +221,7 @@ def test_a_process_left_holding_the_output_does_not_hold_up_the_run(
                 f"subprocess.Popen([sys.executable, '-c', {helper!r}], start_new_session=True); "
                 "from validate.scene.imageio import write_exr; "
                 "write_exr(sys.argv[1], np.zeros((16, 24, 3)))")
-    command = f"{sys.executable} -c {shlex.quote(renderer)} {{out}}"
+    command = f"{sys.executable} -c {shlex.quote(renderer)} {{out}} {{scene}}"
     scene = make_scene(SCENE)
     start = time.monotonic()
     try:
@@ -231,7 +238,7 @@ def test_a_process_left_holding_the_output_does_not_hold_up_the_run(
 
 def test_a_command_that_prints_a_lot_keeps_only_the_end_of_its_stderr(make_scene) -> None:  # type: ignore[no-untyped-def]
     command = (f"{sys.executable} -c \"import sys; sys.stdout.write('x' * 50_000_000); "
-               "sys.stderr.write('y' * 1_000_000 + chr(10) + 'the real error'); sys.exit(1)\" {out}")
+               "sys.stderr.write('y' * 1_000_000 + chr(10) + 'the real error'); sys.exit(1)\" {out} {scene}")
     scene = make_scene(SCENE)
     with pytest.raises(ExternalRendererError) as err:
         run_pass(command, scene, model_passes(scene)[0])
@@ -275,3 +282,11 @@ def test_cli_refuses_a_renderer_timeout_that_is_no_time_limit(value: str, tmp_pa
     assert exit_.value.code == 2
     assert "argument --renderer-timeout: must be a finite number" in capsys.readouterr().err
     assert not out.exists()
+
+
+
+def test_a_command_without_the_scene_placeholder_is_refused(make_scene) -> None:  # type: ignore[no-untyped-def]
+    # every pass would get the same image: the program is never told which pass it renders
+    scene = make_scene(SCENE)
+    with pytest.raises(ExternalRendererError, match=r"has no \{scene\} placeholder"):
+        run_pass(f"{sys.executable} render.py {{out}}", scene, model_passes(scene)[0])

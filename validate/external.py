@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -44,14 +45,24 @@ def command_line(command: str, scene_json: Path, out: Path) -> list[str]:
         raise ExternalRendererError(f"--renderer-cmd {command!r}: {err}") from None
     if not words:
         raise ExternalRendererError("--renderer-cmd is empty")
-    if not any("{out}" in w for w in words):
-        raise ExternalRendererError(f"--renderer-cmd {command!r}: has no {{out}} placeholder "
-                                    "(where the program writes its EXR)")
+    for placeholder, what in (("{out}", "where the program writes its EXR"),
+                              ("{scene}", "the pass document it renders: without it every "
+                                          "pass would get the same image")):
+        if not any(placeholder in w for w in words):
+            raise ExternalRendererError(f"--renderer-cmd {command!r}: has no {placeholder} "
+                                        f"placeholder ({what})")
     return [w.replace("{scene}", str(scene_json)).replace("{out}", str(out)) for w in words]
 
 
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
 def _tail(text: bytes, lines: int = 6) -> str:
-    out = text.decode("utf-8", "replace").strip().splitlines()
+    """The last ``lines`` lines of a command's stderr, its control characters (terminal escape
+    sequences, carriage returns) shown as escapes rather than sent to the user's terminal."""
+    decoded = _CONTROL.sub(lambda m: f"\\x{ord(m.group(0)):02x}",
+                           text.decode("utf-8", "replace"))
+    out = decoded.strip().splitlines()
     return "\n    ".join(out[-lines:])
 
 
@@ -123,12 +134,19 @@ def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.
                                         f"{_tail(proc.stderr) or '(empty)'}")
         if not out.is_file() or out.stat().st_size == 0:
             raise ExternalRendererError(f"{where}: exited 0 but wrote nothing to {{out}}")
+        types: dict[str, str] = {}
         try:
-            channels, origin = imageio.read_exr_window(out)
+            channels, origin = imageio.read_exr_window(out, types)
             rgb = imageio.rgb_of_channels(channels, out)
         except (ImageError, OSError, ValueError) as err:
             raise ExternalRendererError(f"{where}: wrote an unreadable image "
                                         f"(not a linear RGB EXR): {err}") from None
+        integer = sorted(name for name, kind in types.items()
+                         if name in ("R", "G", "B", "Y") and not kind.startswith("float"))
+        if integer:  # UINT channels are codes, not radiance (docs/scene-json.md)
+            raise ExternalRendererError(f"{where}: wrote integer (UINT) channels "
+                                        f"{', '.join(integer)}: the suite reads linear radiance "
+                                        "as HALF or FLOAT")
         if origin != (0, 0):  # film pixel (0, 0) is the top-left: never a shifted window
             raise ExternalRendererError(f"{where}: wrote an EXR whose data window starts at "
                                         f"pixel {origin}, not at (0, 0) (the film's top-left)")

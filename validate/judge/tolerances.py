@@ -142,7 +142,7 @@ def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict:
     if metrics.nonfinite:
         # counted over the whole image, not only the pixels ``name`` judges (DESIGN.md: a
         # non-finite value fails the scene wherever it is)
-        verdict.fail(f"{name}: {metrics.nonfinite_test} non-finite values in the raster image, "
+        verdict.fail(f"{name}: {metrics.nonfinite_test} non-finite values in the image under test, "
                      f"{metrics.nonfinite_reference} in the reference (anywhere in the image)")
     if tol is None:
         verdict.fail(f"{name}: approximate scene without bounds: give expect.rel_mae and "

@@ -104,9 +104,12 @@ def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     return read_exr_window(path)[0]
 
 
-def read_exr_window(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
+def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None = None
+                    ) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
     """``read_exr``'s channels, and the (x, y) of the data window's top-left pixel (the first
-    stored pixel's coordinates in the EXR's pixel space; (0, 0) for most files)."""
+    stored pixel's coordinates in the EXR's pixel space; (0, 0) for most files). ``types``,
+    when given, receives each channel's stored numpy type name ("float16", "float32",
+    "uint32"), which the float32 arrays no longer show."""
     import OpenEXR
 
     path = Path(path)
@@ -115,8 +118,12 @@ def read_exr_window(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray]
                          else "file not found")
     try:
         with OpenEXR.File(str(path), separate_channels=True) as f:
-            channels = {name: np.array(ch.pixels, dtype=np.float32) for name, ch in
-                        f.channels().items()}
+            stored = f.channels()
+            channels = {name: np.array(ch.pixels, dtype=np.float32)
+                        for name, ch in stored.items()}
+            if types is not None:
+                types.update({name: np.asarray(ch.pixels).dtype.name
+                              for name, ch in stored.items()})
             window_min = f.header()["dataWindow"][0]
             origin = (int(window_min[0]), int(window_min[1]))
     except Exception as err:  # OpenEXR raises plain RuntimeError/Exception on bad files
