@@ -345,13 +345,55 @@ def check_interface(shader: UserShader, defines: dict[str, int]) -> None:
                 "what it would read is undefined (docs/own-shaders.md)")
 
 
+# Every uniform the suite sets in some pass (docs/own-shaders.md, "Uniforms", and the vertex
+# stage's): tests/test_own_shaders.py holds this to what the renderer sets over every shipped
+# scene. A shader may declare any of these whether or not this pass sets it.
+INTERFACE_UNIFORMS = frozenset({
+    "camera_position_world", "clip_from_world", "world_from_object", "world_normal_from_object",
+    "world_origin", "coordinate_scale_world", "object_id", "mirrored",
+    "ka", "kd", "ks", "kr", "shininess", "specular_norm", "ambient_radiance",
+    "point_position_world", "point_intensity",
+    "spot_position_world", "spot_axis_world", "spot_intensity", "spot_cutoff_rad",
+    "spot_inv_transition_rad", "spot_cos_cutoff", "spot_cos_beam",
+    "directional_to_light_world", "directional_irradiance",
+    "diffuse_map", "normal_map", "bump_map", "uv_scale", "bump_scale",
+    "environment_cube", "environment_scale",
+})
+
+
+def check_known_uniforms(shader: UserShader, program: moderngl.Program) -> None:
+    """Every uniform ``program`` keeps must be one the suite sets (``INTERFACE_UNIFORMS``) or
+    have an initializer: any other reads 0 (an unbound sampler, texture unit 0) in every pass,
+    which is a misspelt name or an engine's own uniform (``exposure``) far more often than a
+    constant meant, and the scene then fails with no word of why."""
+    sources = [(shader.fragment_path, _without_comments(shader.fragment_source))]
+    if shader.vertex_source is not None:
+        sources.append((shader.vertex_path or "", _without_comments(shader.vertex_source)))
+    for name in program:
+        member = program[name]
+        base = name.split("[", 1)[0]
+        if not isinstance(member, moderngl.Uniform) or base in INTERFACE_UNIFORMS:
+            continue
+        for path, bare in sources:
+            decl = re.search(rf"\buniform\b[^;]*\b{re.escape(base)}\b[^;]*;", bare)
+            if decl is None:
+                continue
+            if "=" in decl.group(0):  # uniform float exposure = 1.0; the linker sets it
+                break
+            line = bare.count("\n", 0, decl.start()) + 1
+            raise UserShaderError(
+                f"{path}:{line}: uniform '{base}' is not one the suite sets (docs/own-shaders.md, "
+                "'Uniforms'): it would read 0 in every pass. Use the interface's name, or give "
+                f"it an initializer ('uniform ... {base} = ...;') if a constant is meant")
+
+
 def check_compiles(shader: UserShader) -> None:
     """Compile ``shader`` once with every term off (raises ``UserShaderError`` with the log),
     check that every input its fragment stage reads is written by its vertex stage
     (``check_interface``, under every pass's defines as each is compiled), and that its
     fragment stage writes location 0: without an output there, what the suite reads is
     undefined (garbage that differs between drivers), not a wrong shading."""
-    user_programs.get(shader, {name: 0 for name in DEFINE_NAMES})
+    check_known_uniforms(shader, user_programs.get(shader, {name: 0 for name in DEFINE_NAMES}))
     locations = _output_locations(shader.fragment_source)
     if not locations or all(loc is not None and loc != 0 for loc in locations):
         at = sorted({loc for loc in locations if loc is not None})
@@ -396,6 +438,7 @@ def check_uniforms(shader: UserShader, program: moderngl.Program,
     with the GL binding's bare "invalid uniform size" / "not an integer", naming no file. An
     array may be shorter than the pass's lights (the compiler trims what is never read), not
     longer (``[8]`` for a pass with one light: size it NUM_POINT etc.)."""
+    check_known_uniforms(shader, program)
     bare = _without_comments(shader.fragment_source)
     for name, value in uniforms.items():
         member = program.get(name, None)

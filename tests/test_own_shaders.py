@@ -596,3 +596,57 @@ def test_lobe_findings_fit_the_one_specular_material_beside_a_diffuse_one(
     r = run_with(small_copy("mixed_lights_sphere_on_plane", tmp_path, 256), bug)
     assert r.status == "fail"
     assert r.diagnosis and r.diagnosis[0]["bug"] == "specular_times_cos", r.diagnosis
+
+
+@pytest.mark.parametrize(("declaration", "use", "initialized"), [
+    ("uniform float exposure;", "vec3(exposure)", "uniform float exposure = 1.0;"),
+    ("uniform vec3 camera_pos;", "camera_pos", "uniform vec3 camera_pos = vec3(0.5);"),
+    ("uniform sampler2D albedo;", "texture(albedo, vec2(0.5)).rgb", None),  # unbound
+])
+def test_a_uniform_the_suite_never_sets_is_refused_naming_file_and_line(
+        declaration: str, use: str, initialized: str | None, tmp_path: Path) -> None:
+    """Found by a probe: such a uniform read 0 in every pass, the scene failed black and
+    nothing said why. With an initializer it is a constant, and accepted."""
+    frag = tmp_path / "unset.frag"
+    head = "#version 330 core\nlayout(location = 0) out vec4 c;\n"
+    body = "\nvoid main() { c = vec4(" + use + ", 1.0); }\n"
+    frag.write_text(head + declaration + body)
+    with pytest.raises(UserShaderError, match=r"unset\.frag:3: uniform '\w+' is not one the "
+                                              "suite sets"):
+        check_compiles(load_user_shader(frag))
+    if initialized is not None:
+        frag.write_text(head + initialized + body)
+        check_compiles(load_user_shader(frag))
+
+
+def test_the_interface_uniforms_are_what_the_renderer_sets(tmp_path: Path) -> None:
+    """INTERFACE_UNIFORMS (what a user shader may declare) holds every uniform and sampler the
+    renderer sets for a user draw over every shipped scene, and nothing it never sets."""
+    import dataclasses
+
+    import rt_shading
+    import rt_shading.renderer as renderer
+    import rt_shading.user_shaders as user_shaders
+
+    seen: set[str] = set()
+    check, parts = user_shaders.check_uniforms, user_shaders.draw_parts
+
+    def spy_check(shader, program, uniforms):  # type: ignore[no-untyped-def]
+        seen.update(uniforms)
+        return check(shader, program, uniforms)
+
+    def spy_parts(*args, **kwargs):  # type: ignore[no-untyped-def]
+        result = parts(*args, **kwargs)
+        seen.update(name for name, _ in result[4])
+        return result
+
+    shader = load_user_shader(SHADERS / "phong.frag")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(renderer, "check_uniforms", spy_check)
+        mp.setattr(renderer, "draw_parts", spy_parts)
+        for path in sorted((ROOT / "reference_scenes").glob("*.toml")):
+            scene = load_scene(path)
+            scene = dataclasses.replace(scene, render=dataclasses.replace(
+                scene.render, width=8, height=8, ssaa=1))
+            rt_shading.render(scene, rt_shading.RenderOptions(user_shader=shader))
+    assert seen == set(user_shaders.INTERFACE_UNIFORMS)
