@@ -505,18 +505,24 @@ def test_cli_render_with_shader_writes_the_users_frame(tmp_path: Path) -> None:
     np.testing.assert_allclose(imageio.read_exr_rgb(bugged)[lit], np.pi * b[lit], rtol=1e-5)
 
 
-@pytest.mark.parametrize("scene", ["sphere_highlight", "nonuniform_scale_ellipsoid"])
+@pytest.mark.parametrize("scene", ["sphere_highlight", "nonuniform_scale_ellipsoid",
+                                   "backfaces_two_sided"])
 def test_a_black_image_is_not_diagnosed_as_the_light_reversed(scene: str, tmp_path: Path) -> None:
     # the reversed light reaches a sliver of the sphere in view: a black test was "fitted" by
     # it with residual ~ how dim that sliver is (0.09, 0.04), though nothing is lit where the
-    # reference is dark
+    # reference is dark; nor flatly as a feature not implemented (a probe: the one-sided model
+    # of the pass lighting only back sides is black, and "fitted" the black test exactly)
     frag = tmp_path / "black.frag"
-    frag.write_text("#version 330 core\nlayout(location = 0) out vec4 o;\n"
+    frag.write_text("#version 330 core\n#pragma rt_features point spot directional ambient phong two_sided\n"
+                    "layout(location = 0) out vec4 o;\n"
                     "void main() { o = vec4(0.0, 0.0, 0.0, 1.0); }\n")
     r = run_with(small_copy(scene, tmp_path), frag)
     assert r.status == "fail"
     assert "light_reversed" not in [d["bug"] for d in r.diagnosis], \
         [d["summary"] for d in r.diagnosis]
+    for d in r.diagnosis:
+        if d["bug"] == "feature_not_implemented":
+            assert "or nothing is written" in d["summary"], d["summary"]
 
 
 @pytest.mark.parametrize(("declaration", "use", "message"), [

@@ -163,9 +163,19 @@ def _feature_findings(scene: Scene, spec: Any, test: np.ndarray, good: np.ndarra
         scale = max(_rms(t), _rms(right))
         if scale == 0:
             continue
-        out.append(Finding("feature_not_implemented", spec.name, {"feature": feature},
-                           _rms(t - wrong) / scale, _rms(t - right) / scale,
-                           f"the test matches the model without {feature}"))
+        # the model without the feature must explain the test better than a black image does
+        # (EXPLAINS); where it is black itself (the one-sided model of a pass that lights only
+        # back sides) it cannot tell the feature missing from nothing written: say both
+        if _rms(t - wrong) > EXPLAINS * _rms(t):
+            continue
+        parameters = {"feature": feature}
+        detail = f"the test matches the model without {feature}"
+        if _rms(t) == 0:
+            parameters["test"] = "black, as is that model: or nothing is written at all"
+            detail = (f"the test is black where the reference is lit, as the model without "
+                      f"{feature} is: {feature} not implemented, or nothing written at all")
+        out.append(Finding("feature_not_implemented", spec.name, parameters,  # type: ignore[arg-type]
+                           _rms(t - wrong) / scale, _rms(t - right) / scale, detail))
     return out
 
 
