@@ -269,3 +269,26 @@ def test_a_light_in_the_surface_plane_is_named_when_its_cut_flags_every_pixel(
     flagged = result.mask_counts["near_discontinuity"]
     assert flagged == result.mask_counts["covered"] > 0, result.mask_counts
     assert f"light[0] (point) {flagged}" in reason and "light[1] (directional) 0" in reason, reason
+
+
+def test_a_stochastic_scenes_bound_use_is_beyond_its_references_noise(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: a scene judged against a noisy reference passed with "max_rel uses
+    211 % of its bound": the use was taken from the raw max_rel, whose noise the noise-aware
+    check allows for. The use is that of the error beyond the reference's own noise."""
+    from validate.judge.noise import NoiseCheck
+    from validate.runner import SceneResult
+
+    scene = make_scene(PLANE)
+    tol = Tolerance(rel_mae=0.5, max_rel=100.0, why="stated", source="scene")
+    metrics = m.Metrics(pixels=100, rel_mae=0.3, max_rel=212.0, max_rel_pixel=(1, 1),
+                        max_rel_values=(1.0, 2.0), rmse=0.1, psnr=20.0, peak=1.0,
+                        nonfinite_test=0, nonfinite_reference=0)
+    noise = NoiseCheck(name="interior", mode="equal", status="pass", reason="", spp=256,
+                       metrics={"rel_mae": 0.3, "max_rel": 212.0},
+                       noise_floor={"rel_mae": 0.1, "max_rel": 180.0},
+                       excess={"rel_mae": 0.2, "max_rel": 32.0})
+    result = SceneResult(scene, Verdict(), tol, metrics=metrics, noise=noise)
+    use = result.bound_use
+    assert use is not None
+    assert use.max_rel == pytest.approx(0.32) and use.rel_mae == pytest.approx(0.4)
+    assert result.judgement.verdict == "pass", result.judgement

@@ -93,10 +93,20 @@ class SceneResult:
     edges: bounds.EdgeCheck | None = None  # the edge pixels against their sub-pixel bound
     model: dict[str, Any] | None = None  # the approximation's error model and its check
 
+    def _judged_excess(self) -> tuple[float | None, float | None]:
+        """(max_rel, rel_mae) as the checks judge them, where that is not the raw metric:
+        beyond the float32 budget (and the spot ramps'), or, against a stochastic reference,
+        beyond what the reference's own noise scores (``NoiseCheck.excess``): a bound's use is
+        not taken from the noise (a pass at "211 % of its bound" said otherwise)."""
+        if self.noise is not None and self.noise.excess:
+            return (max(self.noise.excess.get("max_rel", 0.0), 0.0),
+                    max(self.noise.excess.get("rel_mae", 0.0), 0.0))
+        return self.max_rel_excess, self.rel_mae_excess
+
     @property
     def bound_use(self) -> bounds.BoundUse | None:
-        return bounds.bound_use(self.scene, self.tolerance, self.metrics, self.max_rel_excess,
-                                self.rel_mae_excess)
+        return bounds.bound_use(self.scene, self.tolerance, self.metrics,
+                                *self._judged_excess())
 
     @property
     def judgement(self) -> bounds.SceneJudgement:
@@ -106,8 +116,9 @@ class SceneResult:
             return bounds.SceneJudgement("not_applicable",
                                          f"not applicable: {self.not_applicable}",
                                          bounds.scene_class(self.scene))
+        excess, mae_excess = self._judged_excess()
         return bounds.scene_verdict(self.scene, self.verdict, self.bound_use, self.metrics,
-                                    self.max_rel_excess, self.judged, self.rel_mae_excess)
+                                    excess, self.judged, mae_excess)
     not_applicable: str = ""  # why the renderer under test cannot be judged on this scene
     diagnosis: list[dict[str, Any]] = field(default_factory=list)  # most likely first
 
