@@ -214,3 +214,60 @@ def test_excess_rel_mae_test_has_no_false_alarms_on_a_perfect_image() -> None:
         c = noise.check("null", truth, ref, var, mask, spp=256, noise_sample=sample, **EXACT)
         alarms += c.excess_mae_z > 0 and c.status == "fail" and "rel_mae beyond" in c.reason
     assert alarms <= 4, f"{alarms} false alarms of the excess rel_mae test in 100 trials"
+
+
+def test_too_noisy_advice_names_the_key_that_sets_the_samples() -> None:
+    truth = smooth_image()
+    ref, var, _ = synthetic_reference(truth, 4, 11)
+    c = noise.check("few", truth, ref, var, MASK, spp=4, remedy=noise.SUPERSAMPLE_REMEDY,
+                    **EXACT)
+    assert c.status == "too_noisy" and "raise [reference] supersample" in c.reason
+    assert "raise [reference] spp" not in c.reason
+    c = noise.check("single", truth, truth, None, MASK, spp=1,
+                    remedy=noise.SUPERSAMPLE_REMEDY, **EXACT)
+    assert c.status == "too_noisy" and "raise [reference] supersample" in c.reason
+
+
+def test_a_supersampled_scene_too_noisy_is_told_to_raise_supersample(
+        make_scene, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+    """A supersampled reference takes (ssaa * supersample)^2 jittered strata whatever
+    [reference] spp says: its too-noisy advice must name supersample (it said spp, which
+    changes nothing: the same reasons at spp = 4096). The ambient-occlusion pass is sampled
+    with spp and keeps that advice."""
+    from validate.runner import RunSettings, run_scene
+
+    scene = make_scene("""
+        [render]
+        width = 24
+        height = 16
+        [camera]
+        position = [0.0, 1.0, 1.2]
+        target = [0.0, 0.0, 0.0]
+        [[lights]]
+        type = "directional"
+        direction = [0.3, -1.0, -0.4]
+        irradiance = 3.0
+        [materials.m]
+        kd = 0.9
+        [[objects]]
+        shape = "plane"
+        material = "m"
+        scale = 4.0
+        [reference]
+        supersample = 2
+        spp = 4096
+        [expect]
+        shadow = "absent"
+        rel_mae = 0.5
+        max_rel = 5.0
+        [expect.measured]
+        rel_mae = 0.1
+        date = "2027-01-01"
+        provenance = "test"
+    """)
+    result = run_scene(scene, RunSettings(timing_frames=0))
+    assert result.status == "too_noisy", result.verdict.reasons
+    assert result.verdict.too_noisy
+    for reason in result.verdict.too_noisy:
+        assert "raise [reference] supersample" in reason, reason
+        assert "raise [reference] spp" not in reason, reason

@@ -556,3 +556,19 @@ def test_a_warm_convergence_sweep_renders_nothing(tmp_path: Path, gl_context, mi
     # coverage pass still come from the cache
     assert calls and set(calls) == {"ambient_occlusion"}
     assert retimed_cache.stats.rendered == 2
+
+
+def test_analysis_may_name_the_dotted_key_a_bare_vary_key_resolved_to(tmp_path: Path) -> None:
+    """Found by a probe: ``key = "segments"`` with ``analysis.x = "objects[0].segments"`` (the
+    key it resolves to, as the sweep's own output names it) was refused as 'not a varied key'.
+    A bare key that resolves to several keys is still named only as written."""
+    path = _write(tmp_path, SPHERE.format(extra=""))
+    spec = _spec(path, [("objects[0].shading", ["flat", "phong"], []),
+                        ("segments", [8, 16], [("rings", [4, 8])])],
+                 analysis=sweeps.Analysis(x="objects[0].segments", group="objects[0].shading"))
+    assert spec.analysis.x == "segments" and spec.analysis.group == "objects[0].shading"
+    extra = '[[objects]]\nshape = "sphere"\nmaterial = "gold"\nsegments = 24\nposition = [2, 0, 0]'
+    two = _write(tmp_path, SPHERE.format(extra=extra), "two.toml")
+    with pytest.raises(SweepError, match=r"analysis.x: 'objects\[0\].segments' is not a varied"):
+        _spec(two, [("segments", [8, 16], [])],
+              analysis=sweeps.Analysis(x="objects[0].segments"))

@@ -19,7 +19,7 @@ from validate.judge import bounds, spot_ramps
 from validate.judge import metrics as m
 from validate.judge import tolerances as compare
 from validate.judge.masks import background_mask, coverage_masks, erode, pass_mask
-from validate.judge.noise import NoiseCheck
+from validate.judge.noise import SPP_REMEDY, SUPERSAMPLE_REMEDY, NoiseCheck
 from validate.reference.mitsuba.adapter import ReferenceImage
 from validate.reference.sources import DirectReferences, ReferenceSource, model_sum
 from validate.renderers import BuiltinRaster, NotApplicableError, RendererUnderTest
@@ -225,7 +225,8 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         if ref.stochastic:
             # judged where the pixel area is one surface (see the deviations below)
             check = compare.noise_check(spec.name, raster_pass, ref, erode(interior),
-                                        result.tolerance, detect_bias)
+                                        result.tolerance, detect_bias,
+                                        remedy=noise_remedy(spec))
             stochastic.append(ref)
             if ref.variance is not None:
                 sd_total += np.sqrt(ref.variance)
@@ -281,8 +282,10 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
         if any(r.variance is None for r in stochastic):
             whole.variance = None
         # a stochastic pass samples the whole pixel area: judge it where that is one surface
-        result.noise = compare.noise_check("interior", full.rgb, whole, erode(interior),
-                                           result.tolerance, detect_bias)
+        result.noise = compare.noise_check(
+            "interior", full.rgb, whole, erode(interior), result.tolerance, detect_bias,
+            remedy=" and ".join(dict.fromkeys(noise_remedy(s) for s, r, _ in summed.passes
+                                              if r.stochastic)) or SPP_REMEDY)
         if result.tolerance is None:
             compare.check_metrics("interior", result.metrics, None, result.verdict)
         else:
@@ -318,7 +321,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             mask = erode(interior) if real.stochastic else interior
             dev = compare.deviation(spec.name, spec.model_pass, model, real.rgb, mask,
                                     expectation, result.tolerance, reference=real,
-                                    detect_bias=detect_bias)
+                                    detect_bias=detect_bias, remedy=noise_remedy(spec))
             result.deviations[spec.name] = dev
             result.deviation_images[spec.name] = real.rgb
             if dev.status == "fail":
@@ -416,6 +419,14 @@ def run_scenes(scenes: Sequence[Scene], settings: RunSettings | None = None,
         r.reference_meta.setdefault("wall_s", time.perf_counter() - start)
         out.append(r)
     return out
+
+
+def noise_remedy(spec: PassSpec) -> str:
+    """What raises a stochastic pass's sample count: ``[reference] spp`` for the passes sampled
+    with the independent sampler (ambient occlusion), ``[reference] supersample`` for the others,
+    which are stochastic only through supersampling (the adapter's ``stratified_sampler``: their
+    (ssaa * supersample)^2 jittered strata do not depend on spp)."""
+    return SPP_REMEDY if spec.info.stochastic else SUPERSAMPLE_REMEDY
 
 
 # -- the run's verdict ------------------------------------------------------------------------

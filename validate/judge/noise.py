@@ -74,6 +74,11 @@ POWER = 0.99  # probability with which a converged reference detects a bias of d
 OUTLIER_FRACTION = 0.0025  # share of (pixel, channel) outliers tolerated, as in Mitsuba's tests
 MIN_SPP = 16  # below this the per-pixel variance estimate is too unreliable to test with
 DEFAULT_DETECT_BIAS = 0.01  # the suite's default for expect.detect_bias (docs/scene-format.md)
+# The advice of a "too noisy" reason: what sets the sample count of the pass. An independent-
+# sampler pass (ambient occlusion) takes [reference] spp; a supersampled pass takes
+# (render.ssaa * reference.supersample)^2 jittered strata, which [reference] spp does not change.
+SPP_REMEDY = "raise [reference] spp"
+SUPERSAMPLE_REMEDY = "raise [reference] supersample; [reference] spp does not set its samples"
 
 Status = Literal["pass", "fail", "too_noisy"]
 Mode = Literal["equal", "differ"]
@@ -186,6 +191,7 @@ def check(
     detect_bias: float = DEFAULT_DETECT_BIAS,
     noise_sample: np.ndarray | None = None,
     mode: Mode = "equal",
+    remedy: str = SPP_REMEDY,
 ) -> NoiseCheck:
     """Judge the deterministic ``expected`` against the stochastic ``reference`` (see module doc).
 
@@ -193,6 +199,9 @@ def check(
         that of each pixel's mean, ``noise_sample`` an independent draw of reference - truth
     mask : (H, W) bool, the pixels to judge (interior)
     rel_mae_tol, max_rel_tol : the scene's tolerances (float32 allowances for exact scenes)
+    remedy : the advice a "too noisy" reason ends with: the key that sets this reference's
+        sample count (``SPP_REMEDY``, or ``SUPERSAMPLE_REMEDY`` for a supersampled pass, whose
+        count ``[reference] spp`` does not change)
     """
     e = np.asarray(expected, np.float64)
     r = np.asarray(reference, np.float64)
@@ -218,7 +227,7 @@ def check(
     if variance is None:
         return NoiseCheck(status="too_noisy", reason=(
             f"{name}: the reference has no variance estimate ({spp} sample(s) per pixel); "
-            f"raise [reference] spp"), **base)  # type: ignore[arg-type]
+            f"{remedy}"), **base)  # type: ignore[arg-type]
     if not sel.any():
         return NoiseCheck(status="fail", reason=f"{name}: no interior pixels to compare",
                           **base)  # type: ignore[arg-type]
@@ -291,10 +300,10 @@ def check(
         allowance_pixel=allow_px, allowance_pooled=allow_pool, metric_sd=metric_sd,
         excess_mae_z=excess_mae_z, **base,  # type: ignore[arg-type]
     )
-    return _decide(partial)
+    return _decide(partial, remedy)
 
 
-def _decide(c: NoiseCheck) -> NoiseCheck:
+def _decide(c: NoiseCheck, remedy: str = "") -> NoiseCheck:
     from dataclasses import replace
 
     worst_bias = max(range(3), key=lambda i: abs(c.bias[i]))
@@ -319,7 +328,7 @@ def _decide(c: NoiseCheck) -> NoiseCheck:
         why.append(f"pooled standard error {max(c.bias_se):.2g} > {c.se_required:.2g}, needed "
                    f"to detect a {100 * c.detect_bias:.3g}% bias")
     noisy = "the reference is too noisy: " + "; ".join(why)
-    more = " (raise [reference] spp)"
+    more = f" ({remedy or SPP_REMEDY})"
     if c.mode == "equal":
         if found:
             return replace(c, status="fail", reason=f"{c.name}: " + "; ".join(found))

@@ -203,8 +203,8 @@ class Deviation:
 
 def deviation(name: str, model_pass: str, model: np.ndarray, real: np.ndarray,
               mask: np.ndarray, expectation: str, tol: Tolerance | None,
-              reference: Any = None, detect_bias: float = noise.DEFAULT_DETECT_BIAS
-              ) -> Deviation:
+              reference: Any = None, detect_bias: float = noise.DEFAULT_DETECT_BIAS,
+              remedy: str = noise.SPP_REMEDY) -> Deviation:
     """Measure a deviation pass against its model pass and check the scene's expectation.
 
     ``reference`` is the deviation pass's ``ReferenceImage``; when it is stochastic the
@@ -214,7 +214,7 @@ def deviation(name: str, model_pass: str, model: np.ndarray, real: np.ndarray,
     """
     if reference is not None and reference.stochastic:
         return _stochastic_deviation(name, model_pass, model, reference, mask, expectation,
-                                     tol, detect_bias)
+                                     tol, detect_bias, remedy)
     metrics, fraction, mean_signed = _deviation_stats(real, model, mask)
     ok, reason = True, ""
     if expectation == "absent":
@@ -247,23 +247,24 @@ def _deviation_stats(real: np.ndarray, model: np.ndarray, mask: np.ndarray
 
 def noise_check(name: str, expected: np.ndarray, reference: Any, mask: np.ndarray,
                 tol: Tolerance | None, detect_bias: float,
-                mode: noise.Mode = "equal") -> noise.NoiseCheck:
+                mode: noise.Mode = "equal",
+                remedy: str = noise.SPP_REMEDY) -> noise.NoiseCheck:
     """``validate.judge.noise.check`` of a deterministic image against a stochastic ReferenceImage,
     with the scene's tolerance as the float32 allowance (0 when the scene has none)."""
     return noise.check(
         name, expected, reference.rgb, reference.variance, mask, spp=reference.spp,
         rel_mae_tol=tol.rel_mae if tol is not None else 0.0,
         max_rel_tol=tol.max_rel if tol is not None else 0.0,
-        detect_bias=detect_bias, noise_sample=reference.noise_sample, mode=mode)
+        detect_bias=detect_bias, noise_sample=reference.noise_sample, mode=mode, remedy=remedy)
 
 
 def _stochastic_deviation(name: str, model_pass: str, model: np.ndarray, reference: Any,
                           mask: np.ndarray, expectation: str, tol: Tolerance | None,
-                          detect_bias: float) -> Deviation:
+                          detect_bias: float, remedy: str = noise.SPP_REMEDY) -> Deviation:
     real = reference.rgb
     metrics, fraction, mean_signed = _deviation_stats(real, model, mask)
     mode: noise.Mode = "differ" if expectation == "present" else "equal"
-    check = noise_check(name, model, reference, mask, tol, detect_bias, mode)
+    check = noise_check(name, model, reference, mask, tol, detect_bias, mode, remedy)
     if expectation in UNJUDGED:
         return Deviation(name, model_pass, expectation, metrics, fraction, mean_signed, True, "",
                          check)

@@ -189,9 +189,12 @@ def make_spec(*, name: str, file: str, scene_path: Path,
         raise SweepError(file, "floor", "only a raster sweep renders a floor reference")
     resolved: list[Axis] = []
     seen: dict[str, str] = {}
+    aliases: dict[str, str] = {}  # the one dotted key a bare vary[i].key resolved to -> that key
     for i, (key, values, lockstep) in enumerate(axes):
         where = f"vary[{i}]"
         axis_keys = resolve_key(doc, key, file, where)
+        if len(axis_keys) == 1 and axis_keys[0] != key:
+            aliases[axis_keys[0]] = key
         columns: list[list[Any]] = [list(values)] * len(axis_keys)
         with_names = []
         for wkey, wvalues in lockstep:
@@ -236,10 +239,18 @@ def make_spec(*, name: str, file: str, scene_path: Path,
         raise SweepError(file, "analysis.fit_metrics", f"unknown metric {bad[0]!r} (fitted "
                                                        f"metrics: {', '.join(FIT_METRICS)})")
     names = {a.name for a in resolved}
+    # An axis is named as its vary[i].key was written; a bare key ("segments") that resolved to
+    # one dotted key may be named by either form in analysis.x / group ("objects[0].segments")
+    picked: dict[str, str | None] = {}
     for label, value in (("analysis.x", analysis.x), ("analysis.group", analysis.group)):
+        if value is not None and value not in names and value in aliases:
+            value = aliases[value]
         if value is not None and value not in names:
             raise SweepError(file, label, f"{value!r} is not a varied key (varied: "
                                           f"{', '.join(sorted(names))})")
+        picked[label] = value
+    analysis = dataclasses.replace(analysis, x=picked["analysis.x"],
+                                   group=picked["analysis.group"])
     return SweepSpec(name=name, file=file, scene_path=scene_path, axes=tuple(resolved),
                      description=description, set_values=set_values, converged=converged,
                      floor=floor, target=target, frames=frames, warmup=warmup,
