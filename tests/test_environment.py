@@ -32,6 +32,7 @@ def test_probe_of_the_default_variant_succeeds_here() -> None:
 def test_fallback_to_scalar_with_a_warning(monkeypatch, tmp_path) -> None:  # type: ignore[no-untyped-def]
     monkeypatch.setattr(variants, "_chosen", None)
     monkeypatch.setenv("VALIDATE_CACHE_DIR", str(tmp_path))  # no cached verdict
+    monkeypatch.setattr(variants, "_record_folder", [])  # nor one an earlier --cache-dir set
     monkeypatch.setattr(variants, "probe_variant", lambda v, timeout=0: (False, "", "aborted"))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

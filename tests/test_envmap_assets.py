@@ -99,3 +99,18 @@ def test_cc0_copies_have_no_negative_radiance() -> None:
         data = assets.load_environment(ENVMAPS / name)  # the loader rejects negative values
         assert data.shape == (512, 1024, 3) and data.min() >= 0.0
     assert assets.load_environment(ENVMAPS / "sunset.exr").max() == 6520.0
+
+
+def test_grey_alpha_png_environment_is_grey(tmp_path: Path) -> None:
+    # A grey + alpha PNG decodes to (H, W, 2); the environment must be its grey broadcast to
+    # RGB (alpha dropped), not a 2-channel array that fails later inside the cube conversion.
+    from PIL import Image
+
+    from validate.scene import assets
+
+    grey = np.arange(5 * 8, dtype=np.uint8).reshape(5, 8) * 6
+    Image.fromarray(np.dstack([grey, np.full_like(grey, 77)]), "LA").save(tmp_path / "la.png")
+    Image.fromarray(grey, "L").save(tmp_path / "l.png")
+    la = assets.load_environment(tmp_path / "la.png")
+    assert la.shape == (5, 8, 3)
+    np.testing.assert_array_equal(la, assets.load_environment(tmp_path / "l.png"))

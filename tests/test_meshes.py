@@ -360,3 +360,41 @@ def test_gltf_and_obj_of_one_model_render_alike_and_pass(tmp_path: Path) -> None
     np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6 * float(a.max()))
     result = run_scene(glb_scene, RunSettings(timing_frames=0, deviations=False))
     assert result.passed, result.verdict.reasons
+
+
+@pytest.mark.parametrize("binary", [False, True])
+def test_concave_ply_polygon_is_ear_clipped(tmp_path: Path, binary: bool) -> None:
+    # A C-shaped octagon (area 2.5) whose corner 0 lies on the notch: trimesh's fan from it
+    # covers the notch and overlaps itself (|area| 5.5); the PLY reader ear-clips it as OBJ's.
+    c = [(1, -0.5), (-0.5, -0.5), (-0.5, 0.5), (1, 0.5), (1, 1), (-1, 1), (-1, -1), (1, -1)]
+    head = (f"ply\nformat {'binary_little_endian' if binary else 'ascii'} 1.0\n"
+            "element vertex 8\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face 1\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    if binary:
+        body = b"".join(struct.pack("<3f", x, y, 0.0) for x, y in c)
+        body += struct.pack("<B8i", 8, *range(8))
+    else:
+        body = ("".join(f"{x} {y} 0\n" for x, y in c) + "8 0 1 2 3 4 5 6 7\n").encode()
+    path = tmp_path / "c.ply"
+    path.write_bytes(head + body)
+    d = shapes.read_mesh(path)
+    p, t = d.positions, d.indices
+    signed = 0.5 * np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])[:, 2]
+    assert len(t) == 6 and np.all(signed > 0)  # counter-clockwise seen from +z, as the file
+    assert np.abs(signed).sum() == pytest.approx(2.5, rel=1e-12)
+
+
+def test_only_cr_lf_end_obj_lines(tmp_path: Path) -> None:
+    # A comment holding byte 0x85 (cp1252's ellipsis, NEL when read as Latin-1), a form feed or
+    # U+2028 stays a comment: nothing after it is parsed, and the line numbers stay the file's.
+    quad = b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+    for comment in (b"# made by tool\x85 v 5 5 5", b"# page\x0cbreak",
+                    "# a\u2028v 5 5 5".encode()):
+        path = tmp_path / "c.obj"
+        path.write_bytes(comment + b"\n" + quad + b"f 1 2 3 4\n")
+        d = shapes.read_mesh(path)
+        assert len(d.positions) == 4 and d.info.ignored == {}
+        path.write_bytes(comment + b"\n" + quad + b"f 1 2 9\n")
+        with pytest.raises(meshes.MeshError, match=r"c\.obj:6: position index 9 out of range "
+                                                    r"\(the file has 4 positions"):
+            shapes.read_mesh(path)

@@ -101,7 +101,8 @@ def _data_texture(key: tuple[str, int, int]) -> np.ndarray:
 @functools.lru_cache(maxsize=16)
 def _environment(key: tuple[str, int, int]) -> np.ndarray:
     data, kind = _read_raw(Path(key[0]))
-    rgb = np.repeat(data[..., :1], 3, axis=-1) if data.shape[2] == 1 else data[..., :3]
+    # grey (1 channel) and grey + alpha (2: a PNG's LA) are broadcast, alpha is dropped
+    rgb = np.repeat(data[..., :1], 3, axis=-1) if data.shape[2] <= 2 else data[..., :3]
     linear = rgb.astype(np.float32) if kind == "linear" else imageio.srgb_to_linear(rgb)
     _check_finite(linear)
     if np.any(linear < 0):

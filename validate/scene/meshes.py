@@ -25,6 +25,7 @@ STL (facets).
 from __future__ import annotations
 
 import codecs
+import re
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -106,11 +107,16 @@ def decode_text(data: bytes, name: str) -> tuple[str, str]:
 
 def _logical_lines(text: str) -> list[tuple[int, str]]:
     """(first line number, text) with backslash continuations joined; CR, LF and CRLF end a
-    line, the last one needs no newline."""
+    line, the last one needs no newline. Only those: str.splitlines would also break at form
+    feeds, NEL (byte 0x85, the cp1252 ellipsis read as Latin-1), U+2028 ..., which can stand in
+    a comment and would turn the comment's rest into a statement and shift the line numbers."""
     out: list[tuple[int, str]] = []
     pending: list[str] = []
     start = 0
-    for number, line in enumerate(text.splitlines(), 1):
+    lines = re.split(r"\r\n|\r|\n", text)
+    if lines and lines[-1] == "":
+        lines.pop()  # the final newline ends the last line; it does not start another
+    for number, line in enumerate(lines, 1):
         if not pending:
             start = number
         stripped = line.rstrip()
