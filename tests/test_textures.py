@@ -345,3 +345,16 @@ def test_exact_and_approximate_texture_settings(tmp_path: Path, material: str, e
     imageio.write_png(tmp_path / "h.png", np.full((4, 4), 128, np.uint8))
     reasons = compare.approximations(plane_scene(tmp_path, material, extra=extra))
     assert (reasons == []) == exact, reasons
+
+
+def test_a_bilevel_png_is_a_grey_bump_map(tmp_path: Path) -> None:
+    """Found by a probe: a 1-bit PNG was read as RGB, and a bump map refused it ("got 3")."""
+    from PIL import Image
+
+    bits = np.zeros((4, 4), bool)
+    bits[1:3, 1:3] = True
+    Image.fromarray(bits).convert("1").save(tmp_path / "b.png")
+    grey = imageio.read_png(tmp_path / "b.png")
+    assert grey.ndim == 2 or grey.shape[2] == 1
+    np.testing.assert_array_equal(np.asarray(grey).reshape(4, 4), bits * 255)
+    plane_scene(tmp_path, "bump_map = 'b.png'")

@@ -205,7 +205,9 @@ def read_png(path: str | os.PathLike[str]) -> np.ndarray:
             im.load()
             if im.mode == "P":
                 im = im.convert("RGBA" if "transparency" in im.info else "RGB")
-            elif im.mode in ("1", "CMYK", "YCbCr", "LAB", "HSV"):
+            elif im.mode == "1":  # a bilevel image is grey (0 or 255), not colour
+                im = im.convert("L")
+            elif im.mode in ("CMYK", "YCbCr", "LAB", "HSV"):
                 im = im.convert("RGB")
             arr = np.asarray(im)
         codes16 = _png16_codes(path, rawmode, arr)
