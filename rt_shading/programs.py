@@ -42,6 +42,7 @@ class ProgramKey:
     bump_map: int = 0  # 0 none, 1 exact bilinear gradient, 2 finite differences
     framebuffer_f16: bool = False  # half-float colour target: clamp to its largest value
     flip_normal_map_green: bool = False  # diagnostics: the map's green negated (normalmaps.glsl)
+    uv_shift: bool = False  # the lookups' uv moved by uv_shift times the agreement reach
     fragment: str = "surface.frag"
     vertex: str = "surface.vert"
 

@@ -69,6 +69,9 @@ class RenderOptions:
     primitive_ids: bool = False  # also record each sample's triangle (RasterImage.primitive_ids)
     user_shader: UserShader | None = None
     flip_normal_map_green: bool = False  # diagnostics: the other normal-map green convention
+    # the maps' lookups moved by (du, dv) times the reach within which the other renderer's uv
+    # lies (surface.frag's uv_reach; validate.judge.texture_budget): (0, 0) leaves them
+    uv_shift: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass
@@ -280,10 +283,13 @@ def _object_draw(
             environment_lookup=env.lookup_code if reflects and env is not None else 0,
             flip_normal_map_green=options.flip_normal_map_green and maps.material.normal_map
             is not None,
+            uv_shift=options.uv_shift != (0.0, 0.0) and maps.material.has_maps,
         )
         uniforms.update(material_uniforms(material))
         uniforms.update(lights.values)
         uniforms.update(maps.uniforms(obj))
+        if key.uv_shift:
+            uniforms["uv_shift"] = tuple(float(x) for x in options.uv_shift)
         bound.extend(maps.textures())
         if reflects and env is not None:
             uniforms.update(env.uniforms)

@@ -79,5 +79,5 @@ def test_a_narrow_soft_spot_passes_and_a_ramp_bug_fails(make_scene, gl_context, 
     buggy = run_scene(scene, EXACT)
     assert not buggy.passed
     reason = " ".join(buggy.verdict.reasons)
-    assert "rel_mae" in reason and "beyond the spot ramps' float32 budget" in reason, reason
+    assert "rel_mae" in reason and "beyond the float32 budget of its spot ramps" in reason, reason
     assert buggy.rel_mae_excess is not None and np.isfinite(buggy.rel_mae_excess)

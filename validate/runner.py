@@ -15,7 +15,7 @@ import numpy as np
 
 from rt_shading.user_shaders import UserShaderError
 from validate.errors import ExternalRendererError, ValidateError
-from validate.judge import bounds, spot_ramps
+from validate.judge import bounds, spot_ramps, texture_budget
 from validate.judge import metrics as m
 from validate.judge import tolerances as compare
 from validate.judge.masks import background_mask, coverage_masks, erode, pass_mask
@@ -248,15 +248,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
               + compare.framebuffer_budget(scene, reference))
     result.max_rel_excess, _ = compare.excess_error(full.rgb, reference, interior, budget)
     if not stochastic:
-        tol = result.tolerance
-        if (tol is not None and result.metrics.pixels
-                and not result.metrics.rel_mae <= tol.rel_mae):
-            # rel_mae's fixed bound assumes unamplified round-off: a narrow spot ramp amplifies
-            # it (validate.judge.spot_ramps); judge beyond that budget, as max_rel is
-            ramps = spot_ramps.ramp_budget(scene)
-            if ramps is not None:
-                result.rel_mae_excess = compare.mean_excess(full.rgb, reference, interior,
-                                                            ramps)
+        _judge_amplified(scene, full.rgb, reference, interior, budget, result)
         compare.check_metrics("interior", result.metrics, result.tolerance, result.verdict,
                               result.max_rel_excess, result.rel_mae_excess)
         _judge_edges(scene, full.rgb, reference, masks, displacement, result)
@@ -329,6 +321,34 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             elif dev.status == "too_noisy":
                 result.verdict.undecided(dev.reason)
     result.reference_s = ref_time
+
+
+def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
+                     interior: np.ndarray, budget: np.ndarray, result: SceneResult) -> None:
+    """Where a metric breaks its bound, judge it beyond the float32 error that the scene's
+    amplifiers may add: a narrow spot ramp (``validate.judge.spot_ramps``) and exact lookups
+    of a detailed map (``validate.judge.texture_budget``), each pixel's share drawn by the
+    model. rel_mae's fixed bound and the image-space budget assume unamplified round-off. Only
+    computed then (it draws the frame a few times more): a scene within its bounds is judged
+    as it is."""
+    tol = result.tolerance
+    metrics = result.metrics
+    if tol is None or metrics is None or not metrics.pixels:
+        return
+    mae_over = not metrics.rel_mae <= tol.rel_mae
+    max_over = not (metrics.max_rel <= tol.max_rel
+                    or (result.max_rel_excess is not None
+                        and result.max_rel_excess <= tol.max_rel))
+    if not (mae_over or max_over):
+        return
+    parts = [b for b in (spot_ramps.ramp_budget(scene), texture_budget.lookup_budget(scene))
+             if b is not None]
+    if not parts:
+        return
+    amplified = np.sum(parts, axis=0)
+    result.rel_mae_excess = compare.mean_excess(test, reference, interior, amplified)
+    result.max_rel_excess, _ = compare.excess_error(test, reference, interior,
+                                                    budget + amplified)
 
 
 def _flag_sources(scene: Scene, full: Any) -> str:

@@ -17,6 +17,9 @@ uniform vec2 uv_scale;
 // The two renderers' interpolated uv (per unit uv, before uv_scale) differ by up to
 // uv_agreement / |n.v| (rt_shading/textures.py, measured by tests/test_texture_bounds.py)
 uniform float uv_agreement;
+#if UV_SHIFT
+uniform vec2 uv_shift;
+#endif
 #endif
 #if HAS_DIFFUSE_MAP
 uniform sampler2D diffuse_map;   // linear RGB (or sRGB decoded by the GPU), texel (0,0) = top-left
@@ -63,6 +66,11 @@ void main() {
     vec2 duv_dx = dFdx(uv);
     vec2 duv_dy = dFdy(uv);
     vec2 uv_reach = uv_agreement * abs(uv_scale) / max(abs(n_dot_v), GRAZING_COS);
+#if UV_SHIFT
+    // every lookup moved by uv_shift times that reach: the image the other renderer's uv could
+    // give (validate.judge.texture_budget), derivatives and reach kept from the unmoved uv
+    uv += uv_shift * uv_reach;
+#endif
 #endif
 #if NORMAL_MAP == 1 || BUMP_MAP > 0
     // The per-triangle frame (dp_du, dp_dv, geometric normal) jumps at triangle edges: mark

@@ -154,7 +154,8 @@ def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict:
     if not (metrics.rel_mae <= tol.rel_mae
             or (mae_excess is not None and mae_excess <= tol.rel_mae)):
         extra = ("" if mae_excess is None
-                 else f" ({mae_excess:.3g} beyond the spot ramps' float32 budget)")
+                 else f" ({mae_excess:.3g} beyond the float32 budget of its spot ramps and "
+                      "map lookups)")
         verdict.fail(f"{name}: rel_mae {metrics.rel_mae:.3g}{extra} > {tol.rel_mae:.3g}")
     beyond = metrics.max_rel if excess is None else excess
     if not (metrics.max_rel <= tol.max_rel or beyond <= tol.max_rel):
