@@ -223,3 +223,27 @@ def test_ssim_equals_scikit_image(name: str) -> None:
     assert masked.masked_pixels == np.count_nonzero(mask & inner)
     assert masked.mean == pytest.approx(float(want_map[mask & inner].mean()), rel=0,
                                         abs=SSIM_ORACLE_ABS)
+
+
+def test_a_memoised_flip_is_what_a_computed_one_is(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """validate run's FLIP is read from the error-model cache for a pair compared before: the
+    same map, mean and ppd as flip-evaluator's, and flip-evaluator is not called again."""
+    from rt_shading import cubecache
+
+    monkeypatch.setattr(cubecache, "_configured", [tmp_path])
+    rng = np.random.default_rng(3)
+    ref = rng.random((24, 32, 3)).astype(np.float32)
+    test = np.clip(ref + rng.normal(0, 0.05, ref.shape), 0, 1).astype(np.float32)
+    direct = perceptual.flip(ref, test, "LDR")
+    first = perceptual.flip(ref, test, "LDR", memoise=True)
+    calls = []
+    evaluate = perceptual._evaluate
+    monkeypatch.setattr(perceptual, "_evaluate", lambda *a: calls.append(1) or evaluate(*a))
+    again = perceptual.flip(ref, test, "LDR", memoise=True)
+    assert calls == []
+    for r in (first, again):
+        assert r.mean == direct.mean and r.parameters == direct.parameters
+        np.testing.assert_array_equal(r.map, direct.map)
+    # another pair is computed, not read
+    other = perceptual.flip(ref, ref, "LDR", memoise=True)
+    assert calls == [1] and other.mean == 0.0

@@ -106,13 +106,63 @@ def _prepare(image: Any, what: str) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
+def _evaluate(ref: np.ndarray, tst: np.ndarray, dynamic_range: DynamicRange,
+              parameters: dict[str, Any]) -> tuple[np.ndarray, float, dict[str, Any]]:
+    """(map, flip-evaluator's mean, the parameters it resolved) of two prepared images."""
+    import flip_evaluator
+
+    error_map, mean, used = flip_evaluator.evaluate(
+        ref, tst, dynamic_range, inputsRGB=dynamic_range == "LDR", applyMagma=False,
+        computeMeanError=True, parameters=parameters)
+    fmap = np.ascontiguousarray(np.asarray(error_map, dtype=np.float32)[..., 0])
+    kept = {k: used[k] for k in ("ppd", "startExposure", "stopExposure", "numExposures",
+                                 "tonemapper") if k in used}
+    if dynamic_range == "LDR":  # exposure settings are meaningless (inf / -1) for LDR-FLIP
+        kept = {"ppd": kept["ppd"]} if "ppd" in kept else {}
+    return fmap, float(mean), kept
+
+
+def _ldr_memoised(ref: np.ndarray, tst: np.ndarray, parameters: dict[str, Any]
+                  ) -> tuple[np.ndarray, float, dict[str, Any]]:
+    """``_evaluate`` of an LDR pair, read from the error-model cache when the same two images
+    were compared before (``validate.judge.modelcache``: keyed by both arrays' bytes, the ppd,
+    flip-evaluator's version and this module's source). A warm ``validate run`` draws and reads
+    byte-identical images, and FLIP was a sixth of its time. The map is one entry, the mean
+    and ppd (float64, as flip-evaluator returned them) another, so a hit gives exactly what a
+    computation gives."""
+    from importlib.metadata import version
+
+    from validate.judge import modelcache
+
+    inputs: dict[str, modelcache.Input] = {
+        "reference": ref, "test": tst, "ppd": repr(parameters.get("ppd")),
+        "flip_evaluator": version("flip-evaluator")}
+    code = ("validate.judge.perceptual",)
+    computed: list[tuple[np.ndarray, float, dict[str, Any]]] = []
+
+    def compute() -> tuple[np.ndarray, float, dict[str, Any]]:
+        if not computed:
+            computed.append(_evaluate(ref, tst, "LDR", parameters))
+        return computed[0]
+
+    fmap, _ = modelcache.load_or_build("flip-ldr-map", inputs, code, lambda: compute()[0])
+    scalars, _ = modelcache.load_or_build(
+        "flip-ldr-mean-ppd", inputs, code,
+        lambda: np.array([compute()[1], compute()[2].get("ppd", np.nan)], np.float64))
+    ppd = float(scalars[1])
+    return fmap, float(scalars[0]), ({"ppd": ppd} if np.isfinite(ppd) else {})
+
+
 def flip(reference: Any, test: Any, dynamic_range: DynamicRange, *,
-         mask: np.ndarray | None = None, ppd: float | None = None) -> FlipResult:
+         mask: np.ndarray | None = None, ppd: float | None = None,
+         memoise: bool = False) -> FlipResult:
     """FLIP of ``test`` against ``reference``.
 
     reference, test : (H, W, 3) float; LDR: sRGB-encoded in [0, 1]; HDR: linear, >= 0
     mask            : optional (H, W) bool; the mean is taken over it
     ppd             : pixels per degree of visual angle (flip-evaluator's default, 67, if None)
+    memoise         : LDR only: read the map and mean from the error-model cache where the
+                      same pair was compared before (``_ldr_memoised``)
     """
     if dynamic_range not in ("LDR", "HDR"):
         raise ComparisonError(f"FLIP: dynamic range must be 'LDR' or 'HDR', got {dynamic_range!r}")
@@ -148,16 +198,10 @@ def flip(reference: Any, test: Any, dynamic_range: DynamicRange, *,
                 f"below {HDR_MIN_PEAK_LUMINANCE:.3g} (2 x FLT_EPSILON), so flip-evaluator's "
                 "automatic exposure range is empty")
 
-    import flip_evaluator
-
-    error_map, mean, used = flip_evaluator.evaluate(
-        ref, tst, dynamic_range, inputsRGB=dynamic_range == "LDR", applyMagma=False,
-        computeMeanError=True, parameters=parameters)
-    fmap = np.ascontiguousarray(np.asarray(error_map, dtype=np.float32)[..., 0])
-    kept = {k: used[k] for k in ("ppd", "startExposure", "stopExposure", "numExposures",
-                                 "tonemapper") if k in used}
-    if dynamic_range == "LDR":  # exposure settings are meaningless (inf / -1) for LDR-FLIP
-        kept = {"ppd": kept["ppd"]} if "ppd" in kept else {}
+    if memoise and dynamic_range == "LDR":
+        fmap, mean, kept = _ldr_memoised(ref, tst, parameters)
+    else:
+        fmap, mean, kept = _evaluate(ref, tst, dynamic_range, parameters)
     masked: int | None = None
     value = float(mean)
     if mask is not None and not np.all(mask):

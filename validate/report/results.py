@@ -210,8 +210,10 @@ def write_image_set(folder: Path, raster_rgb: np.ndarray, interior: np.ndarray,
                           falsecolor.relative_error_image(raster_rgb, reference_rgb, mask))
         out["error_png"] = f"{rel}/error.png"
         try:
+            # memoised by content: a warm run's images are byte-identical to the last run's
             result = perceptual.flip(imageio.linear_to_srgb(reference_rgb),
-                                     imageio.linear_to_srgb(raster_rgb), "LDR", mask=mask)
+                                     imageio.linear_to_srgb(raster_rgb), "LDR", mask=mask,
+                                     memoise=True)
         except ComparisonError as err:
             flip = {"dynamic_range": "LDR", "mean": None, "note": str(err)}
         else:
