@@ -256,7 +256,80 @@ def mesh_shape(mesh: shapes.TriangleMesh, bsdf: Any, name: str) -> Any:
     return m
 
 
-def object_shape(obj: SceneObject, bsdf: dict[str, Any]) -> Any:
+# Mitsuba's hit point on a triangle much larger than its distance from the camera errs by
+# up to ~1e3 eps32 times the triangle's size (its float32 solve for the hit; a probe measured
+# 2.7 cm at 2 m from the camera on a plane 1000 m long, the raster's own point within 2e-5 of
+# the analytic one), where the raster's interpolation errs by a few eps32 times the coordinates.
+# The reference's mesh is therefore subdivided, every triangle into 4 at its edges' midpoints,
+# level after level, until no edge is longer than REFINE_EDGE times the camera's distance to
+# its target: the same surface, normals and uvs interpolated linearly as before (a midpoint's
+# values are its edge's mean, so a child interpolates exactly what its parent did), positions
+# rounded once to float32. Measured (tests/test_reference_refinement.py): a cube stretched
+# 100 x along z 2.5 m from the camera, rel_mae 2.6e-5 and max_rel 2.9e-4 (an exact scene's
+# fail) as 12 triangles, 2.4e-6 refined; of the shipped scenes, hard_point_light_close (a light
+# 0.1 mm above a 1 m plane seen from 7 mm) went from rel_mae 7.5e-5 to 8.5e-6, the two others
+# refined (checker_horizon_minification, env_grazing_mirror) did not move.
+REFINE_EDGE = 4.0
+MAX_REFINED_TRIANGLES = 2**22  # a level that would pass this is not taken
+
+
+def refine_length(scene: Scene) -> float:
+    """The longest edge the reference's meshes keep (``REFINE_EDGE`` x the camera's distance
+    to its target; inf when that is not a positive finite length)."""
+    d = float(np.linalg.norm(np.subtract(scene.camera.target, scene.camera.position)))
+    return REFINE_EDGE * d if d > 0.0 and np.isfinite(d) else float("inf")
+
+
+def refinement_level(mesh: shapes.TriangleMesh, max_edge: float) -> int:
+    """How many times ``subdivide`` halves the edges so that none is longer than ``max_edge``
+    (fewer where the triangle count would pass MAX_REFINED_TRIANGLES)."""
+    if mesh.indices.shape[0] == 0 or not np.isfinite(max_edge):
+        return 0
+    p = mesh.positions.astype(np.float64)[mesh.indices.astype(np.int64)]
+    longest = float(np.max(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=-1)))
+    if not longest > max_edge:
+        return 0
+    level = int(np.ceil(np.log2(longest / max_edge)))
+    while level > 0 and mesh.indices.shape[0] * 4**level > MAX_REFINED_TRIANGLES:
+        level -= 1
+    return level
+
+
+def subdivide(mesh: shapes.TriangleMesh, levels: int) -> shapes.TriangleMesh:
+    """``mesh`` with each triangle split into 4^levels, children in their parent's order
+    (triangle i's children are i * 4^levels .. (i + 1) * 4^levels - 1), winding kept."""
+    p = mesh.positions.astype(np.float64)
+    n = mesh.normals.astype(np.float64)
+    uv = mesh.uvs.astype(np.float64)
+    t = mesh.indices.astype(np.int64)
+    for _ in range(levels):
+        edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+        unique, inverse = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True)
+        mid = len(p) + inverse.reshape(3, -1)  # the midpoint of edge ab, bc, ca per triangle
+        a, b = unique[:, 0], unique[:, 1]
+        p = np.concatenate([p, 0.5 * (p[a] + p[b])])  # in float64: the same from either side
+        n = np.concatenate([n, 0.5 * (n[a] + n[b])])
+        uv = np.concatenate([uv, 0.5 * (uv[a] + uv[b])])
+        ab, bc, ca = mid
+        v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
+        t = np.stack([np.stack([v0, ab, ca], 1), np.stack([ab, v1, bc], 1),
+                      np.stack([ca, bc, v2], 1), np.stack([ab, bc, ca], 1)], axis=1).reshape(-1, 3)
+    return shapes.TriangleMesh(p.astype(np.float32), n.astype(np.float32),
+                               uv.astype(np.float32), t.astype(np.uint32))
+
+
+def object_levels(scene: Scene) -> dict[int, int]:
+    """Per object index, the ``refinement_level`` the reference's mesh of it takes (0 for an
+    analytic sphere); ``scene`` camera-relative, as the passes draw it."""
+    max_edge = refine_length(scene)
+    return {obj.index: 0 if obj.analytic_reference else refinement_level(
+        shapes.to_world(shapes.object_mesh(obj), shapes.world_from_object(obj)), max_edge)
+        for obj in scene.objects}
+
+
+def object_shape(obj: SceneObject, bsdf: dict[str, Any], max_edge: float = float("inf")) -> Any:
+    """The Mitsuba shape of ``obj`` with ``bsdf``, its mesh subdivided until no edge is longer
+    than ``max_edge`` (``refine_length`` of the scene; ``subdivide``)."""
     mi = _mi()
     world_from_object = shapes.world_from_object(obj)
     if obj.analytic_reference:
@@ -266,6 +339,9 @@ def object_shape(obj: SceneObject, bsdf: dict[str, Any]) -> Any:
         m = m @ np.block([[shapes.rotation_x(-90.0), np.zeros((3, 1))], [np.zeros((1, 3)), 1]])
         return {"type": "sphere", "to_world": mi.ScalarTransform4f(m.tolist()), "bsdf": bsdf}
     mesh = shapes.to_world(shapes.object_mesh(obj), world_from_object)
+    levels = refinement_level(mesh, max_edge)
+    if levels:
+        mesh = subdivide(mesh, levels)
     return mesh_shape(mesh, bsdf, f"object_{obj.index}")
 
 
@@ -276,6 +352,7 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
     moved so that the camera is near the origin, as the raster draws it:
     ``validate.scene.shapes.camera_relative``)."""
     scene = shapes.camera_relative(scene)
+    max_edge = refine_length(scene)
     k2 = scene.render.ssaa**2
     seed = scene.reference.seed if seed is None else seed
     stochastic = spec.info.stochastic
@@ -296,7 +373,8 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
             else {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0}
         )
         for obj in scene.objects:
-            d[f"object_{obj.index}"] = object_shape(obj, model_bsdf(scene.material_of(obj), obj))
+            d[f"object_{obj.index}"] = object_shape(
+                obj, model_bsdf(scene.material_of(obj), obj), max_edge)
     elif spec.kind in ("ambient", "ambient_occlusion"):
         d["light"] = {"type": "constant", "radiance": _rgb(scene.ambient_radiance)}
         d["integrator"] = (
@@ -306,7 +384,7 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
         )
         for obj in scene.objects:
             d[f"object_{obj.index}"] = object_shape(obj, ambient_bsdf(
-                scene.material_of(obj), obj, occlusion=spec.kind == "ambient_occlusion"))
+                scene.material_of(obj), obj, occlusion=spec.kind == "ambient_occlusion"), max_edge)
     elif spec.kind in ("reflection", "parallax", "background"):
         if scene.environment is None:
             raise MitsubaError(f"{scene.file}: pass {spec.name} needs an environment")
@@ -315,7 +393,7 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
             d["integrator"] = {"type": "path", "max_depth": 1}
             black = {"type": "diffuse", "reflectance": _rgb((0.0, 0.0, 0.0))}
             for obj in scene.objects:
-                d[f"object_{obj.index}"] = object_shape(obj, black)
+                d[f"object_{obj.index}"] = object_shape(obj, black, max_edge)
         else:
             d["integrator"] = (
                 {"type": "rt_unshadowed"}
@@ -325,7 +403,7 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
             )
             for obj in scene.objects:
                 d[f"object_{obj.index}"] = object_shape(
-                    obj, reflection_bsdf(scene.material_of(obj), obj))
+                    obj, reflection_bsdf(scene.material_of(obj), obj), max_edge)
     elif spec.kind == "coverage":
         # One sample at the centre of each of the k x k sub-pixels: the stratified grid's points
         k = scene.render.ssaa
@@ -340,7 +418,8 @@ def scene_dict(scene: Scene, spec: PassSpec, *, spp: int | None = None,
         for obj in scene.objects:
             albedo = (obj.index + 1.0) / COVERAGE_ID_SCALE
             d[f"object_{obj.index}"] = object_shape(
-                obj, {"type": "diffuse", "reflectance": {"type": "rgb", "value": albedo}})
+                obj, {"type": "diffuse", "reflectance": {"type": "rgb", "value": albedo}},
+                max_edge)
     else:
         raise MitsubaError(f"unknown pass kind {spec.kind!r}")
     return d, spp, seed, stochastic
@@ -358,6 +437,12 @@ def _coverage(scene: Scene, aov: np.ndarray) -> np.ndarray:
     to_camera = np.asarray(camera, np.float64) - aov[..., 7:10]
     back = hit & (np.einsum("...i,...i->...", aov[..., 4:7].astype(np.float64), to_camera) < 0)
     primitive = np.where(hit, np.rint(aov[..., 10]), -1.0)
+    # the triangle of the object's own mesh: a subdivided mesh's child i * 4^k + j is of i
+    levels = object_levels(shapes.camera_relative(scene))
+    divisor = np.ones_like(primitive)
+    for index, level in levels.items():
+        divisor[ids == index + 1] = 4.0**level
+    primitive = np.where(hit, np.floor(primitive / divisor), -1.0)
     return np.stack([ids, back.astype(np.float64), primitive], axis=-1).astype(np.float32)
 
 

@@ -294,7 +294,8 @@ def build(scene: Scene, specs: list[PassSpec]) -> tuple[dict[str, Any], RtPasses
         if not slots:  # background only: what the camera ray hits is black
             slots[f"slot{MODEL}"] = {"type": "diffuse",
                                      "reflectance": adapter._rgb((0.0, 0.0, 0.0))}
-        d[f"object_{obj.index}"] = adapter.object_shape(obj, {"type": "rt_select", **slots})
+        d[f"object_{obj.index}"] = adapter.object_shape(obj, {"type": "rt_select", **slots},
+                                                        adapter.refine_length(scene))
     integrator = RtPasses(mi.Properties())
     for s in specs:
         emitter = (lights.get(s.light_index) if s.kind in ("delta", "shadow")  # type: ignore[arg-type]
