@@ -122,9 +122,40 @@ def _prepare(source: str, path: str, defines: dict[str, int]) -> str:
         stop = start + len(directive)  # blank the directive, not a comment after it
         source = source[:start] + "".join(" " if b == c else c for b, c in zip(
             bare[start:stop], source[start:stop], strict=True)) + source[stop:]
-    header = "#version 330 core\n" + "".join(f"#define {k} {v}\n"
-                                             for k, v in sorted(defines.items()))
+    source, extensions = _hoist_extensions(source)
+    header = "#version 330 core\n" + extensions + "".join(f"#define {k} {v}\n"
+                                                         for k, v in sorted(defines.items()))
     return header + shader_source("user_interface.glsl") + "\n#line 1 0\n" + source
+
+
+_EXTENSION = re.compile(r"[ \t]*#[ \t]*extension\b")
+
+
+def _hoist_extensions(source: str) -> tuple[str, str]:
+    """(``source`` with its leading ``#extension`` directives blanked in place, those
+    directives). GLSL wants an ``#extension`` before any non-preprocessor token, and the
+    interface's helpers (``user_interface.glsl``) come before the user's text: left there, a
+    valid ``#version 330 core`` + ``#extension ...`` prelude fails to compile ("#extension
+    directive is not allowed in the middle of a shader"). Only the directives before the
+    user's first non-preprocessor line and outside any ``#if`` move; line numbers are kept
+    (each moved directive's own too, by a ``#line``)."""
+    bare = _without_comments(source)
+    lines = source.split("\n")
+    hoisted: list[str] = []
+    depth = 0
+    for i, line in enumerate(bare.split("\n")):
+        d = _DIRECTIVE.match(line)
+        if d is None:
+            if line.strip():
+                break  # the first non-preprocessor token
+            continue
+        word = d.group(1)
+        depth += word in ("if", "ifdef", "ifndef")
+        depth -= word == "endif"
+        if word == "extension" and depth == 0 and _EXTENSION.match(line):
+            hoisted.append(f"#line {i + 1} 0\n{line.strip()}\n")  # its errors name its line
+            lines[i] = ""
+    return "\n".join(lines), "".join(hoisted)
 
 
 def _log_with_files(log: str, vertex_path: str, fragment_path: str) -> str:
@@ -372,6 +403,18 @@ def check_known_uniforms(shader: UserShader, program: moderngl.Program) -> None:
     for name in program:
         member = program[name]
         base = name.split("[", 1)[0]
+        if isinstance(member, moderngl.UniformBlock):
+            # the suite binds no buffer to a uniform block: its members read whatever binding
+            # point 0 holds (nothing: zeros on Mesa), the interface's names inside one included
+            found = [(path, bare, decl) for path, bare in sources
+                     if (decl := re.search(rf"\buniform\s+{re.escape(base)}\s*{{", bare))]
+            where = (f"{found[0][0]}:{found[0][1].count(chr(10), 0, found[0][2].start()) + 1}"
+                     if found else shader.fragment_path)
+            raise UserShaderError(
+                f"{where}: uniform block '{base}': the suite sets no uniform block, so its "
+                "members would read 0 in every pass (docs/own-shaders.md, 'Uniforms'). Declare "
+                "the interface's uniforms one by one, and a constant of your own as "
+                f"'uniform ... NAME = ...;' or 'const'")
         if not isinstance(member, moderngl.Uniform) or base in INTERFACE_UNIFORMS:
             continue
         for path, bare in sources:

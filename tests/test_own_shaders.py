@@ -656,3 +656,67 @@ def test_the_interface_uniforms_are_what_the_renderer_sets(tmp_path: Path) -> No
                 scene.render, width=8, height=8, ssaa=1))
             rt_shading.render(scene, rt_shading.RenderOptions(user_shader=shader))
     assert seen == set(user_shaders.INTERFACE_UNIFORMS)
+
+
+def test_extension_directives_after_the_version_line_compile(tmp_path: Path) -> None:
+    """``#version 330 core`` then ``#extension`` lines is valid GLSL; the interface's helpers
+    come before the user's text, so left in place the directives were "not allowed in the
+    middle of a shader". They move in front of the helpers, and their errors keep their line."""
+    frag = tmp_path / "ext.frag"
+    body = "out vec4 o;\nvoid main() {\n    o = vec4(RT_PI);\n}\n"
+    frag.write_text("#version 330 core\n// engine prelude\n"
+                    "#extension GL_ARB_separate_shader_objects : enable\n"
+                    "#define MY_ONE 1\n#extension GL_ARB_shading_language_420pack : enable\n"
+                    + body)
+    vert = tmp_path / "ext.vert"
+    vert.write_text("#version 330 core\n#extension GL_ARB_separate_shader_objects : enable\n"
+                    "in vec3 in_position;\nuniform mat4 clip_from_world;\n"
+                    "void main() { gl_Position = clip_from_world * vec4(in_position, 1.0); }\n")
+    check_compiles(load_user_shader(frag, vert))
+    frag.write_text("#version 330 core\n\n#extension GL_NO_such_thing : require\n" + body)
+    with pytest.raises(UserShaderError, match=rf"{re.escape(str(frag))}:3:\d+: error"):
+        check_compiles(load_user_shader(frag, vert))
+
+
+@pytest.mark.parametrize("block", [
+    "layout(std140) uniform Material { vec4 tint; float exposure; };",
+    "uniform Lights { vec3 point_position_world[1]; vec3 point_intensity[1]; } lights;",
+])
+def test_a_uniform_block_names_file_and_line(block: str, tmp_path: Path) -> None:
+    """The suite binds no buffer to a uniform block: its members (the interface's own names
+    inside one too) read 0 in every pass, a black frame with no word of why."""
+    frag = tmp_path / "ubo.frag"
+    use = "tint * exposure" if "tint" in block else "vec4(lights.point_intensity[0], 1.0)"
+    frag.write_text("#version 330 core\nlayout(location = 0) out vec4 c;\n\n" + block
+                    + "\nvoid main() { c = " + use + "; }\n")
+    with pytest.raises(UserShaderError, match=rf"{re.escape(str(frag))}:4: uniform block"):
+        check_compiles(load_user_shader(frag))
+
+
+@pytest.mark.parametrize(("old", "new", "scene", "bug", "fitted"), [
+    # vec3 l = light - p, not normalised: on a plane under a point light r = h / cos, and the
+    # missing cosine fitted as well at the factor h (1.2), which that bug does not have
+    ("d * inversesqrt(r2), v, kd_eff", "d, v, kd_eff", "point_plane_red",
+     "light_not_normalised", {"exponent_of_r": 1.0, "factor": 1.0}),
+    ("d * inversesqrt(r2), v, kd_eff", "d, v, kd_eff", "point_sphere_falloff",
+     "light_not_normalised", {"exponent_of_r": 1.0, "factor": 1.0}),
+    # an engine's attenuation 1 / (1 + r^2): read as a constant factor (ratio 0.74) before
+    ("point_intensity[i] / r2", "point_intensity[i] / (1.0 + r2)", "point_plane_red",
+     "attenuation_polynomial", {"kc": 1.0, "kq": 1.0}),
+    ("point_intensity[i] / r2", "point_intensity[i] / (1.0 + r2)", "point_sphere_falloff",
+     "attenuation_polynomial", {"kc": 1.0, "kq": 1.0}),
+])
+def test_falloff_and_light_vector_ports_are_diagnosed_by_name(
+        old: str, new: str, scene: str, bug: str, fitted: dict[str, float],
+        tmp_path: Path) -> None:
+    source = PHONG.read_text()
+    assert old in source
+    frag = tmp_path / "port.frag"
+    frag.write_text(source.replace(old, new))
+    r = run_with(small_copy(scene, tmp_path), frag)
+    assert r.status == "fail", r.error
+    found = [d["bug"] for d in r.diagnosis]
+    assert found and found[0] == bug, [d["summary"] for d in r.diagnosis]
+    assert "missing_cosine" not in found and "constant_factor" != found[0]
+    for key, value in fitted.items():
+        assert r.diagnosis[0]["parameters"][key] == pytest.approx(value, rel=0.06), key

@@ -10,6 +10,8 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``constant_factor`` | log(T/R) = c, c != 0 | a light or material scaled by exp(c) |
 | ``no_falloff`` | log(T/R) = a + p log r, p = 2 | no inverse-square falloff |
 | ``missing_cosine`` | log(T/R) = a + p log(n.l), p = -1 | n.l missing in the diffuse term |
+| ``light_not_normalised`` | log(T/R) = a + p log r, p = 1, a = 0 | l = light - p not normalised |
+| ``attenuation_polynomial`` | R/T = kc / r^2 + kl / r + kq, kc and (kl, kq) both > 0 | 1 / (kc + kl r + kq r^2) in place of 1 / r^2 |
 | ``missing_clamp`` | the error lies where n.l < 0, fitted by the signed diffuse term and the ungated lobe | max(n.l, 0) missing, or the lobe not zeroed there |
 | ``phong_blinn_swapped`` | T = D + b S(lobe', n') with the other lobe fitting best | Phong and Blinn swapped |
 | ``wrong_exponent`` | the same with n' != shininess | a wrong specular exponent |

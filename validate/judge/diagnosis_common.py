@@ -62,6 +62,11 @@ BUGS: dict[str, tuple[str, str]] = {
     "constant_factor": ("ratio constant", "a light or material term scaled by a constant"),
     "no_falloff": ("ratio proportional to r^2", "no inverse-square falloff"),
     "missing_cosine": ("ratio proportional to 1/cos(theta)", "n.l missing"),
+    "light_not_normalised": ("ratio equal to the distance r to the light",
+                             "the direction to the light not normalised (n . (light - p))"),
+    "attenuation_polynomial": ("ratio r^2 / (kc + kl r + kq r^2)",
+                               "an engine's attenuation 1 / (kc + kl r + kq r^2) in place of "
+                               "the inverse square 1 / r^2"),
     "missing_clamp": ("error only where n.l < 0", "missing clamp max(n.l, 0)"),
     "phong_blinn_swapped": ("highlight displaced or the wrong size: the other lobe fits",
                             "Phong and Blinn swapped"),

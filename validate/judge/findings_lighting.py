@@ -1,6 +1,7 @@
 """The diagnosis's findings about the light and the diffuse term (``validate.judge.diagnosis``
 has the table of findings): log(T/R) fitted as a constant (``missing_inv_pi``,
-``constant_factor``), against log r (``no_falloff``) and against log(n.l) (``missing_cosine``);
+``constant_factor``), against log r (``no_falloff``, ``light_not_normalised``), as
+r^2 / (kc + kl r + kq r^2) (``attenuation_polynomial``) and against log(n.l) (``missing_cosine``);
 the error below the light's horizon (``missing_clamp``); the spot's transition and its ramp
 (``spot_ramp``); the model lit from the opposite direction (``light_reversed``).
 
@@ -36,19 +37,57 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
                            res, base))
     elif abs(c) > 0.01:
         out.append(Finding("constant_factor", name, {"ratio": math.exp(c)}, res, base))
+    unnormalised = False
     if light.r is not None and np.ptp(np.log(light.r)) > 0.05:
         p, a, res_r = _linear_fit(np.log(light.r), lq)
         if abs(p - 2.0) < EXPONENT_MATCH:
             out.append(Finding("no_falloff", name, {"exponent_of_r": p, "expected": 2.0,
                                                     "factor": math.exp(a)}, res_r, base))
+        # l = light - p not normalised: n.l is r cos, the ratio r itself (in metres, factor 1).
+        # On a plane under a point light r = h / cos: the missing cosine's fit is as good, at
+        # the factor h, which that bug (factor 1) does not have
+        if abs(p - 1.0) < EXPONENT_MATCH and abs(a) < FACTOR_MATCH:
+            unnormalised = True
+            out.append(Finding("light_not_normalised", name, {
+                "exponent_of_r": p, "expected": 1.0, "factor": math.exp(a)}, res_r, base))
+        f = _attenuation_finding(name, lq, light.r, base)
+        out.extend([f] if f else [])
     ok = cos > 0.05
     if ok.sum() >= MIN_PIXELS and np.ptp(np.log(cos[ok])) > 0.05:
         p, a, res_c = _linear_fit(np.log(cos[ok]), lq[ok])
-        if abs(p + 1.0) < EXPONENT_MATCH:
+        if abs(p + 1.0) < EXPONENT_MATCH and not (unnormalised and abs(a) >= FACTOR_MATCH):
             out.append(Finding("missing_cosine", name, {"exponent_of_cos": p, "expected": -1.0,
                                                         "factor": math.exp(a)},
                                res_c, _rms(lq[ok])))
     return out
+
+
+FACTOR_MATCH = 0.05  # |log factor| within which a fit's free factor is the bug's own 1
+
+
+def _attenuation_finding(name: str, lq: np.ndarray, r: np.ndarray, base: float
+                         ) -> Finding | None:
+    """The engine's attenuation 1 / (kc + kl r + kq r^2) in place of 1 / r^2 (a tutorial's
+    constants, or 1 / (1 + r^2)): R / T = kc / r^2 + kl / r + kq, linear in (kc, kl, kq). Named
+    only where the constant term and a distance term both matter over the pixels' r: kc alone
+    is ``no_falloff``, kq alone ``constant_factor``, kl alone (R / T = kl / r) a missing cosine
+    or an unnormalised l on a plane."""
+    inv = np.exp(-lq)
+    a = np.stack([1.0 / r**2, 1.0 / r, np.ones_like(r)], axis=1)
+    (kc, kl, kq), *_ = np.linalg.lstsq(a, inv, rcond=None)
+    poly = kc + kl * r + kq * r**2
+    if not np.all(poly > 0):
+        return None
+    res = _rms(lq - np.log(r**2 / poly))
+    median = float(np.median(poly))
+    rm = float(np.median(r))
+    # each term's share of the polynomial at the median distance: a term under 5 % of it is
+    # not resolved by the pixels' range of r (a sphere's spans a factor ~1.6)
+    if (kc < 0.05 * median or kl * rm + kq * rm**2 < 0.05 * median
+            or min(kl * rm, kq * rm**2) < -0.05 * median):
+        return None
+    return Finding("attenuation_polynomial", name, {"kc": float(kc), "kl": float(kl),
+                                                    "kq": float(kq)}, res, base)
 
 
 def _clamp_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.ndarray,
