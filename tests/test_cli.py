@@ -262,6 +262,41 @@ def test_run_refuses_an_out_folder_that_is_or_holds_the_scenes(tmp_path, capsys)
     assert [p.name for p in scenes.iterdir()] == ["a.toml"]
 
 
+def test_run_and_merge_refuse_an_out_that_is_not_a_run_folder(tmp_path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: `validate run scenes --out mydocs` replaced a folder of the user's own
+    files by the run folder (deleting them), `--out notes.txt` a file, and `--out .` rendered
+    everything, then stopped with a ValueError traceback (exit 1)."""
+    from validate.cli.main import main as cli_main
+    from validate.report.results import check_replaceable
+
+    scene = tmp_path / "scenes" / "a.toml"
+    scene.parent.mkdir()
+    scene.write_text("not even TOML: refused before anything is read")
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "thesis.tex").write_text("precious")
+    notes = tmp_path / "notes.txt"
+    notes.write_text("precious")
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    for out, why in ((docs, "not a run folder"), (notes, "not a folder"),
+                     (Path("."), "working directory")):
+        for argv in (["run", str(scene), "--out", str(out), "--no-sweeps", "-q"],
+                     ["merge", str(tmp_path / "s1"), str(tmp_path / "s2"), "--out", str(out)]):
+            assert cli_main(argv) == 2
+            err = capsys.readouterr().err.replace("\n", "")
+            if argv[0] == "run":
+                assert f"--out {out}:" in err and why in err, err
+    assert (docs / "thesis.tex").read_text() == "precious" and notes.read_text() == "precious"
+    # a new, an empty and a previous run's folder are replaceable
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "previous").mkdir()
+    (tmp_path / "previous" / "results.json").write_text("{}")
+    for ok in ("new", "empty", "previous"):
+        check_replaceable(tmp_path / ok)
+
+
 @pytest.mark.parametrize("command", ["refs", "run"])
 @pytest.mark.parametrize("value", ["0", "-5", "65537"])
 def test_reference_spp_out_of_range_is_a_usage_error(command, value, tmp_path: Path,

@@ -364,6 +364,53 @@ def test_malformed_baseline_names_file_and_key(tmp_path) -> None:  # type: ignor
     assert baselines.load(tmp_path / "absent.json") is None
 
 
+def test_malformed_baseline_stops_the_run_before_anything_renders(scenes, tmp_path, capsys,
+                                                                 monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Bad input before anything ran (exit 2, nothing written): a baseline that does not load
+    is read before the scenes render, not after a whole run's rendering is thrown away."""
+    import validate.jobs
+
+    (scenes / "baseline.json").write_text("{not json")
+
+    def no_render(*a, **k):  # type: ignore[no-untyped-def]
+        raise AssertionError("rendered before the baseline was read")
+
+    monkeypatch.setattr(validate.jobs, "RunJobs", no_render)
+    out = tmp_path / "out"
+    assert run("run", str(scenes), "--out", str(out), "--cache-dir", str(tmp_path / "c")) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("edit, key", [
+    ({"value": "abc"}, r"scenes.x.metrics.rel_mae.value: must be a number"),
+    ({"margin": "x"}, r"scenes.x.metrics.rel_mae.margin: must be a number"),
+    ({"fingerprint": "oops"}, r"scenes.x.fingerprint: must be a table"),
+    ({"file": 5}, r"scenes.x.file: must be a string"),
+])
+def test_hand_edited_baseline_is_an_error_not_a_crash(tmp_path, edit, key) -> None:  # type: ignore[no-untyped-def]
+    """A hand-edited entry of the wrong type is a BaselineError (exit 2, file: key: message),
+    not a TypeError from inside the comparison (a traceback, exit 1, after every render)."""
+    metric = {"value": 1e-7, "sd": 0.0, "margin": 1e-7}
+    rec = {"file": "x.toml", "status": "pass", "fingerprint": {},
+           "metrics": {"rel_mae": dict(metric), "max_rel_excess": dict(metric)}}
+    if "value" in edit or "margin" in edit:
+        rec["metrics"]["rel_mae"].update(edit)
+    else:
+        rec.update(edit)
+    path = tmp_path / "baseline.json"
+    path.write_text(json.dumps({"format": 2, "scenes": {"x": rec}}))
+    with pytest.raises(baselines.BaselineError, match=key):
+        baselines.load(path)
+
+
+def test_baseline_that_is_not_utf8_is_an_error(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "baseline.json"
+    path.write_bytes(b"\xff\xfe{}")
+    with pytest.raises(baselines.BaselineError, match="not valid JSON"):
+        baselines.load(path)
+
+
 def test_cache_dir_holds_the_variant_probe_record(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """--cache-dir is where everything the suite caches goes: the variant probe's verdict too
     (a machine fact, keyed by the LLVM library and versions), not the user's cache folder."""

@@ -240,14 +240,14 @@ def test_an_error_leaves_no_staging_folder(tmp_path: Path) -> None:
     scenes = [_small("point_plane_red.toml"), _small("spot_plane_cone.toml")]
     settings = RunSettings(timing_frames=0, warmup_frames=0)
     (tmp_path / "out").mkdir()
-    (tmp_path / "out" / "old.txt").write_text("previous run")
+    (tmp_path / "out" / "results.json").write_text("{}")  # a previous run's folder
     for jobs in (1, 2):
         with pytest.raises(ValidateError, match="exrs"):
             with RunFolder(tmp_path / "out", [s.name for s in scenes], exrs="some") as folder:
                 with RunJobs(scenes, [], settings, None, jobs=jobs, folder=folder) as work:
                     list(work.scenes())
         assert sorted(p.name for p in tmp_path.iterdir()) == ["out"], jobs
-        assert [p.name for p in (tmp_path / "out").iterdir()] == ["old.txt"]
+        assert [p.name for p in (tmp_path / "out").iterdir()] == ["results.json"]
 
 
 def test_a_killed_runs_hidden_folders_are_removed_by_the_next_run(tmp_path: Path) -> None:
@@ -278,3 +278,44 @@ def test_a_killed_runs_hidden_folders_are_removed_by_the_next_run(tmp_path: Path
         assert not abandoned[0].exists()
         assert folder.staging.name.startswith(owned_prefix("run"))
     assert sorted(p for p in tmp_path.iterdir()) == sorted(kept)
+
+
+_ORPHAN_PARENT = """
+import multiprocessing, os, signal, sys
+from concurrent.futures import ProcessPoolExecutor
+from validate.jobs import exit_with_parent
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=exit_with_parent, initargs=(0.1,))
+    with open(sys.argv[1], "w") as f:
+        f.write(str(pool.submit(os.getpid).result()))
+    os.kill(os.getpid(), signal.SIGKILL)  # no shutdown: the worker is left to itself
+"""
+
+
+def test_workers_end_when_the_parent_is_killed(tmp_path: Path) -> None:
+    """`validate run` killed by SIGTERM or SIGKILL left its --jobs workers blocked for ever on
+    the pool's call queue (orphans holding the GL context and the terminal's pipe)."""
+    import subprocess
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(_ORPHAN_PARENT)
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(root), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    pid_file = tmp_path / "worker.pid"
+    # no pipes: an orphan holding one would keep subprocess.run waiting for its end
+    subprocess.run([sys.executable, str(script), str(pid_file)], stdin=subprocess.DEVNULL,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=120,
+                   cwd=root, env=env, check=False)
+    worker = int(pid_file.read_text())
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.kill(worker, 9)
+    pytest.fail(f"worker {worker} outlived its killed parent")

@@ -226,3 +226,37 @@ def test_project_of_ones_own_run_from_its_parent_folder(
     baseline = json.loads((scenes / "baseline.json").read_text())
     assert sorted(baseline["scenes"]) == ["point_plane_red", "too_bright", "wrong_expectation"]
     assert f"accepted 3 scene(s) into {scenes / 'baseline.json'}" in text
+
+
+def test_a_baseline_that_does_not_load_is_said_not_a_traceback(
+        pytester: pytest.Pytester, scene_files, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: with a malformed baseline.json beside the scenes, --rt-report and
+    --rt-accept raised BaselineError out of pytest_sessionfinish (a traceback, no report), and
+    --rt-accept could not replace an older-format baseline as `validate baseline --update`
+    does; a regression against the baseline was not mentioned in the terminal at all."""
+    pytester.makepyfile(test_one=textwrap.dedent(f"""
+        def test_good(rt_validate):
+            rt_validate(r"{scene_files['good']}")
+        """))
+    baseline = scene_files["good"].parent / "baseline.json"
+    common = ["--rt-cache-dir", str(tmp_path / "cache"), "-p", "no:cacheprovider"]
+    baseline.write_text("{not json")
+    res = pytester.runpytest_subprocess("--rt-report", str(tmp_path / "rep"), *common)
+    assert res.ret == pytest.ExitCode.TESTS_FAILED
+    out = res.stdout.str()
+    assert "rt_validate: error:" in out and "not valid JSON" in out, out
+    assert "Traceback" not in out + res.stderr.str()
+    assert (tmp_path / "rep" / "index.html").is_file()
+    # an older format: --rt-accept replaces it, as `validate baseline --update` does
+    baseline.write_text('{"format": 1, "scenes": {}}')
+    res = pytester.runpytest_subprocess("--rt-accept", *common)
+    assert res.ret == pytest.ExitCode.OK and "accepted 1 scene(s)" in res.stdout.str()
+    import json
+
+    data = json.loads(baseline.read_text())
+    assert data["format"] == 2
+    # a regression is named in the summary
+    data["scenes"]["point_plane_red"]["metrics"]["rel_mae"].update(value=0.0, margin=0.0)
+    baseline.write_text(json.dumps(data))
+    res = pytester.runpytest_subprocess("--rt-report", str(tmp_path / "rep"), *common)
+    assert "1 scene(s) regressed against" in res.stdout.str()

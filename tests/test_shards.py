@@ -317,3 +317,20 @@ def test_merge_names_a_malformed_shard_record(tmp_path, capsys, key, value, mess
     err = capsys.readouterr().err.replace("\n", "")
     assert message in err and "shard1" in err, err
     assert not (tmp_path / "merged").exists()
+
+
+def test_merge_refuses_to_lose_the_baseline_the_shards_found(tmp_path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The shards recorded a baseline path relative to their working directory and found it; a
+    merge run elsewhere did not, and exited 0 for a run whose shard had regressed."""
+    folders = _synthetic_shards(tmp_path / "shards", **{
+        f"shard{k}": {"shard.baseline": {"path": "scenes/baseline.json", "strict": False},
+                      "regression": {"found": True, "summary": {}, "scenes": []}}
+        for k in (1, 2)})
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    out = tmp_path / "merged"
+    assert _run("merge", *map(str, folders), "--out", str(out)) == 2
+    err = capsys.readouterr().err.replace("\n", "")
+    assert "scenes/baseline.json" in err and "--baseline" in err, err
+    assert not out.exists()

@@ -148,12 +148,34 @@ def _sweep_files(folder: Any, outcome: SweepOutcome) -> SweepOutcome:
 _worker: dict[str, Any] = {}
 
 
+PARENT_POLL_S = 1.0  # how often a worker checks that the parent is alive
+
+
+def exit_with_parent(poll_s: float = PARENT_POLL_S) -> None:
+    """End this worker when the process that started it is gone. A parent killed without
+    shutting the pool down (SIGTERM, SIGKILL, the OOM killer) leaves its workers blocked for
+    ever on the call queue, whose write end each of them holds too (no EOF ever comes)."""
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="validate-parent-watch", daemon=True).start()
+
+
 def _init_worker(settings: RunSettings, references: Any, cube_root: Any,
                  raster_threads: int, folder: Any = None, probe_record: Any = None) -> None:
     from rt_shading import cubecache
     from validate.reference.mitsuba import variants
 
     # the raster's cube-face cache (and the error models beside it) as the parent has it
+    exit_with_parent()
     cubecache.configure(None if cube_root is None else cube_root.parent)
     if probe_record is not None:  # the variant probe's verdict where the parent keeps it
         variants.configure_record(probe_record)

@@ -255,20 +255,35 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
 
         path = _baseline_path(config, results)
         records = {r.scene.name: baselines.record(r) for r in results}
+        # a baseline that does not load is said (and fails the session), never a traceback
+        # that also loses the report
+        try:
+            previous, problem = baselines.load(path), None
+        except baselines.BaselineError as err:
+            previous, problem = None, err
+            if not (config.getoption("rt_accept") and baselines.older_format(path)):
+                notes.append(f"error: {err}")
+                if session.exitstatus == pytest.ExitCode.OK:
+                    session.exitstatus = pytest.ExitCode.TESTS_FAILED
         if folder is not None:
             from validate.report import results as results_io
             from validate.runner import RunSettings
 
             settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
                                    reference_spp=config.getoption("rt_reference_spp"))
-            extra = {"regression": baselines.compare(baselines.load(path), path, records)}
-            results_io.write_run(folder, results, settings, extra)
+            regression = baselines.compare(previous, path, records)
+            if problem is not None:
+                regression["note"] = str(problem)
+            results_io.write_run(folder, results, settings, {"regression": regression})
             notes.append(f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
+            regressed = [e["name"] for e in regression["scenes"] if e["status"] == "regressed"]
+            if regressed:
+                notes.append(f"{len(regressed)} scene(s) regressed against {path}: "
+                             f"{', '.join(regressed)}")
         if config.getoption("rt_accept"):
             if hasattr(config, "workerinput"):
                 notes.append("--rt-accept is ignored in an xdist worker (run without -n)")
-            else:
-                previous = baselines.load(path)
+            elif problem is None or baselines.older_format(path):  # an older one is replaced
                 baselines.write(path, baselines.build(records, path, {}, previous))
                 notes.append(f"accepted {len(records)} scene(s) into {path}")
     config.stash[_NOTES] = notes

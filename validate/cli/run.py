@@ -86,6 +86,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     jobs = getattr(args, "jobs", None)
     jobs = default_jobs(settings) if jobs is None else jobs  # a bad $VALIDATE_JOBS: before
+    # a baseline that does not load is bad input: said before anything renders, not after
+    path_b = baseline_data = None
+    if not args.no_baseline and renderer is None:
+        path_b = baseline_path(args, whole_run)
+        baseline_data = baselines.load(path_b)
     references = references_for(args)  # the cache is opened (made)
     out = []
     # the run folder is staged from the start: each scene's and sweep's files are written into
@@ -112,11 +117,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         if renderer is not None:
             # the baseline holds rt_shading's accepted metrics: it does not judge another renderer
             extra["renderer"] = renderer.describe()
-        if not args.no_baseline and renderer is None:
-            path_b = baseline_path(args, whole_run)
+        if path_b is not None:
             if shard_record is not None:
                 shard_record["baseline"] = {"path": _portable(path_b), "strict": bool(args.strict)}
-            regression = baselines.compare(baselines.load(path_b), path_b,
+            regression = baselines.compare(baseline_data, path_b,
                                            {r.scene.name: baselines.record(r) for r in out},
                                            strict=args.strict)
             extra["regression"] = regression
@@ -159,6 +163,8 @@ def _check_out_folder(out: Path, inputs: Sequence[str]) -> None:
     """Refuse an ``--out`` that is a scene folder given, or holds a scene file or folder given:
     the run folder replaces ``--out`` whole, which would delete the scenes (``validate run
     scenes --out scenes``)."""
+    from validate.report.results import check_replaceable
+
     target = out.resolve()
     for given in inputs:
         path = Path(given).resolve()
@@ -166,6 +172,7 @@ def _check_out_folder(out: Path, inputs: Sequence[str]) -> None:
             raise ValidateError(f"--out {out}: " + ("is" if path == target else "holds")
                                 + f" the scenes {given}; the run folder replaces --out, which "
                                   "would delete them: write it elsewhere")
+    check_replaceable(out)  # before any scene is read or rendered
 
 
 def _portable(path: Path) -> str:
@@ -242,7 +249,8 @@ def add_parser(sub: Any) -> None:
     scene_arguments(p)
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"output folder, replaced atomically (default: {DEFAULT_OUT}); "
-                        "refused when it is or holds a scene file or folder given")
+                        "refused when it is or holds a scene file or folder given, or "
+                        "exists and is neither empty nor a run folder (no results.json)")
     variant_options(p)
     p.add_argument("--frames", type=nonneg_int, default=10, metavar="N",
                    help="timed raster frames per scene; the median is reported (default 10)")

@@ -171,14 +171,14 @@ def load(path: str | os.PathLike[str]) -> dict[str, Any] | None:
     """The baseline at ``path`` (None when there is none); ``BaselineError`` when malformed."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         return None
     except OSError as err:
         raise BaselineError(str(path), "", f"cannot read: {err.strerror or err}") from None
     try:
-        data = json.loads(text)
-    except ValueError as err:
+        data = json.loads(raw.decode("utf-8"))
+    except ValueError as err:  # UnicodeDecodeError included
         raise BaselineError(str(path), "", f"not valid JSON ({err})") from None
     if not isinstance(data, dict) or data.get("format") != BASELINE_FORMAT:
         got = data.get("format") if isinstance(data, dict) else data
@@ -196,6 +196,16 @@ def load(path: str | os.PathLike[str]) -> dict[str, Any] | None:
             if not isinstance(m, dict) or not all(k in m for k in ("value", "sd", "margin")):
                 raise BaselineError(str(path), f"scenes.{name}.metrics.{metric}",
                                     "must have value, sd and margin")
+            for k in ("value", "sd", "margin"):  # a hand edit must not crash the comparison
+                if m[k] is not None and (isinstance(m[k], bool)
+                                         or not isinstance(m[k], (int, float))):
+                    raise BaselineError(str(path), f"scenes.{name}.metrics.{metric}.{k}",
+                                        f"must be a number or null, got {m[k]!r}")
+        for key, kind in (("fingerprint", dict), ("file", str), ("status", str)):
+            if key in rec and not isinstance(rec[key], kind):
+                raise BaselineError(str(path), f"scenes.{name}.{key}",
+                                    f"must be a {'table' if kind is dict else 'string'}, "
+                                    f"got {rec[key]!r}")
     return data
 
 

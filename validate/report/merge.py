@@ -229,8 +229,15 @@ def _regression(runs: Sequence[dict[str, Any]], entries: Sequence[dict[str, Any]
         return None
     path = Path(override if override is not None else baseline["path"])
     records = {e["name"]: e["baseline_record"] for e in entries if e.get("baseline_record")}
-    return baselines.compare(baselines.load(path), path, records,
-                             strict=bool(baseline.get("strict")))
+    data = baselines.load(path)
+    found = [r for r in runs if (r.get("regression") or {}).get("found")]
+    if data is None and override is None and found:
+        # the shards compared against it: a merge that cannot find it (another working
+        # directory) would drop their regressions and pass a regressed run
+        raise ShardError(f"{path}: the baseline the shards compared against is not found from "
+                         f"{Path.cwd()}: run the merge in the checkout the shards ran in, or "
+                         "name the file with --baseline FILE")
+    return baselines.compare(data, path, records, strict=bool(baseline.get("strict")))
 
 
 def merge_runs(folders: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str],
@@ -250,6 +257,7 @@ def merge_runs(folders: Sequence[str | os.PathLike[str]], out_dir: str | os.Path
     sweeps = _collect(paths, runs, "sweeps")
     out_dir = Path(out_dir)
     _check_out(out_dir, paths)
+    run_folder.check_replaceable(out_dir)
     scene_errors = _scene_errors(paths, runs)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     run_folder.remove_abandoned(out_dir)

@@ -269,6 +269,7 @@ class RunFolder:
     def __init__(self, out_dir: str | os.PathLike[str], scene_names: Sequence[str],
                  exrs: str = "main") -> None:
         self.out_dir = Path(out_dir)
+        check_replaceable(self.out_dir)
         self._made_parent = not self.out_dir.parent.exists()
         self.out_dir.parent.mkdir(parents=True, exist_ok=True)
         remove_abandoned(self.out_dir)
@@ -439,6 +440,29 @@ def _pid_alive(pid: int) -> bool:
     except (PermissionError, OSError):
         return True  # exists (another user's), or cannot tell: keep its folder
     return True
+
+
+def check_replaceable(out_dir: str | os.PathLike[str]) -> None:
+    """Refuse an output folder whose replacement would delete what is not a run folder: an
+    existing file, a folder that is neither empty nor holds a results.json (``--out ~/thesis``
+    deleted the thesis), or the working directory or a folder above it (``--out .``: a
+    traceback after every render, and the shell left in a deleted folder)."""
+    from validate.errors import ValidateError
+
+    target = Path(out_dir)
+    resolved = target.resolve()
+    cwd = Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents:
+        raise ValidateError(f"--out {target}: is the working directory or holds it; the run "
+                            "folder replaces --out whole: name a folder of its own")
+    if target.is_symlink() or (target.exists() and not target.is_dir()):
+        raise ValidateError(f"--out {target}: exists and is not a folder; the run folder "
+                            "replaces --out whole: name a folder of its own")
+    if target.is_dir() and not (target / "results.json").is_file() and any(target.iterdir()):
+        raise ValidateError(f"--out {target}: a folder that is not a run folder (no "
+                            "results.json) and not empty; the run folder replaces --out whole, "
+                            "which would delete its files: name a new or empty folder, or a "
+                            "previous run's")
 
 
 def remove_abandoned(out_dir: Path) -> list[Path]:
