@@ -220,11 +220,13 @@ def test_duplicate_scene_names_are_an_error(tmp_path: Path) -> None:
 
 
 def test_help_and_console_script() -> None:
-    result = subprocess.run([sys.executable, "-m", "validate.cli", "--help"],
-                            capture_output=True, text=True, check=False)
-    assert result.returncode == 0
-    for command in ("run", "render", "scenes"):
-        assert command in result.stdout
+    # python -m validate (what a user tries first, found by probes) and python -m validate.cli
+    for module in ("validate", "validate.cli"):
+        result = subprocess.run([sys.executable, "-m", module, "--help"],
+                                capture_output=True, text=True, check=False)
+        assert result.returncode == 0, result.stderr
+        for command in ("run", "render", "scenes"):
+            assert command in result.stdout
     with pytest.raises(SystemExit) as info:
         main(["frobnicate"])
     assert info.value.code == 2
