@@ -224,12 +224,13 @@ def test_close_light_error_comes_from_the_coordinates_resolution(gl_context, mit
         for name, image in (("raster", raster.rgb), ("mitsuba", mitsuba)):
             err, where = compare.excess_error(image, expected, hit, budget)
             assert err <= bound, f"scale {scale} {name}: {err:.3g} > {bound:.3g} at {where}"
-    # The scene's deviation is real and has that cause: at 1 m the exact bound fails, with the
-    # plane shrunk to 1 cm (the same view, coordinates 100 x finer) the scene is exact.
+    # Each renderer stays within that bound, so the scene's stated bounds hold; with the plane
+    # shrunk to 1 cm (the same view, coordinates 100 x finer) the scene is exact. (Until the
+    # reference's meshes were subdivided, the 1 m plane also failed the exact bound, max_rel
+    # excess 3.1e-4: most of that was Mitsuba's float32 hit on triangles 150 x larger than the
+    # view distance, validate.reference.mitsuba.adapter.subdivide, not the coordinates.)
     big = run_scene(_close(1.0), EXACT)
     small = run_scene(_close(0.01), EXACT)
-    assert not big.passed and big.max_rel_excess is not None
-    assert big.max_rel_excess > compare.EXACT_MAX_REL
     assert small.passed, small.verdict.reasons
     documented = load_scene(REFERENCE_SCENES / "hard_point_light_close.toml").expect
     assert documented.max_rel is not None and big.metrics is not None
