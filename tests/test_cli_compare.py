@@ -119,6 +119,92 @@ def test_exit_4_unreadable_input(files: dict[str, Path], tmp_path: Path,
     assert cli.main(["compare", str(files["ref"]), str(files["ref"]), "--bogus"]) == 4
 
 
+def test_damaged_exr_keeps_json_valid(files: dict[str, Path], tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    # a truncated EXR (a renderer killed mid-write): OpenEXR's binding prints a "Warning: ..."
+    # on stdout, which must not come before the --json document; it goes into the message
+    truncated = tmp_path / "truncated.exr"
+    truncated.write_bytes(files["ref"].read_bytes()[:-20])
+    for args in ((files["ref"], truncated), (files["ref"], files["ref"], "--mask", truncated)):
+        assert run(*args, "--json") == 4
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["verdict"] == "error" and "truncated.exr" in doc["reasons"][0]
+
+
+def _exr_with_subsampled_channel(path: Path, rgb: np.ndarray, name: str) -> None:
+    """An uncompressed scanline EXR (written byte by byte: the Python binding refuses to write
+    subsampled channels) whose channel ``name`` has x / y sampling 2."""
+    import struct
+
+    h, w = rgb.shape[:2]
+    planes = {c: rgb[..., i].astype("<f4") for i, c in enumerate("RGB")}
+    planes[name] = np.ascontiguousarray(planes.get(name, rgb[..., 0])[::2, ::2], "<f4")
+    sampling = {c: (2 if c == name else 1) for c in planes}
+    order = sorted(planes)
+
+    def attr(key: str, kind: str, data: bytes) -> bytes:
+        return key.encode() + b"\0" + kind.encode() + b"\0" + struct.pack("<i", len(data)) + data
+
+    chlist = b"".join(c.encode() + b"\0" + struct.pack("<iB3xii", 2, 0, sampling[c], sampling[c])
+                      for c in order) + b"\0"
+    box = struct.pack("<iiii", 0, 0, w - 1, h - 1)
+    header = (b"\x76\x2f\x31\x01" + struct.pack("<I", 2) + attr("channels", "chlist", chlist)
+              + attr("compression", "compression", b"\0") + attr("dataWindow", "box2i", box)
+              + attr("displayWindow", "box2i", box) + attr("lineOrder", "lineOrder", b"\0")
+              + attr("pixelAspectRatio", "float", struct.pack("<f", 1.0))
+              + attr("screenWindowCenter", "v2f", struct.pack("<ff", 0.0, 0.0))
+              + attr("screenWindowWidth", "float", struct.pack("<f", 1.0)) + b"\0")
+    lines = [b"".join(planes[c][y // sampling[c]].tobytes() for c in order
+                      if y % sampling[c] == 0) for y in range(h)]
+    blocks = [struct.pack("<ii", y, len(data)) + data for y, data in enumerate(lines)]
+    offsets, at = [], len(header) + 8 * h
+    for block in blocks:
+        offsets.append(at)
+        at += len(block)
+    path.write_bytes(header + b"".join(struct.pack("<Q", o) for o in offsets) + b"".join(blocks))
+
+
+def test_subsampled_channels_are_refused(files: dict[str, Path], tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    # a channel with x / y sampling 2 has a quarter of the pixels: refused by name (exit 4),
+    # never a traceback (which exited 1, "warn") nor a mask size mismatch
+    for name in ("B", "interior"):
+        sub = tmp_path / f"sub_{name}.exr"
+        _exr_with_subsampled_channel(sub, REF, name)
+        assert run(files["ref"], sub) == 4
+        assert f"sub_{name}.exr: EXR has subsampled channels, {name} (2 x 2)" in \
+            capsys.readouterr().err
+        assert run(files["ref"], sub, "--json") == 4
+        assert json.loads(capsys.readouterr().out)["verdict"] == "error"
+
+
+def test_luminance_chroma_exr_is_refused(files: dict[str, Path], tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    # Y, RY, BY: two images of the same luminance and opposite colour must not pass as grey
+    y = np.full((16, 16), 0.5, np.float32)
+    for name, sign in (("yc_a", 1.0), ("yc_b", -1.0)):
+        imageio.write_exr_channels(tmp_path / f"{name}.exr",
+                                   {"Y": y, "RY": sign * 0.2 + 0 * y, "BY": -sign * 0.1 + 0 * y})
+    assert run(tmp_path / "yc_a.exr", tmp_path / "yc_b.exr") == 4
+    assert "yc_a.exr: EXR is luminance / chroma (Y, BY, RY)" in capsys.readouterr().err
+    imageio.write_exr_channels(tmp_path / "grey.exr", {"Y": y})  # a plain grey Y still reads
+    assert run(tmp_path / "grey.exr", tmp_path / "grey.exr") == 0
+
+
+def test_other_formats_named_png_are_refused(files: dict[str, Path], tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    # Pillow opens a TIFF / JPEG by its content whatever the name: a float TIFF named .png was
+    # compared as 16-bit codes (0.5 read as 0.5 / 65535)
+    from PIL import Image
+
+    fake = tmp_path / "float_tiff.png"
+    Image.fromarray(np.full((16, 16), 0.5, np.float32), "F").save(fake, format="TIFF")
+    for args in ((files["grey"], fake), (files["ref"], files["ref"], "--mask", fake)):
+        assert run(*args) == 4
+        assert "float_tiff.png: not a PNG file (it is a TIFF image named .png)" in \
+            capsys.readouterr().err
+
+
 def test_mask_options(files: dict[str, Path]) -> None:
     # the interior channel stored in the test EXR hides the bad half
     assert run(files["ref"], files["big_masked"]) == 0

@@ -194,9 +194,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
             hard_fail=args.hard_fail, allow_failures=args.allow_failures, warn=args.warn,
             warn_relative=args.warn_relative, warn_percent=args.warn_percent,
             hard_warn=args.hard_warn)
-        reference = ic.load_image(args.reference, png_values)
-        test = ic.load_image(args.test, png_values)
-        mask = ic.load_mask(args.mask, reference.size, reference.origin) if args.mask else None
+        # OpenEXR's binding prints a damaged file's warnings on stdout: kept out of --json's
+        # document, and said with the error they explain
+        from validate.scene import imageio
+
+        with imageio.stdout_captured() as said:
+            try:
+                reference = ic.load_image(args.reference, png_values)
+                test = ic.load_image(args.test, png_values)
+                mask = (ic.load_mask(args.mask, reference.size, reference.origin)
+                        if args.mask else None)
+            except ImageError as err:
+                detail = "; ".join(line.strip() for line in said if line.strip())
+                if detail and type(err) is ImageError:
+                    raise ImageError(err.path, f"{err.message} (OpenEXR: {detail})") from None
+                raise
         result = ic.compare_images(
             reference, test, mask=mask,
             mask_source=f"mask image {args.mask}" if args.mask else None,

@@ -100,6 +100,23 @@ class InputImage:
                 "data_window_origin": list(self.origin)}
 
 
+def _read_png_file(path: Path) -> np.ndarray:
+    """``imageio.read_png`` of a file that is a PNG: Pillow opens any format it knows whatever
+    the name, so a TIFF, JPEG or GIF named .png would be compared as if it were one (a float
+    TIFF's values divided by 65535, negative integers wrapped)."""
+    data = imageio.read_png(path)  # a missing or unreadable file: its own message first
+    if imageio._png_header(path) is None:
+        from PIL import Image
+
+        try:
+            with Image.open(path) as im:
+                kind = f"a {im.format} image"
+        except Exception:
+            kind = "another format"
+        raise ImageError(str(path), f"not a PNG file (it is {kind} named .png)")
+    return data
+
+
 def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage:
     """Read an EXR or PNG for comparison; ``ImageError`` if it cannot be read. A PNG's numeric
     values are linear light (``png_values="linear"``) or its code values / max code
@@ -112,6 +129,12 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
             colour: tuple[str, ...] = ("R", "G", "B")
             linear = np.stack([channels[c] for c in colour], axis=-1)
         elif "Y" in channels:
+            chroma = sorted(c for c in ("RY", "BY") if c in channels)
+            if chroma:
+                # a luminance / chroma image (OpenEXR's YCA: Y, RY, BY): its colour is in the
+                # chroma channels; comparing Y alone as grey would pass any change of colour
+                raise ImageError(str(path), f"EXR is luminance / chroma (Y, {', '.join(chroma)}):"
+                                 " only RGB or a grey Y can be compared; convert it to RGB")
             colour = ("Y",)
             linear = np.repeat(channels["Y"][..., None], 3, axis=-1)
         else:
@@ -124,7 +147,7 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
         return InputImage(str(path), "exr", linear, imageio.linear_to_srgb(linear), colour, ignored,
                           interior, origin=origin)
     if suffix == ".png":
-        data = imageio.read_png(path)
+        data = _read_png_file(path)
         scale = 255.0 if data.dtype == np.uint8 else 65535.0
         n = data.shape[2]
         if n >= 3:
@@ -161,7 +184,7 @@ def load_mask(path: str | Path, size: tuple[int, int],
             raise ImageError(str(path), f"mask EXR has none of the channels interior, Y, R, A "
                                         f"(has {sorted(channels)})")
     elif suffix == ".png":
-        data = imageio.read_png(path)
+        data = _read_png_file(path)
         half = 127.5 if data.dtype == np.uint8 else 32767.5
         mask = data[..., 0] > half
     else:

@@ -7,10 +7,12 @@ process never leaves a half-written image.
 
 from __future__ import annotations
 
+import io
 import os
+import sys
 import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +106,53 @@ def read_exr(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     return read_exr_window(path)[0]
 
 
+@contextmanager
+def stdout_captured() -> Iterator[list[str]]:
+    """Send what Python and native code write to stdout (file descriptor 1) into the yielded
+    list instead, for a command whose stdout is a document (``validate compare --json``).
+
+    OpenEXR's Python binding prints its warnings about a damaged file (a truncated file, a
+    corrupt chunk table: "Warning: Exception raised reading pixel data ...") on stdout, where
+    they would come before the document and make it invalid JSON. Not thread-safe (it swaps
+    the process's descriptor 1): for a single-threaded command only, never in the run's
+    writer threads."""
+    said: list[str] = []
+    text = io.StringIO()  # the binding prints through Python's sys.stdout (pybind11's print)
+    with redirect_stdout(text):
+        try:
+            sys.__stdout__.flush()
+            saved = os.dup(1)
+        except (AttributeError, OSError, ValueError):  # no usable fd 1
+            saved = None
+        if saved is None:
+            try:
+                yield said
+            finally:
+                said.extend(text.getvalue().splitlines())
+            return
+        with tempfile.TemporaryFile() as sink:  # and native code to the descriptor
+            os.dup2(sink.fileno(), 1)
+            try:
+                yield said
+            finally:
+                _flush_c_stdio()
+                os.dup2(saved, 1)
+                os.close(saved)
+                sink.seek(0)
+                said.extend(text.getvalue().splitlines())
+                said.extend(sink.read().decode("utf-8", "replace").splitlines())
+
+
+def _flush_c_stdio() -> None:
+    """fflush(NULL): C stdio's buffered stdout goes to the descriptor it was written for."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (AttributeError, OSError, TypeError):  # not a C library we can reach
+        pass
+
+
 def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None = None
                     ) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
     """``read_exr``'s channels, and the (x, y) of the data window's top-left pixel (the first
@@ -119,6 +168,10 @@ def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None =
     try:
         with OpenEXR.File(str(path), separate_channels=True) as f:
             stored = f.channels()
+            # a subsampled channel (x / y sampling > 1: the chroma of a luminance / chroma
+            # image, say) holds fewer pixels than the data window; the arrays would not line up
+            subsampled = {name: (ch.xSampling, ch.ySampling) for name, ch in stored.items()
+                          if (ch.xSampling, ch.ySampling) != (1, 1)}
             channels = {name: np.array(ch.pixels, dtype=np.float32)
                         for name, ch in stored.items()}
             if types is not None:
@@ -128,6 +181,11 @@ def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None =
             origin = (int(window_min[0]), int(window_min[1]))
     except Exception as err:  # OpenEXR raises plain RuntimeError/Exception on bad files
         raise ImageError(str(path), f"not a readable EXR file ({err})") from None
+    if subsampled:
+        listed = ", ".join(f"{name} ({x} x {y})" for name, (x, y) in sorted(subsampled.items()))
+        raise ImageError(str(path), f"EXR has subsampled channels, {listed} (x / y sampling): "
+                         "only channels stored at every pixel can be compared; convert it "
+                         "to full-resolution RGB")
     if not channels:
         raise ImageError(str(path), "EXR file has no channels")
     return channels, origin
