@@ -292,3 +292,83 @@ def test_a_stochastic_scenes_bound_use_is_beyond_its_references_noise(make_scene
     assert use is not None
     assert use.max_rel == pytest.approx(0.32) and use.rel_mae == pytest.approx(0.4)
     assert result.judgement.verdict == "pass", result.judgement
+
+
+def test_a_black_reference_is_a_warning_not_a_pass(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: a camera outside a box whose lights are all inside saw only unlit
+    walls; both renderers wrote 0, rel_mae and max_rel were 0 / 0 = 0 and the scene passed
+    "using 0 %" with every pixel judged. A reference black over the whole interior is a
+    warning naming it."""
+    scene = make_scene(PLANE.replace("position = [0.3, 1.0, 0.4]", "position = [0.3, -1.0, 0.4]"))
+    result = run_scene(scene, EXACT)
+    assert result.passed and result.metrics is not None and result.metrics.peak == 0.0
+    judgement = result.judgement
+    assert judgement.verdict == "warn" and "reference is black" in judgement.why, judgement
+    # a lit scene is judged as before
+    assert run_scene(make_scene(PLANE), EXACT).judgement.verdict == "pass"
+
+
+def test_bound_use_counts_the_edges_and_the_background(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe (flat and Gouraud spheres, stated max_rel 100): the edge pixels used 89 %
+    of max_rel (they are judged against it) while the verdict said "uses 53 %" and a bound the
+    edges nearly fill was not a warning. The edges' and the background's use count as well."""
+    exact = make_scene(PLANE)
+    tol = Tolerance(2e-5, 1e-4, "exact", "default")
+    interior = _metrics(1e-6, 1e-6)
+    edges = bounds.EdgeCheck(pixels=40, max_rel_excess=0.9e-4, pixel=(3, 1))
+    use = bounds.bound_use(exact, tol, interior, None, edges=edges)
+    assert use is not None and use.edges == pytest.approx(0.9) and use.use == pytest.approx(0.9)
+    j = bounds.scene_verdict(exact, Verdict(), use, interior, None, None)
+    assert j.verdict == "warn" and "edges' max_rel uses 90%" in j.why, j
+    # no edges over the bound: the interior's use alone, a pass
+    use = bounds.bound_use(exact, tol, interior, None, edges=bounds.EdgeCheck(40, 0.0, None))
+    assert use is not None and use.use == pytest.approx(0.05)
+    assert bounds.scene_verdict(exact, Verdict(), use, interior, None, None).verdict == "pass"
+    # the background against its own bounds
+    approx = load_scene(REFERENCE_SCENES / "env_mirror_sphere.toml")
+    stated = Tolerance(0.01, 3.4, "scene", "scene")
+    use = bounds.bound_use(approx, stated, _metrics(1e-3, 0.1), None,
+                           background=_metrics(0.03, 17.0),
+                           background_tol=Tolerance(0.06, 18.0, "scene", "scene"))
+    assert use is not None and use.background == pytest.approx(17.0 / 18.0)
+    j = bounds.scene_verdict(approx, Verdict(), use, _metrics(1e-3, 0.1), None, None)
+    assert j.verdict == "warn" and "the background uses 94%" in j.why, j
+    # a stated max_rel that the edges nearly fill is not loose
+    use = bounds.bound_use(approx, stated, _metrics(1e-3, 0.1), None,
+                           edges=bounds.EdgeCheck(10, 3.0, (0, 0)))
+    assert use is not None and not any(s.startswith("max_rel") for s in use.loose), use.loose
+
+
+def test_the_floor_failure_names_the_flags_no_light_sets(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe (a floor receding 80 m from a camera 1.7 m up): the grazing views
+    (|n.v| < 0.05) were the flagged pixels, yet the reason said only that each light's own pass
+    flags all of them, as if both lights' cuts crossed the floor. The light-independent flags
+    are counted apart."""
+    scene = make_scene("""
+        name = "grazing_floor"
+        [render]
+        width = 32
+        height = 24
+        [camera]
+        position = [0.0, 0.05, 0.0]
+        target = [0.0, 0.0, -3.0]
+        far = 200.0
+        [[lights]]
+        type = "directional"
+        direction = [0.3, -1.0, -0.2]
+        irradiance = 2.0
+        [materials.m]
+        kd = 0.6
+        [[objects]]
+        shape = "plane"
+        material = "m"
+        position = [0.0, 0.0, -40.0]
+        scale = 80.0
+        """)
+    result = run_scene(scene, EXACT)
+    assert not result.passed
+    reason = " ".join(result.verdict.reasons)
+    flagged = result.mask_counts["near_discontinuity"]
+    assert flagged > 0.1 * result.mask_counts["covered"], result.mask_counts
+    assert f"{flagged} flagged without any light (grazing views" in reason, reason
+    assert f"light[0] (directional) {flagged}" in reason, reason

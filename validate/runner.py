@@ -106,7 +106,10 @@ class SceneResult:
     @property
     def bound_use(self) -> bounds.BoundUse | None:
         return bounds.bound_use(self.scene, self.tolerance, self.metrics,
-                                *self._judged_excess())
+                                *self._judged_excess(), edges=self.edges,
+                                background=self.background,
+                                background_tol=(compare.background_tolerance(self.scene)
+                                                if self.background is not None else None))
 
     @property
     def judgement(self) -> bounds.SceneJudgement:
@@ -365,6 +368,15 @@ def _flag_sources(scene: Scene, full: Any) -> str:
     import rt_shading
     from rt_shading.passes import raster_options_for
 
+    # the flags no light sets: grazing views (|n.v| < GRAZING_COS), the n.v = 0 cut, texel and
+    # triangle-frame edges of the maps; a light's own pass repeats them, so they are named apart
+    from rt_shading.renderer import RenderOptions
+
+    bare = rt_shading.render(scene, RenderOptions(lights=(), ambient=False, reflection=False,
+                                                  background=False)).flagged
+    common = (f"{int(np.count_nonzero(bare & flagged))} flagged without any light (grazing "
+              "views |n.v| < 0.05, the n.v = 0 cut, map texel and triangle edges); "
+              if bare.shape == flagged.shape and np.any(bare & flagged) else "")
     counts = []
     for spec in lights:
         own = rt_shading.render(scene, raster_options_for(spec)).flagged
@@ -372,8 +384,8 @@ def _flag_sources(scene: Scene, full: Any) -> str:
             light = scene.lights[spec.light_index] if spec.light_index is not None else None
             kind = f" ({light.type})" if light is not None else ""
             counts.append(f"{spec.name}{kind} {int(np.count_nonzero(own & flagged))}")
-    return (f"; of the {total} pixels near a discontinuity, each light's own pass flags: "
-            f"{', '.join(counts)}") if counts else ""
+    return (f"; of the {total} pixels near a discontinuity, {common}each light's own pass "
+            f"flags: {', '.join(counts)}") if counts else ""
 
 
 def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: Any,

@@ -143,34 +143,65 @@ class BoundUse:
     source: str  # "default" (the suite's), "scene" ([expect]) or "derived"
     basis: str  # "float32", "derivation", "measured" or "unstated"
     loose: list[str] = field(default_factory=list)  # stated bounds > LOOSE x the error
+    # the edge pixels' max_rel beyond their sub-pixel bound over max_rel, and the background's
+    # metrics over their bounds: judged against bounds too, so they use them as well
+    edges: float = 0.0
+    background: float = 0.0
 
     @property
     def use(self) -> float:
-        return max(self.rel_mae, self.max_rel)
+        return max(self.rel_mae, self.max_rel, self.edges, self.background)
+
+    @property
+    def worst(self) -> str:
+        """The judged quantity that uses most of its bound."""
+        return max((("rel_mae", self.rel_mae), ("max_rel", self.max_rel),
+                    ("the edges' max_rel", self.edges), ("the background", self.background)),
+                   key=lambda item: item[1])[0]
 
     def to_dict(self) -> dict[str, object]:
-        return {"rel_mae": self.rel_mae, "max_rel": self.max_rel, "use": self.use,
+        return {"rel_mae": self.rel_mae, "max_rel": self.max_rel, "edges": self.edges,
+                "background": self.background, "use": self.use,
                 "source": self.source, "basis": self.basis, "loose": list(self.loose)}
 
 
 def bound_use(scene: Scene, tol: Tolerance | None, metrics: m.Metrics | None,
-              excess: float | None, mae_excess: float | None = None) -> BoundUse | None:
+              excess: float | None, mae_excess: float | None = None,
+              edges: EdgeCheck | None = None, background: m.Metrics | None = None,
+              background_tol: Tolerance | None = None) -> BoundUse | None:
+    """Each judged quantity over its bound: the interior's rel_mae and max_rel, the edge
+    pixels' max_rel beyond their sub-pixel bound (judged against max_rel) and the background's
+    metrics (judged against the background bounds). A scene is as close to failing as the
+    nearest of them."""
     if tol is None or metrics is None or metrics.pixels == 0:
         return None
     judged_max = metrics.max_rel if excess is None else min(metrics.max_rel, excess)
     judged_mae = metrics.rel_mae if mae_excess is None else min(metrics.rel_mae, mae_excess)
     use_mae = judged_mae / tol.rel_mae if tol.rel_mae > 0 else float("inf")
     use_max = judged_max / tol.max_rel if tol.max_rel > 0 else float("inf")
+    use_edges = 0.0
+    if edges is not None and edges.pixels:
+        use_edges = (edges.max_rel_excess / tol.max_rel if tol.max_rel > 0
+                     else float("inf") if edges.max_rel_excess > 0 else 0.0)
+    use_background = 0.0
+    if background is not None and background.pixels and background_tol is not None:
+        use_background = max(
+            background.rel_mae / background_tol.rel_mae if background_tol.rel_mae > 0
+            else float("inf"),
+            background.max_rel / background_tol.max_rel if background_tol.max_rel > 0
+            else float("inf"))
     e = scene.expect
     basis = ("float32" if tol.source == "default" else "derivation" if e.derivation.strip()
              else "measured" if e.measured is not None else "unstated")
     loose: list[str] = []
     if tol.source == "scene":
-        for name, use, stated in (("rel_mae", use_mae, e.rel_mae), ("max_rel", use_max, e.max_rel)):
+        # max_rel bounds the edge pixels too: it is loose only if they are far within it too
+        for name, use, stated in (("rel_mae", use_mae, e.rel_mae),
+                                  ("max_rel", max(use_max, use_edges), e.max_rel)):
             if stated is not None and use * LOOSE < 1.0:
                 loose.append(f"{name} bound {stated:g} is {1.0 / use:.3g} x the current error"
                              if use > 0 else f"{name} bound {stated:g}: the judged error is 0")
-    return BoundUse(use_mae, use_max, tol.source, basis, loose)
+    return BoundUse(use_mae, use_max, tol.source, basis, loose, use_edges, use_background)
 
 
 @dataclass(frozen=True)
@@ -202,9 +233,15 @@ def scene_verdict(scene: Scene, verdict: Verdict, use: BoundUse | None,
     frac = f"; judged {fraction.value:.1%} of covered pixels" if fraction else ""
     if use is None or metrics is None:
         return SceneJudgement("pass", "judged by the noise-aware checks" + frac, cls)
+    if metrics.pixels and not metrics.peak > 0.0:
+        # every judged reference pixel is 0 (a light behind every surface, a camera behind a
+        # one-lit wall): the relative error is 0 / 0 = 0 wherever the test is 0 too, so the
+        # scene checks only that the test writes black, whatever its bounds
+        return SceneJudgement("warn", "the reference is black over all "
+                              f"{metrics.pixels} judged interior pixels: the scene checks only "
+                              "that the test is black there too" + frac, cls)
     if use.use > WARN_USE:
-        worst = "rel_mae" if use.rel_mae >= use.max_rel else "max_rel"
-        return SceneJudgement("warn", f"{worst} uses {use.use:.0%} of its bound (over "
+        return SceneJudgement("warn", f"{use.worst} uses {use.use:.0%} of its bound (over "
                               f"{WARN_USE:.0%}: little margin)" + frac, cls)
     if cls == "approximation":
         exact = exact_bounds(scene)
