@@ -42,6 +42,9 @@ class ProgramKey:
     bump_map: int = 0  # 0 none, 1 exact bilinear gradient, 2 finite differences
     framebuffer_f16: bool = False  # half-float colour target: clamp to its largest value
     flip_normal_map_green: bool = False  # diagnostics: the map's green negated (normalmaps.glsl)
+    normal_map_undecoded: bool = False  # diagnostics: the map's rgb used without * 2 - 1
+    flip_texture_v: bool = False  # diagnostics: the maps looked up at v' = 1 - v (surface.frag)
+    diffuse_map_decoded_twice: bool = False  # diagnostics: pow(texel, 2.2) (surface.frag)
     uv_shift: bool = False  # the lookups' uv moved by uv_shift times the agreement reach
     fragment: str = "surface.frag"
     vertex: str = "surface.vert"

@@ -69,6 +69,12 @@ class RenderOptions:
     primitive_ids: bool = False  # also record each sample's triangle (RasterImage.primitive_ids)
     user_shader: UserShader | None = None
     flip_normal_map_green: bool = False  # diagnostics: the other normal-map green convention
+    # diagnostics (validate.judge.findings_geometry's convention findings): the normal map's rgb
+    # used without the * 2 - 1 decode, the maps looked up at v' = 1 - v (the other uv
+    # convention), the diffuse map's linear texel decoded again as if sRGB, pow(texel, 2.2)
+    normal_map_undecoded: bool = False
+    flip_texture_v: bool = False
+    diffuse_map_decoded_twice: bool = False
     # the maps' lookups moved by (du, dv) times the reach within which the other renderer's uv
     # lies (surface.frag's uv_reach; validate.judge.texture_budget): (0, 0) leaves them
     uv_shift: tuple[float, float] = (0.0, 0.0)
@@ -283,6 +289,11 @@ def _object_draw(
             environment_lookup=env.lookup_code if reflects and env is not None else 0,
             flip_normal_map_green=options.flip_normal_map_green and maps.material.normal_map
             is not None,
+            normal_map_undecoded=options.normal_map_undecoded and maps.material.normal_map
+            is not None,
+            flip_texture_v=options.flip_texture_v and maps.material.has_maps,
+            diffuse_map_decoded_twice=options.diffuse_map_decoded_twice
+            and maps.material.diffuse_map is not None,
             uv_shift=options.uv_shift != (0.0, 0.0) and maps.material.has_maps,
         )
         uniforms.update(material_uniforms(material))

@@ -720,3 +720,56 @@ def test_falloff_and_light_vector_ports_are_diagnosed_by_name(
     assert "missing_cosine" not in found and "constant_factor" != found[0]
     for key, value in fitted.items():
         assert r.diagnosis[0]["parameters"][key] == pytest.approx(value, rel=0.06), key
+
+
+@pytest.mark.parametrize(("old", "new", "scene", "bug"), [
+    # GLSL's reflect takes the incident direction: reflect(l, n) is -r, a highlight at the rim
+    # where the light is near the camera (on sphere_highlight -r.v stays below 0 in view: the
+    # test is the model without its highlight, which names no bug, and nothing is reported)
+    ("dot(reflect(-l, n), v)", "dot(reflect(l, n), v)", "phong_shininess_ladder",
+     "phong_reflect_sign"),
+    ("dot(reflect(-l, n), v)", "dot(reflect(l, n), v)", "cube_point_phong", "phong_reflect_sign"),
+    # a view-space habit: v = normalize(-p) with p in world space. Two spheres beside the origin
+    # (around it, as sphere_highlight's, the bug's model is black: nothing tells it apart)
+    ("normalize(camera_position_world - v_position_world)", "normalize(-v_position_world)",
+     "lecture_materials", "view_from_origin"),
+    # the spot's angle in degrees against the cutoff in radians, and the cutoff taken as degrees
+    ("(spot_cutoff_rad[i] - rt_acos(cos_theta))",
+     "(spot_cutoff_rad[i] - degrees(rt_acos(cos_theta)))", "spot_plane_cone", "spot_angle_units"),
+    ("(spot_cutoff_rad[i] - rt_acos(cos_theta))",
+     "(radians(spot_cutoff_rad[i]) - rt_acos(cos_theta))", "spot_plane_cone", "spot_angle_units"),
+    # the uv convention: v = 0 at the image's bottom (the flip before uv_scale)
+    ("kd_eff *= texture(diffuse_map, v_uv * uv_scale).rgb;",
+     "kd_eff *= texture(diffuse_map, vec2(v_uv.x, 1.0 - v_uv.y) * uv_scale).rgb;",
+     "texture_sphere_point_spot", "texture_v_flipped"),
+    ("kd_eff *= texture(diffuse_map, v_uv * uv_scale).rgb;",
+     "kd_eff *= texture(diffuse_map, vec2(v_uv.x, 1.0 - v_uv.y) * uv_scale).rgb;",
+     "texture_plane_point_nearest", "texture_v_flipped"),
+    # a linear texel decoded again: read as a constant factor 0.39 before
+    ("kd_eff *= texture(diffuse_map, v_uv * uv_scale).rgb;",
+     "kd_eff *= pow(texture(diffuse_map, v_uv * uv_scale).rgb, vec3(2.2));",
+     "texture_sphere_point_spot", "diffuse_map_decoded_twice"),
+    ("2.0 * texture(normal_map, v_uv * uv_scale).rgb - 1.0",
+     "texture(normal_map, v_uv * uv_scale).rgb", "normalmap_brick_sphere",
+     "normal_map_not_decoded"),
+    ("normalize(l + v)", "(l + v)", "directional_sphere_blinn", "half_vector_not_normalised"),
+    # at shininess 100 and 1000 (n.(l + v))^n overflows float32: the NaN / Inf finding says so
+    ("normalize(l + v)", "(l + v)", "blinn_shininess_ladder", "non_finite"),
+])
+def test_porting_bugs_are_diagnosed_by_name(old: str, new: str, scene: str, bug: str,
+                                            tmp_path: Path) -> None:
+    source = PHONG.read_text()
+    assert old in source
+    frag = tmp_path / "port.frag"
+    frag.write_text(source.replace(old, new))
+    r = run_with(small_copy(scene, tmp_path), frag)
+    assert r.status == "fail", r.error
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert first.get("bug") == bug, [d["summary"] for d in r.diagnosis]
+    assert first["likely_bug"] == BUGS[bug][1]
+    assert first["residual"] <= 0.5 * first["baseline_residual"]
+    if bug == "non_finite":
+        share = first["parameters"]["share_where_unnormalised_half_vector_pow_overflows"]
+        assert share >= 0.9, first["summary"]
+    if bug == "spot_angle_units":
+        assert "degrees" in first["parameters"]["best_ramp"]

@@ -95,6 +95,9 @@ vec3 perturbed_normal(vec3 n_front, vec3 n_base, vec3 v, vec3 dp_du_tri, vec3 dp
     vec3 t = cross(n_front, s);
     vec3 c = sample_map(normal_map, uv, duv_dx, duv_dy).rgb;
     vec3 m_local = 2.0 * c - 1.0;     // in (s, t, n); not yet normalized (as Mitsuba)
+#if NORMAL_MAP_UNDECODED
+    m_local = c;   // diagnostics: the raw texel used as the normal (no * 2 - 1)
+#endif
 #if FLIP_NORMAL_MAP_GREEN
     m_local.y = -m_local.y;   // diagnostics: the other convention (green = down in the image)
 #endif

@@ -62,7 +62,11 @@ void main() {
 #if HAS_DIFFUSE_MAP || NORMAL_MAP > 0 || BUMP_MAP > 0
     // uv and its screen derivatives in uniform control flow (GPU filters need them), and how
     // far the other renderer's uv may be from it (scaled uv units)
+#if FLIP_TEXTURE_V
+    vec2 uv = vec2(v_uv.x, 1.0 - v_uv.y) * uv_scale;   // diagnostics: the other uv convention
+#else
     vec2 uv = v_uv * uv_scale;
+#endif
     vec2 duv_dx = dFdx(uv);
     vec2 duv_dy = dFdy(uv);
     vec2 uv_reach = uv_agreement * abs(uv_scale) / max(abs(n_dot_v), GRAZING_COS);
@@ -92,7 +96,12 @@ void main() {
     if (n_dot_v > 0.0) {
         vec3 kd_eff = kd;
 #if HAS_DIFFUSE_MAP
+#if DIFFUSE_MAP_DECODED_TWICE
+        // diagnostics: the linear texel decoded again as if it were display-encoded
+        kd_eff *= pow(max(sample_map(diffuse_map, uv, duv_dx, duv_dy).rgb, 0.0), vec3(2.2));
+#else
         kd_eff *= sample_map(diffuse_map, uv, duv_dx, duv_dy).rgb;
+#endif
 #if FILTER_NEAREST
         // a nearest lookup jumps at texel edges
         vec2 size = vec2(textureSize(diffuse_map, 0));

@@ -16,16 +16,23 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``phong_blinn_swapped`` | T = D + b S(lobe', n') with the other lobe fitting best | Phong and Blinn swapped |
 | ``wrong_exponent`` | the same with n' != shininess | a wrong specular exponent |
 | ``spot_ramp`` | the error lies in the spot's transition; the effective ramp f_T = f T/R fitted by candidate ramps | the ramp |
+| ``spot_angle_units`` | the same, Mitsuba's ramp with degrees(theta) or radians(cutoff) fitting best | degrees and radians mixed |
 | ``silhouette_growth`` | log abs(log(T/R)) = a + p log(1/(n.v)), p > 0 | normal not renormalised, or not through the inverse transpose |
 | ``normal_not_renormalised`` | T = the model shaded with the raw interpolated normal | the normal not renormalised |
 | ``normal_not_inverse_transpose`` | T = the model shaded with normalize(M M^T n) | normals through M, not its inverse transpose |
 | ``normal_map_green_inverted`` | T = rt_shading's model with the map's green negated | green inverted (normal-map convention) |
+| ``normal_map_not_decoded`` | T = rt_shading's model with the map's rgb as the normal | no * 2 - 1 decode |
+| ``texture_v_flipped`` | T = rt_shading's model with the maps looked up at (u, 1 - v) | the uv convention |
+| ``diffuse_map_decoded_twice`` | T = rt_shading's model with pow(texel, 2.2) | a linear map decoded again |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
 | ``srgb_encoded`` | T = encode(R), sRGB (clipped or not) or gamma 1/2.2 | sRGB / gamma applied to the output |
 | ``light_reversed`` | T = the model with the direction to the light negated (point, directional) | l reversed |
 | ``specular_times_cos`` | T = D + b S n.l, the declared lobe times n.l | n.l in the specular term |
+| ``phong_reflect_sign`` | T = the model with the Phong base -r.v | reflect(l, n) for reflect(-l, n) |
+| ``half_vector_not_normalised`` | T = the model with the Blinn base n.(l + v) | h = l + v |
+| ``view_from_origin`` | T = the model with v = normalize(-p) | the view from the world origin |
 | ``feature_not_implemented`` | T = rt_shading's model with ``two_sided``, the normal map or the bump map switched off | a declared feature not implemented |
-| ``non_finite`` | where the test's NaN / Inf pixels lie (n.l <= 0, the lobe's base <= 0) | an unguarded pow, division, normalize, sqrt or acos |
+| ``non_finite`` | where the test's NaN / Inf pixels lie (n.l <= 0, the lobe's base <= 0, n.(l + v)^n > float32's max) | an unguarded pow, division, normalize, sqrt or acos; pow overflowing |
 
 The images decide: geometry per pixel (world position and interpolated normal, rendered by
 rt_shading's ``position`` / ``normal`` fill programs over the scene's meshes) and the scene's
@@ -43,11 +50,13 @@ Where the code lies: this module runs the findings over a scene's failing passes
 the thresholds and the fitting helpers are in ``validate.judge.diagnosis_common`` (and
 importable from here); the findings are in ``findings_lighting`` (the light and the diffuse
 term: ``missing_inv_pi``, ``constant_factor``, ``no_falloff``, ``missing_cosine``,
-``missing_clamp``, ``spot_ramp``, ``light_reversed``), ``findings_lobes`` (the specular lobe:
-``phong_blinn_swapped``, ``wrong_exponent``, ``specular_times_cos``), ``findings_geometry`` (the
-normal and what is looked up with it: ``silhouette_growth``, ``normal_not_renormalised``,
-``normal_not_inverse_transpose``, ``normal_map_green_inverted``, ``feature_not_implemented``,
-``cube_map_convention``) and ``findings_output`` (the output image: ``srgb_encoded``,
+``missing_clamp``, ``spot_ramp``, ``spot_angle_units``, ``light_reversed``), ``findings_lobes``
+(the specular lobe and the view: ``phong_blinn_swapped``, ``wrong_exponent``,
+``specular_times_cos``, ``phong_reflect_sign``, ``half_vector_not_normalised``,
+``view_from_origin``), ``findings_geometry`` (the normal and what is looked up with it:
+``silhouette_growth``, ``normal_not_renormalised``, ``normal_not_inverse_transpose``,
+``normal_map_green_inverted``, ``normal_map_not_decoded``, ``texture_v_flipped``,
+``diffuse_map_decoded_twice``, ``feature_not_implemented``, ``cube_map_convention``) and ``findings_output`` (the output image: ``srgb_encoded``,
 ``non_finite``), all in ``validate.judge``.
 """
 
@@ -69,9 +78,9 @@ from validate.judge.diagnosis_common import (
     _rms,
 )
 from validate.judge.findings_geometry import (
+    _convention_findings,
     _cube_finding,
     _feature_findings,
-    _green_finding,
     _normal_transform_finding,
     _renormalise_finding,
     _silhouette_finding,
@@ -82,7 +91,11 @@ from validate.judge.findings_lighting import (
     _reversed_finding,
     _spot_finding,
 )
-from validate.judge.findings_lobes import _specular_findings, _ungated_specular
+from validate.judge.findings_lobes import (
+    _lobe_variant_findings,
+    _specular_findings,
+    _ungated_specular,
+)
 from validate.judge.findings_output import _encoding_finding, _nonfinite_finding
 from validate.judge.pixel_geometry import geometry, light_field, masked, per_object
 from validate.scene.model import Scene
@@ -142,8 +155,7 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         f = _encoding_finding(p.spec.name, test, ref, mask)
         findings.extend([f] if f else [])
         if p.spec.kind in ("delta", "reflection"):
-            f = _green_finding(scene, p.spec, test, mask)
-            findings.extend([f] if f else [])
+            findings.extend(_convention_findings(scene, p.spec, test, mask))
         if p.spec.kind in ("delta", "ambient", "reflection"):
             findings.extend(_feature_findings(scene, p.spec, test, good))
         if p.spec.kind == "reflection":
@@ -163,6 +175,7 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         findings.extend([f] if f else [])
         f = _reversed_finding(scene, p.spec.name, test, good, g, light)
         findings.extend([f] if f else [])
+        findings.extend(_lobe_variant_findings(scene, p.spec.name, test, good, g, light))
         if mask.sum() < MIN_PIXELS:
             continue
         lq = np.log(t_sum[mask] / r_sum[mask])

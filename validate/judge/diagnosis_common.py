@@ -72,6 +72,10 @@ BUGS: dict[str, tuple[str, str]] = {
                             "Phong and Blinn swapped"),
     "wrong_exponent": ("highlight the wrong size", "a wrong specular exponent"),
     "spot_ramp": ("spot edge too hard or too soft", "the spot ramp"),
+    "spot_angle_units": ("spot transition far from the ramp (negative): Mitsuba's ramp with "
+                         "an angle in degrees fits", "the spot's angles in degrees and radians "
+                         "mixed (degrees(acos(cos_theta)) against the cutoff in radians, or "
+                         "radians() of a cutoff already in radians)"),
     "silhouette_growth": ("error growing towards silhouettes",
                           "normal not renormalised after interpolation, or not taken through "
                           "the inverse transpose"),
@@ -84,6 +88,16 @@ BUGS: dict[str, tuple[str, str]] = {
     "normal_map_green_inverted": ("bumps lit from the wrong side: the model with the normal "
                                   "map's green negated fits", "green inverted: the normal-map "
                                   "convention (green up in the image, Mitsuba's)"),
+    "normal_map_not_decoded": ("bumps tilted one way: the model with the normal map's texel "
+                               "used as the normal fits", "the normal map read without the "
+                               "* 2 - 1 decode (rgb = (m + 1) / 2)"),
+    "texture_v_flipped": ("texture upside down: the model with the maps looked up at 1 - v "
+                          "fits", "the uv convention: v flipped (v = 0 at the image's top "
+                          "here)"),
+    "diffuse_map_decoded_twice": ("texture too dark and too contrasted: the model with "
+                                  "pow(texel, 2.2) fits", "the diffuse map decoded twice: its "
+                                  "texels are linear already (or the GPU decoded an sRGB "
+                                  "texture)"),
     "cube_map_convention": ("mirror image rotated or flipped",
                             "cube-map face or axis convention"),
     "srgb_encoded": ("the test is the reference display-encoded (sRGB or gamma 1/2.2)",
@@ -94,12 +108,21 @@ BUGS: dict[str, tuple[str, str]] = {
     "specular_times_cos": ("highlight dimmed toward the light's horizon: the lobe times n.l "
                            "fits", "n.l multiplied into the specular term (the model's lobe "
                            "has no n.l factor)"),
+    "phong_reflect_sign": ("highlight on the wrong side, toward the rim: the Phong lobe of "
+                           "-r fits", "reflect(l, n) in place of reflect(-l, n) (GLSL's "
+                           "reflect takes the incident direction)"),
+    "half_vector_not_normalised": ("highlight too bright and broad: the Blinn lobe of "
+                                   "n.(l + v) fits", "the half vector l + v not normalised"),
+    "view_from_origin": ("highlight in the wrong place: the model with v = normalize(-p) "
+                         "fits", "the view vector taken from the world origin, not from "
+                         "camera_position_world (a view-space habit)"),
     "feature_not_implemented": ("the model with a declared feature switched off fits",
                                 "a feature the shader declares (#pragma rt_features) is not "
                                 "implemented"),
     "non_finite": ("NaN or infinite values in the test image",
-                   "a NaN or Inf: pow of a negative base (an unclamped lobe), normalize of a "
-                   "zero vector, a division by zero, sqrt or acos outside [-1, 1]"),
+                   "a NaN or Inf: pow of a negative base (an unclamped lobe), pow of a base "
+                   "above 1 overflowing (a half vector not normalised), normalize of a zero "
+                   "vector, a division by zero, sqrt or acos outside [-1, 1]"),
 }
 
 

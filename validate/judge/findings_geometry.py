@@ -2,7 +2,9 @@
 (``validate.judge.diagnosis`` has the table of findings): the normal taken through M instead
 of its inverse transpose (``normal_not_inverse_transpose``) or not renormalised
 (``normal_not_renormalised``), the error growing towards silhouettes (``silhouette_growth``),
-the normal map's green negated (``normal_map_green_inverted``), a declared feature switched off
+a map read with another convention (``normal_map_green_inverted``: the normal map's green
+negated; ``normal_map_not_decoded``: its texel used without * 2 - 1; ``texture_v_flipped``: the
+maps looked up at 1 - v; ``diffuse_map_decoded_twice``), a declared feature switched off
 (``feature_not_implemented``: two-sided, the normal map, the bump map), and the environment
 looked up along a permuted mirror direction (``cube_map_convention``).
 
@@ -106,28 +108,65 @@ def _silhouette_finding(name: str, lq: np.ndarray, nv: np.ndarray) -> Finding | 
                    res, base)
 
 
-def _green_finding(scene: Scene, spec: Any, test: np.ndarray, mask: np.ndarray
-                   ) -> Finding | None:
-    """The normal map read with the other green convention: rt_shading's own model with the
-    map's green negated (``RenderOptions.flip_normal_map_green``) against the test, where the
-    model as specified (rt_shading's pass) fits worse."""
+# The share of the error a convention's model may leave (below): it is rt_shading's own model
+# re-rendered, so the bug's image is reproduced to round-off (residual ratio ~1e-7 on the
+# probes' cases). A looser fit is another error the convention happens to resemble: an n.l
+# missing on a normal-mapped sphere left 0.49 of its error to the undecoded map's tilted normals
+CONVENTION_EXPLAINS = 0.1
+
+# finding -> (the diagnostic RenderOptions field that switches rt_shading's model to the bug's
+# convention, the material field that must be set for it to apply, its parameters, the detail,
+# the largest score reported: EXPLAINS for the green convention as it was, else the above)
+_CONVENTIONS: dict[str, tuple[str, str, dict[str, float | str], str, float]] = {
+    "normal_map_green_inverted": (
+        "flip_normal_map_green", "normal_map", {"green": "negated"},
+        "the test matches the model with the normal map's green channel negated", EXPLAINS),
+    "normal_map_not_decoded": (
+        "normal_map_undecoded", "normal_map", {"normal": "rgb, not rgb * 2 - 1"},
+        "the test matches the model with the normal map's texel used as the normal",
+        CONVENTION_EXPLAINS),
+    "texture_v_flipped": (
+        "flip_texture_v", "has_maps", {"lookup": "(u, 1 - v)"},
+        "the test matches the model with the maps looked up at v' = 1 - v",
+        CONVENTION_EXPLAINS),
+    "diffuse_map_decoded_twice": (
+        "diffuse_map_decoded_twice", "diffuse_map", {"texel": "pow(texel, 2.2)"},
+        "the test matches the model with the linear diffuse map decoded again, pow(x, 2.2)",
+        CONVENTION_EXPLAINS),
+}
+
+
+def _convention_findings(scene: Scene, spec: Any, test: np.ndarray, mask: np.ndarray
+                         ) -> list[Finding]:
+    """A map read with another convention: rt_shading's own model with the convention switched
+    (``RenderOptions.flip_normal_map_green``, ``normal_map_undecoded``, ``flip_texture_v``,
+    ``diffuse_map_decoded_twice``) against the test, where the model as specified
+    (rt_shading's pass) fits worse. Each only where a material in the scene has the map, and
+    (but the green convention) only where it leaves at most ``CONVENTION_EXPLAINS`` of the
+    error."""
     import rt_shading
     from rt_shading.passes import raster_options_for
 
-    if not any(scene.material_of(o).normal_map is not None for o in scene.objects):
-        return None
     if mask.sum() < MIN_PIXELS:
-        return None
-    options = raster_options_for(spec)
-    right = rt_shading.render(scene, options).rgb[mask]
-    flipped = rt_shading.render(scene, replace(options, flip_normal_map_green=True)).rgb[mask]
+        return []
     t = test[mask]
     scale = _rms(t)
     if scale == 0:
-        return None
-    return Finding("normal_map_green_inverted", spec.name, {"green": "negated"},
-                   _rms(t - flipped) / scale, _rms(t - right) / scale,
-                   "the test matches the model with the normal map's green channel negated")
+        return []
+    options = raster_options_for(spec)
+    right: np.ndarray | None = None
+    out = []
+    for bug, (flag, needs, parameters, detail, explains) in _CONVENTIONS.items():
+        if not any(getattr(scene.material_of(o), needs) not in (None, False)
+                   for o in scene.objects):
+            continue
+        if right is None:
+            right = rt_shading.render(scene, options).rgb[mask]
+        wrong = rt_shading.render(scene, replace(options, **{flag: True})).rgb[mask]
+        f = Finding(bug, spec.name, dict(parameters), _rms(t - wrong) / scale,
+                    _rms(t - right) / scale, detail)
+        out.extend([f] if f.score <= explains else [])
+    return out
 
 
 _FEATURES = {  # feature -> (the material field, its value switched off)

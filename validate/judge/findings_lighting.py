@@ -3,7 +3,8 @@ has the table of findings): log(T/R) fitted as a constant (``missing_inv_pi``,
 ``constant_factor``), against log r (``no_falloff``, ``light_not_normalised``), as
 r^2 / (kc + kl r + kq r^2) (``attenuation_polynomial``) and against log(n.l) (``missing_cosine``);
 the error below the light's horizon (``missing_clamp``); the spot's transition and its ramp
-(``spot_ramp``); the model lit from the opposite direction (``light_reversed``).
+(``spot_ramp``; ``spot_angle_units``, Mitsuba's ramp with an angle in degrees); the model lit
+from the opposite direction (``light_reversed``).
 
 Arrays as in ``validate.judge.diagnosis``.
 """
@@ -155,7 +156,24 @@ _RAMPS = {
     "hard edge at the cutoff": lambda th, c: (th < c["cutoff_rad"]).astype(np.float64),
     "hard edge at the beam width": lambda th, c: (np.cos(th) >= c["cos_beam"]).astype(
         np.float64),
+    # Mitsuba's ramp, unclamped, with one side of (cutoff - angle) in degrees: 1 inside the
+    # beam, 0 beyond the cutoff, strongly negative between (``spot_angle_units``)
+    "the angle in degrees (degrees(acos))": lambda th, c: _ramp_in_units(th, c, 1.0,
+                                                                         180.0 / math.pi),
+    "the cutoff read as degrees (radians(cutoff))": lambda th, c: _ramp_in_units(
+        th, c, math.pi / 180.0, 1.0),
 }
+_UNIT_RAMPS = ("the angle in degrees (degrees(acos))",
+               "the cutoff read as degrees (radians(cutoff))")
+
+
+def _ramp_in_units(th: np.ndarray, c: dict[str, float], cutoff_scale: float,
+                   angle_scale: float) -> np.ndarray:
+    """(cutoff_scale cutoff - angle_scale theta) / (cutoff - beam) between the beam and the
+    cutoff (the branches themselves compare cosines, as in radians)."""
+    between = (c["cutoff_rad"] * cutoff_scale - th * angle_scale) * c["inv_transition_rad"]
+    return np.where(np.cos(th) >= c["cos_beam"], 1.0,
+                    np.where(np.cos(th) > c["cos_cutoff"], between, 0.0))
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -185,7 +203,8 @@ def _spot_finding(name: str, test: np.ndarray, ref: np.ndarray, interior: np.nda
     fits = {k: _rms(eff - f(th[inside], c)) for k, f in _RAMPS.items()}
     best = min(fits, key=fits.__getitem__)
     base = fits["linear in angle (Mitsuba's)"]
-    return Finding("spot_ramp", name, {"error_share_in_transition": share,
+    return Finding("spot_angle_units" if best in _UNIT_RAMPS else "spot_ramp", name,
+                   {"error_share_in_transition": share,
                                        "best_ramp": best},
                    fits[best], base, "ramp residuals: " + ", ".join(
                        f"{k} {v:.3g}" for k, v in fits.items()))

@@ -2,7 +2,9 @@
 of findings): the base of each model's lobe per pixel, the lobe a shader adds below the light's
 horizon (fitted by ``missing_clamp``, in ``findings_lighting``), and the test fitted by the
 declared lobe, the other lobe and other exponents (``phong_blinn_swapped``, ``wrong_exponent``)
-and by the declared lobe times n.l (``specular_times_cos``).
+and by the declared lobe times n.l (``specular_times_cos``); the model with the lobe's base or
+the view vector computed another way (``phong_reflect_sign``, ``half_vector_not_normalised``,
+``view_from_origin``).
 
 Arrays as in ``validate.judge.diagnosis``.
 """
@@ -10,6 +12,7 @@ Arrays as in ``validate.judge.diagnosis``.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -20,8 +23,10 @@ from validate.judge.diagnosis_common import (
     Finding,
     _rms,
 )
-from validate.judge.pixel_geometry import Geometry, LightField
+from validate.judge.pixel_geometry import Geometry, LightField, pass_model
 from validate.scene.model import Scene
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def _lobes(g: Geometry, light: LightField, normal: np.ndarray | None = None
@@ -36,11 +41,12 @@ def _lobes(g: Geometry, light: LightField, normal: np.ndarray | None = None
     return {"phong": rv, "blinn-phong": np.einsum("...i,...i", n, h)}
 
 
-def _ungated_specular(scene: Scene, g: Geometry, light: LightField) -> np.ndarray:
+def _ungated_specular(scene: Scene, g: Geometry, light: LightField,
+                      lobes: dict[str, np.ndarray] | None = None) -> np.ndarray:
     """(H, W, 3) ks S E max(base, 0)^shininess of each pixel's material, with no n.l gate: the
     specular term a shader adds below the light's horizon when only its diffuse n.l is
-    clamped."""
-    lobes = _lobes(g, light)
+    clamped. ``lobes``: each model's base (default ``_lobes(g, light)``)."""
+    lobes = _lobes(g, light) if lobes is None else lobes
     out = np.zeros(g.position.shape)
     for obj in scene.objects:
         m = scene.material_of(obj)
@@ -162,3 +168,59 @@ def _swap_exponent_plausible(declared_model: str, declared: float, fitted: float
     octaves = math.log2(fitted / declared)
     lo, hi = (0.0, 2.0) if declared_model == "phong" else (-2.0, 0.0)
     return lo - EXPONENT_GRID / 2 <= octaves <= hi + EXPONENT_GRID / 2
+
+
+def _lobe_variant_findings(scene: Scene, name: str, test: np.ndarray, good: np.ndarray,
+                           g: Geometry, light: LightField) -> list[Finding]:
+    """The lobe's base or the view vector computed another way: the model image with it
+    against the model as specified, over every judged pixel (the bug's highlight may lie where
+    the reference's does not): r = reflect(l, n), the Phong base -r.v (``phong_reflect_sign``);
+    h = l + v not normalised, the Blinn base n.l + n.v (``half_vector_not_normalised``, above 1
+    so pow grows without bound); v = normalize(-p), the view from the world's origin, not
+    the camera (``view_from_origin``). Constant materials, a specular one in view."""
+    mats = [scene.material_of(o) for o in scene.objects if (g.ids[good] == o.index + 1).any()]
+    if (good.sum() < MIN_PIXELS or any(m.has_maps for m in mats)
+            or not any(m.has_specular for m in mats)):
+        return []
+    right = pass_model(scene, g, light, g.normal)
+    lobes = _lobes(g, light)
+    cos = np.einsum("...i,...i", g.normal, light.to_light)
+    nv = np.einsum("...i,...i", g.normal, g.view)
+    lit = ((cos > 0) & (nv > 0))[..., None]  # pass_model's gates
+    declared = _ungated_specular(scene, g, light, lobes)
+    models = {m.model for m in mats if m.has_specular}
+    variants: dict[str, tuple[dict[str, float | str], dict[str, np.ndarray]]] = {}
+    if "phong" in models:
+        variants["phong_reflect_sign"] = ({"r": "reflect(l, n)"},
+                                          {**lobes, "phong": -lobes["phong"]})
+    if "blinn-phong" in models:
+        variants["half_vector_not_normalised"] = ({"h": "l + v"},
+                                                  {**lobes, "blinn-phong": cos + nv})
+    with np.errstate(over="ignore", invalid="ignore"):
+        wrongs = {bug: right + np.where(lit, _ungated_specular(scene, g, light, lobe) - declared,
+                                        0.0)
+                  for bug, (_, lobe) in variants.items()}
+        origin = np.linalg.norm(g.position, axis=-1, keepdims=True)
+        if np.linalg.norm(scene.camera.position) > 0 and (origin[good] > 0).all():
+            variants["view_from_origin"] = ({"v": "normalize(-p)"}, lobes)
+            wrongs["view_from_origin"] = pass_model(
+                scene, replace(g, view=-g.position / np.maximum(origin, 1e-30)), light, g.normal)
+    no_lobe = right - np.where(lit, declared, 0.0)
+    out = []
+    for bug, (params, _) in variants.items():
+        # where the variant leaves float32's range the shader's pixel is Inf, not judged here
+        sel = good & (np.abs(wrongs[bug]) <= FLOAT32_MAX).all(-1)
+        t, wrong = test[sel], wrongs[bug][sel]
+        scale = max(_rms(t), _rms(right[sel]))
+        # the variant must light the pixels and explain the test better than a black image
+        # does (as ``light_reversed``: the view from an origin inside the object is black),
+        # and better than the model without its lobe (EXPLAINS each): a variant whose lobe
+        # misses the pixels in view "fits" a test whose highlight is too weak or too narrow
+        res = _rms(t - wrong)
+        if (sel.sum() < MIN_PIXELS or scale == 0 or (wrong.sum(-1) > 0).sum() < MIN_PIXELS
+                or res > EXPLAINS * _rms(t) or res > EXPLAINS * _rms(t - no_lobe[sel])):
+            continue
+        out.append(Finding(bug, name, params, res / scale,
+                           _rms(t - right[sel]) / scale,
+                           f"the test matches the model with {next(iter(params.values()))}"))
+    return out

@@ -14,6 +14,8 @@ from validate.judge.pixel_geometry import Geometry, LightField
 from validate.scene.imageio import SRGB_LINEAR_MAX, linear_to_srgb
 from validate.scene.model import Scene
 
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 
 def _srgb_unclipped(x: np.ndarray) -> np.ndarray:
     high = 1.055 * np.power(np.maximum(x, SRGB_LINEAR_MAX), 1.0 / 2.4) - 0.055
@@ -46,9 +48,11 @@ def _encoding_finding(name: str, test: np.ndarray, ref: np.ndarray, mask: np.nda
 
 def _nonfinite_finding(scene: Scene, name: str, test: np.ndarray, interior: np.ndarray,
                        g: Geometry, light: LightField | None) -> Finding | None:
-    """Where the test's NaN / Inf pixels lie: below the light's horizon (n.l <= 0), or where
+    """Where the test's NaN / Inf pixels lie: below the light's horizon (n.l <= 0), where
     the specular lobe's base (r.v or n.h of the declared model) is <= 0, the places an
-    unguarded pow, division or normalize breaks."""
+    unguarded pow, division or normalize breaks, or (Blinn) where the base of an unnormalised
+    half vector, n.(l + v), raised to the shininess exceeds float32's largest value: pow
+    overflowing."""
     bad = ~np.isfinite(test).all(-1)  # anywhere: the pass's metrics count them all
     if not bad.any():
         return None
@@ -62,13 +66,22 @@ def _nonfinite_finding(scene: Scene, name: str, test: np.ndarray, interior: np.n
         h = light.to_light + g.view
         h /= np.maximum(np.linalg.norm(h, axis=-1, keepdims=True), 1e-30)
         base = np.full(cos.shape, np.nan)
+        overflow = np.zeros(cos.shape, bool)
+        nv = np.einsum("...i,...i", g.normal, g.view)
         for obj in scene.objects:
             m = scene.material_of(obj)
             if m.has_specular:
                 sel = g.ids == obj.index + 1
                 base[sel] = (np.einsum("...i,...i", g.normal, h) if m.model == "blinn-phong"
                              else rv)[sel]
+                if m.model == "blinn-phong":
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        log_lobe = m.shininess * np.log(np.maximum(cos + nv, 0.0))
+                    overflow |= sel & (cos > 0) & (log_lobe > np.log(FLOAT32_MAX))
         if np.isfinite(base[bad]).any():
             params["share_where_lobe_base_le_0"] = float((bad & (base <= 0)).sum() / bad.sum())
+        if overflow.any():
+            params["share_where_unnormalised_half_vector_pow_overflows"] = float(
+                (bad & overflow).sum() / bad.sum())
     return Finding("non_finite", name, params, 0.0, 1.0,
                    "the test has non-finite pixels where the reference is finite")
