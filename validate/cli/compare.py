@@ -195,10 +195,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
             warn_relative=args.warn_relative, warn_percent=args.warn_percent,
             hard_warn=args.hard_warn)
         # OpenEXR's binding prints a damaged file's warnings on stdout: kept out of --json's
-        # document, and said with the error they explain
+        # document, and said with the error they explain (--json only: the capture swaps
+        # file descriptors, a few milliseconds the plain report does not need to spend)
+        import contextlib
+
         from validate.scene import imageio
 
-        with imageio.stdout_captured() as said:
+        capture = imageio.stdout_captured() if args.json else contextlib.nullcontext([])
+        with capture as said:
             try:
                 reference = ic.load_image(args.reference, png_values)
                 test = ic.load_image(args.test, png_values)
