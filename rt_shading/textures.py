@@ -51,10 +51,13 @@ GL_SRGB8_ALPHA8 = 0x8C43
 MAX_ANISOTROPY = 16.0
 
 # The raster's interpolated uv and Mitsuba's ray-traced uv (per unit uv) differ by at most
-# UV_AGREEMENT / |n.v| on interior samples: a few ulp where the surface faces the viewer, more
-# where the view grazes it and the hit point is ill-conditioned along the surface. Measured on
-# every textured reference scene by tests/test_texture_bounds.py (at most 13 eps / |n.v| seen);
-# the shader marks samples within that reach of a texel edge where a lookup jumps.
+# UV_AGREEMENT * max(1, density x distance) / |n.v| on interior samples: a few ulp where the
+# surface faces the viewer, more where the view grazes it and the hit point is ill-conditioned
+# along the surface, and more where uv is dense (uv per metre, times the distance to the eye:
+# the hit point's error grows with the distance; surface.frag). Measured on every textured
+# reference scene by tests/test_texture_bounds.py and tests/test_uv_agreement.py (at most
+# 10.2 eps after the density scaling); the shader marks samples within that reach of a texel
+# edge where a lookup jumps, and the texture budget moves uv by it.
 UV_AGREEMENT = 16.0 * 2.0**-24
 
 _cache: ResourceCache[moderngl.Texture] = ResourceCache("textures", 64, release_object)

@@ -28,17 +28,26 @@ def _textured(path) -> bool:  # type: ignore[no-untyped-def]
 
 
 TEXTURED = [p for p in reference_scene_files() if _textured(p)]
-# Known gap (issue 17's finding): UV_AGREEMENT is a constant per unit uv, measured on scenes whose
-# uv density (uv per metre on the surface, times the distance to the camera) is of order one.
-# The real figure's thin limbs and small head map uv 4 to 14 times denser: its uv differ by up
-# to 32 eps / |n.v| (the arms, the head). Harmless for its bilinear map (no jumps), but the
-# reach the shader marks near nearest-texel edges and per-triangle frames is then too short.
-# The fix is a reach scaled by the uv density (|d uv| / |d p| from screen derivatives), left to
-# a follow-up (shader and this test together); strict, so that any change here is noticed.
-UV_DENSITY_GAP = {"real_figure_textured"}
-CASES = [pytest.param(p, marks=pytest.mark.xfail(
-    strict=True, reason="UV_AGREEMENT does not scale with uv density (issue 17 finding)"))
-    if p.stem in UV_DENSITY_GAP else p for p in TEXTURED]
+# The reach scales with the uv density times the distance to the eye above one (surface.frag):
+# the hit points' float32 error grows with the distance and moves uv by that times the density.
+# Measured before that scaling (issue 17's finding): the real figure's thin limbs and small head
+# map uv 4 to 14 times denser and its uv differed by up to 31 eps / |n.v| at density x distance
+# 3.4 (16 eps x 3.4 = 54 eps now); every other textured scene stays within 16 eps at density x
+# distance up to 1.8 (at most 0.46 of the scaled reach).
+
+
+def spread(uv: np.ndarray, position: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """(H, W) max(1, uv density x distance to the eye) per sample, as surface.frag scales its
+    reach: density = the largest uv step per metre to a horizontal or vertical neighbour."""
+    def density(axis: int) -> np.ndarray:
+        du = np.abs(np.diff(uv, axis=axis)).max(axis=-1)
+        dp = np.linalg.norm(np.diff(position, axis=axis), axis=-1)
+        r = np.where(dp > 0, du / np.maximum(dp, 1e-300), 0.0)
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (0, 1)
+        return np.pad(r, pad, mode="edge")
+    distance = np.linalg.norm(position - camera, axis=-1)
+    return np.maximum(1.0, np.maximum(density(0), density(1)) * distance)
 
 
 def per_sample(scene: Scene) -> Scene:
@@ -71,7 +80,7 @@ def test_there_are_textured_scenes_to_measure() -> None:
     assert len(TEXTURED) >= 6
 
 
-@pytest.mark.parametrize("path", CASES, ids=[p.stem for p in TEXTURED])
+@pytest.mark.parametrize("path", TEXTURED, ids=[p.stem for p in TEXTURED])
 def test_interpolated_uv_agrees_within_the_reach(path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     import rt_shading
     from rt_shading.textures import UV_AGREEMENT
@@ -92,11 +101,16 @@ def test_interpolated_uv_agrees_within_the_reach(path, gl_context, mitsuba_varia
     wraps = all(m.texture_wrap == "repeat" for m in scene.materials.values()) and all(
         float(s).is_integer() for o in scene.objects for s in o.uv_scale)
     diff = (np.abs(d - np.rint(d)) if wraps else np.abs(d)).max(axis=-1)
-    scaled = diff * np.maximum(cos, GRAZING_COS)
+    position = rt_shading.render(fine, rt_shading.RenderOptions(shader="position")).rgb
+    # the camera-relative offset is added back by the position program: world metres
+    scale = spread(np.asarray(raster_uv, np.float64), np.asarray(position, np.float64),
+                   np.asarray(scene.camera.position, np.float64))
+    scaled = diff * np.maximum(cos, GRAZING_COS) / scale
     assert interior.sum() > 1000
     worst = float(scaled[interior].max())
     print(f"{scene.name}: max |duv| {diff[interior].max() / EPS32:.1f} eps, "
-          f"max |duv| |n.v| {worst / EPS32:.1f} eps")
+          f"max |duv| |n.v| / spread {worst / EPS32:.1f} eps, spread up to "
+          f"{scale[interior].max():.2f}")
     assert worst <= UV_AGREEMENT, (
-        f"{scene.name}: |uv_raster - uv_mitsuba| |n.v| reaches {worst / EPS32:.1f} eps on "
-        f"interior samples, > UV_AGREEMENT = {UV_AGREEMENT / EPS32:.0f} eps")
+        f"{scene.name}: |uv_raster - uv_mitsuba| |n.v| / spread reaches {worst / EPS32:.1f} "
+        f"eps on interior samples, > UV_AGREEMENT = {UV_AGREEMENT / EPS32:.0f} eps")

@@ -15,7 +15,8 @@ uniform vec3 kr;                 // reflection-mapping weight
 #include "textures.glsl"
 uniform vec2 uv_scale;
 // The two renderers' interpolated uv (per unit uv, before uv_scale) differ by up to
-// uv_agreement / |n.v| (rt_shading/textures.py, measured by tests/test_texture_bounds.py)
+// uv_agreement * max(1, uv density x distance) / |n.v| (rt_shading/textures.py, measured by
+// tests/test_texture_bounds.py and tests/test_uv_agreement.py)
 uniform float uv_agreement;
 #if UV_SHIFT
 uniform vec2 uv_shift;
@@ -69,7 +70,18 @@ void main() {
 #endif
     vec2 duv_dx = dFdx(uv);
     vec2 duv_dy = dFdy(uv);
-    vec2 uv_reach = uv_agreement * abs(uv_scale) / max(abs(n_dot_v), GRAZING_COS);
+    // The hit points' float32 error along the surface grows with the distance to the eye, and
+    // moves uv by that times the uv density (uv per metre, from the screen derivatives): the
+    // agreement, measured where density x distance is of order one, scales with it above one
+    // (a thin limb's dense uv: tests/test_uv_agreement.py)
+    float metres_x = length(dFdx(v_position_world));
+    float metres_y = length(dFdy(v_position_world));
+    vec2 uv_x = abs(dFdx(v_uv));
+    vec2 uv_y = abs(dFdy(v_uv));
+    float density = max(metres_x > 0.0 ? max(uv_x.x, uv_x.y) / metres_x : 0.0,
+                        metres_y > 0.0 ? max(uv_y.x, uv_y.y) / metres_y : 0.0);
+    float spread = max(1.0, density * length(camera_position_world - v_position_world));
+    vec2 uv_reach = uv_agreement * spread * abs(uv_scale) / max(abs(n_dot_v), GRAZING_COS);
 #if UV_SHIFT
     // every lookup moved by uv_shift times that reach: the image the other renderer's uv could
     // give (validate.judge.texture_budget), derivatives and reach kept from the unmoved uv
