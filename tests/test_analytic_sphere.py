@@ -83,3 +83,25 @@ def test_analytic_sphere_position_and_uv_layout(make_scene, mitsuba_variant) -> 
     # the test can fail: the uv of the unrotated Mitsuba sphere (poles on Z) is different
     v_unrotated = np.arccos(np.clip(z / obj.radius, -1, 1)) / math.pi
     assert np.abs(uv[..., 1][inside] - v_unrotated[inside]).max() > 0.1
+
+
+def test_mirrored_analytic_sphere_keeps_its_normals_outward(make_scene, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+    """scale = [-1, 1, 1] is uniform in magnitude, so the loader accepts it; Mitsuba's sphere
+    turns its normals inward under a to_world of negative determinant (every pixel of such a
+    scene was a coverage disagreement), the raster's mirrored mesh keeps them outward."""
+    import mitsuba as mi
+
+    from validate.reference.mitsuba.adapter import object_shape
+
+    for scale in ("[-0.8, 0.8, 0.8]", "-0.8", "[-0.8, -0.8, 0.8]"):
+        scene = make_scene(SCENE.replace("scale = 0.8", f"scale = {scale}"))
+        obj = scene.objects[0]
+        mi_scene = mi.load_dict({"type": "scene",
+                                 "object_0": object_shape(obj, {"type": "diffuse"})})
+        centre = np.asarray(obj.position)
+        origin = centre + np.array([0.3, 0.4, 5.0])
+        si = mi_scene.ray_intersect(mi.Ray3f(origin.tolist(), (centre - origin).tolist()))
+        assert bool(np.asarray(si.is_valid()).all())
+        outward = np.asarray(si.p).ravel() - centre
+        assert float(np.dot(np.asarray(si.n).ravel(), outward)) > 0.0, scale
+        assert float(np.dot(np.asarray(si.sh_frame.n).ravel(), outward)) > 0.0, scale

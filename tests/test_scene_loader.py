@@ -139,6 +139,14 @@ BAD_CASES = [
      "lights[0].direction", "non-zero"),
     ("expect with unknown key", ("", "[expect]\nmax_error = 1.0\n"), "expect.max_error",
      "unknown key"),
+    # tomllib reads integers of any size: one beyond float range is an error, not a traceback
+    ("integer beyond float range", ('intensity = 1.0', 'intensity = 1' + '0' * 400),
+     "lights[0].intensity", "finite"),
+    ("integer beyond float range in a vector",
+     ('position = [0.0, 2.0, 0.0]', 'position = [-1' + '0' * 400 + ', 2.0, 0.0]'),
+     "lights[0].position", "finite"),
+    ("integer beyond float range as a scale", ('shape = "plane"', 'shape = "plane"\nscale = 1' + '0' * 400),
+     "objects[0].scale", "finite"),
 ]
 
 
@@ -266,3 +274,63 @@ def test_reference_scenes_all_load() -> None:
         scene = load_scene(path)
         assert scene.description, f"{path.name} needs a description of what it checks"
         assert math.isfinite(scene.camera.fov)
+
+
+def test_utf8_byte_order_mark_and_crlf_are_accepted(tmp_path: Path) -> None:
+    """Windows editors save UTF-8 with a BOM and CRLF line ends: the same scene."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + textwrap.dedent(MINIMAL).replace("\n", "\r\n").encode())
+    scene = load_scene(path)
+    assert scene.name == "bom"
+    assert scene.lights[0].position == (0.0, 2.0, 0.0)
+
+
+def test_a_folder_leaves_out_hidden_files(tmp_path: Path) -> None:
+    """A scene folder copied from macOS has an AppleDouble "._a.toml" beside every a.toml (not
+    UTF-8): it is not a scene, as the shell's DIR/*.toml leaves it out; named, it still loads."""
+    from validate.scene.loader import scene_files
+    from validate.sweeps.spec import discover
+
+    write(tmp_path, MINIMAL, "a.toml")
+    (tmp_path / "._a.toml").write_bytes(b"\x00\x05\x16\x07\x00\x02\x00\x00Mac OS X\xb0")
+    (tmp_path / "sweeps").mkdir()
+    (tmp_path / "sweeps" / "._s.toml").write_bytes(b"\x00\x05\x16\x07")
+    assert scene_files([tmp_path]) == [tmp_path / "a.toml"]
+    assert discover([tmp_path]) == []
+    assert scene_files([tmp_path / "._a.toml"]) == [tmp_path / "._a.toml"]
+
+
+@pytest.mark.parametrize("written", ['"2024-05-01"', "2024-05-01"])
+def test_measured_date_as_a_string_or_a_toml_date(tmp_path: Path, written: str) -> None:
+    text = MINIMAL + f"""
+[expect]
+rel_mae = 1e-3
+max_rel = 1e-2
+derivation = "a probe's stand-in"
+[expect.measured]
+rel_mae = 4e-4
+date = {written}
+provenance = "probe"
+"""
+    scene = load_scene(write(tmp_path, text))
+    assert scene.expect.measured is not None
+    assert scene.expect.measured.date == "2024-05-01"
+
+
+def test_a_huge_value_is_named_in_exponent_form(tmp_path: Path) -> None:
+    text = MINIMAL.replace('shape = "plane"', 'shape = "sphere"\nradius = 1e300')
+    with pytest.raises(SceneError) as info:
+        load_scene(write(tmp_path, text))
+    assert info.value.key == "objects[0].radius"
+    assert info.value.message.endswith("got 1e+300"), str(info.value)
+
+
+def test_scene_folders_differ_beyond_letter_case() -> None:
+    """Two scenes named "Sphere" and "sphere" (unique names) get folders that differ on a
+    case-insensitive disk too (macOS, Windows): else one scene's images overwrite the other's."""
+    from validate.report.results import _safe_dirname
+
+    taken: set[str] = set()
+    names = [_safe_dirname(n, taken) for n in ("Sphere", "sphere", "SPHERE", "a/b", "a_b")]
+    assert len({n.casefold() for n in names}) == len(names), names
+    assert names[0] == "Sphere"

@@ -150,9 +150,10 @@ def scene_entry(r: SceneResult, images: dict[str, str],
 def _safe_dirname(name: str, taken: set[str]) -> str:
     base = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._") or "scene"
     out, i = base, 2
-    while out in taken:
+    # compared case-folded: "Sphere" and "sphere" are one folder on macOS's and Windows' disks
+    while out.casefold() in taken:
         out, i = f"{base}-{i}", i + 1
-    taken.add(out)
+    taken.add(out.casefold())
     return out
 
 

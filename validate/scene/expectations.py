@@ -73,7 +73,13 @@ def _measurement(table: Table) -> Measurement:
     rel_mae, max_rel = value("rel_mae"), value("max_rel")
     if rel_mae is None and max_rel is None:
         raise table.error("rel_mae", "a measurement needs rel_mae or max_rel")
-    date = table.string("date")
+    raw_date = table.data.get("date")
+    if isinstance(raw_date, datetime.date) and not isinstance(raw_date, datetime.datetime):
+        # TOML's own local date (date = 2024-05-01, unquoted) is the YYYY-MM-DD the docs ask
+        table.used.add("date")
+        date = raw_date.isoformat()
+    else:
+        date = table.string("date")
     try:
         datetime.date.fromisoformat(date)
     except ValueError:

@@ -396,6 +396,9 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
         raise SceneError(file, "", f"not UTF-8 text (byte {err.start})") from None
+    # a UTF-8 byte-order mark (Windows editors write one) is not part of the document; tomllib
+    # refuses it as "Invalid statement (at line 1, column 1)", an invisible character
+    text = text.removeprefix("\ufeff")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -411,14 +414,17 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
 
 
 def scene_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """Expand files and folders (``*.toml`` inside, sorted) into a list of scene files, each
-    file once however often it is given (``scenes scenes/a.toml``: a.toml was an error of
-    its own, "'a' is also the name of scenes/a.toml")."""
+    """Expand files and folders (``*.toml`` inside, hidden files left out, sorted) into a list
+    of scene files, each file once however often it is given (``scenes scenes/a.toml``: a.toml
+    was an error of its own, "'a' is also the name of scenes/a.toml")."""
     out: list[Path] = []
     seen: set[Path] = set()
     for p in paths:
         p = Path(p)
-        found = sorted(q for q in p.glob("*.toml") if q.is_file()) if p.is_dir() else [p]
+        # hidden files are not scenes: macOS's AppleDouble "._a.toml" beside every a.toml on a
+        # copied folder, editors' lock files; the shell's DIR/*.toml leaves them out too
+        found = (sorted(q for q in p.glob("*.toml") if q.is_file() and not q.name.startswith("."))
+                 if p.is_dir() else [p])
         for q in found:
             key = q.resolve()
             if key not in seen:

@@ -21,8 +21,8 @@ MISSING: Any = object()
 
 
 def fmt(value: Any) -> str:
-    if isinstance(value, float) and value.is_integer() and math.isfinite(value):
-        return str(int(value))
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e16:
+        return str(int(value))  # 64.0 as 64; 1e300 stays 1e+300, not its 301 digits
     if isinstance(value, str):
         return repr(value)
     return str(value)
@@ -217,7 +217,10 @@ def fmt_value(value: Any) -> str:
 def as_number(value: Any) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float):
         return None
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # a TOML integer beyond float range (tomllib has no 64-bit cap)
+        return math.inf if value > 0 else -math.inf
 
 
 def resolve_asset(ctx: Context, key: str, value: str, check: Callable[[Path], object]) -> Path:

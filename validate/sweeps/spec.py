@@ -294,7 +294,8 @@ def discover(paths: Sequence[str | Path]) -> list[Path]:
     for p in paths:
         p = Path(p)
         if p.is_dir():
-            out.extend(sorted(q for q in (p / "sweeps").glob("*.toml") if q.is_file()))
+            out.extend(sorted(q for q in (p / "sweeps").glob("*.toml")
+                              if q.is_file() and not q.name.startswith(".")))  # as scene_files
     return out
 
 
@@ -328,6 +329,7 @@ def read_scene(path: Path) -> tuple[dict[str, Any], str]:
         raise SceneError(str(path), "", "scene file not found") from None
     except (OSError, UnicodeDecodeError) as err:
         raise SceneError(str(path), "", f"cannot read scene file: {err}") from None
+    text = text.removeprefix("\ufeff")  # a UTF-8 byte-order mark, as validate.scene.loader
     try:
         return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as err:

@@ -337,7 +337,13 @@ def object_shape(obj: SceneObject, bsdf: dict[str, Any], max_edge: float = float
         # on +-Y with the uv layout of DESIGN.md.
         m = world_from_object @ np.diag([obj.radius, obj.radius, obj.radius, 1.0])
         m = m @ np.block([[shapes.rotation_x(-90.0), np.zeros((3, 1))], [np.zeros((1, 3)), 1]])
-        return {"type": "sphere", "to_world": mi.ScalarTransform4f(m.tolist()), "bsdf": bsdf}
+        sphere = {"type": "sphere", "to_world": mi.ScalarTransform4f(m.tolist()), "bsdf": bsdf}
+        if np.linalg.det(m[:3, :3]) < 0.0:
+            # a mirroring scale (scale = [-1, 1, 1], uniform in magnitude): Mitsuba's sphere
+            # turns its normals inward under a to_world of negative determinant, where the
+            # raster's mirrored mesh keeps them outward (every pixel disagreed on the side)
+            sphere["flip_normals"] = True
+        return sphere
     mesh = shapes.to_world(shapes.object_mesh(obj), world_from_object)
     levels = refinement_level(mesh, max_edge)
     if levels:
