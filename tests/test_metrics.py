@@ -109,6 +109,22 @@ def test_spot_floor_formula() -> None:
     assert compare.spot_floor(hard) == 0.0
 
 
+def test_spot_scene_keeps_the_exact_max_rel_bound() -> None:
+    """A spot's ramp floor is a per-pixel budget (spot_ramps), not a global raise of max_rel:
+    raised to spot_plane_cone's floor (6.5e-3), a 3 x 3 block 0.5 % too bright in the beam,
+    outside the ramp, passed the exact scene."""
+    from pathlib import Path
+
+    from validate.scene.classes import EXACT_MAX_REL, exact_bounds
+    from validate.scene.loader import load_scene
+
+    root = Path(__file__).resolve().parents[1] / "reference_scenes"
+    for name in ("spot_plane_cone", "hard_spot_edges_on_pixels"):
+        bounds = exact_bounds(load_scene(root / f"{name}.toml"))
+        assert bounds.max_rel == EXACT_MAX_REL, name
+        assert "per-pixel" in bounds.why
+
+
 def test_tau_is_the_scene_models_tau() -> None:
     """metrics.TAU repeats validate.scene.classes.TAU (so that ``validate compare`` need not
     import the scene model): the two must not drift apart."""

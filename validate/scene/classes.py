@@ -6,8 +6,9 @@ same definitions ``validate.judge.tolerances`` judges by.
 
 - ``approximations``: why a scene is not an exact-equivalence scene (empty: it is exact);
 - ``exact_bounds``: rel_mae <= 2e-5 and max_rel <= 1e-4 * max(1, n/100) (a highlight of
-  shininess n loses about n * 1e-7 relative precision), raised to a light type's precision floor
-  (``validate.scene.lights``), with a half-float framebuffer's ulp on rel_mae;
+  shininess n loses about n * 1e-7 relative precision), with a half-float framebuffer's ulp
+  on rel_mae; a spot ramp's float32 amplification is a per-pixel budget
+  (``validate.judge.spot_ramps``), not a raised bound;
 - ``JUDGED_FLOORS``: the smallest judged share of the covered pixels per class.
 """
 
@@ -87,12 +88,13 @@ def exact_bounds(scene: Scene) -> ExactBounds:
     n = scene.max_shininess
     max_rel = EXACT_MAX_REL * max(1.0, n / 100.0)
     why = f"exact scene: float32 round-off; max_rel 1e-4 * max(1, shininess {n:g} / 100)"
-    floors = [(floor(light, TAU), LIGHT_TYPES[light.type].floor_why) for light in scene.lights
-              if (floor := LIGHT_TYPES[light.type].precision_floor) is not None]
-    worst = max(floors, default=None)
-    if worst is not None and worst[0] > max_rel:
-        max_rel = worst[0]
-        why += f"; raised to {max_rel:.2g} by {worst[1]}"
+    # A narrow spot ramp amplifies float32 cos error (validate.scene.lights.spot_floor), but
+    # only on the ramp: the runner judges max_rel beyond each pixel's ramp budget
+    # (validate.judge.spot_ramps, runner._judge_amplified), so the bound itself stays the
+    # exact one. Raising it to the worst ramp pixel's floor let an error of that size pass
+    # anywhere in the image (a 3 x 3 block 0.5 % too bright passed spot_plane_cone).
+    if any(LIGHT_TYPES[light.type].precision_floor is not None for light in scene.lights):
+        why += "; spot ramps judged beyond their per-pixel float32 budget"
     rel_mae = EXACT_REL_MAE
     if scene.render.framebuffer == "f16":
         rel_mae += F16_REL
