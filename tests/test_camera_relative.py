@@ -134,3 +134,26 @@ def test_what_the_camera_looks_at_is_moved_to_the_origin(make_scene, gl_context,
     assert moved.camera.position == (0.0, 0.0, 100.0)
     result = run_scene(scene, RunSettings(timing_frames=0))
     assert result.verdict.passed, result.verdict.reasons
+
+
+def test_an_object_nearer_than_the_target_is_what_is_moved_to_the_origin(  # type: ignore[no-untyped-def]
+        make_scene, gl_context, mitsuba_variant) -> None:
+    """Found by a probe: a 0.6 m sphere 3 m from the camera whose target lies 1000 m beyond it,
+    4e4 m from the origin. Centred on the target, the sphere stayed 1000 m out (rel_mae 1.1e-4,
+    a fail); the view point is the nearer object's position (a step of d/32 .. d/16, d = 3 m)."""
+    from validate.runner import RunSettings, run_scene
+
+    scene = make_scene(NARROW_FAR.replace("position = [1000.0, 500.0, -2000.0]",
+                                          "position = [30000.0, 1.0, 30000.0]")
+                       .replace("target = [1000.0, 500.0, -2100.0]",
+                                "target = [30000.0, 1.0, 29000.0]")
+                       .replace("fov = 0.8", "fov = 45.0")
+                       .replace("position = [1001.0, 501.0, -2098.0]",
+                                "position = [30001.0, 3.0, 29998.0]")
+                       .replace("position = [1000.0, 500.0, -2100.0]",
+                                "position = [30000.0, 1.0, 29997.0]"))
+    np.testing.assert_array_equal(shapes.view_point(scene), [30000.0, 1.0, 29997.0])
+    moved = shapes.camera_relative(scene)
+    assert moved.objects[0].position == (0.0, 0.0, 0.0)
+    result = run_scene(scene, RunSettings(timing_frames=0))
+    assert result.verdict.passed, result.verdict.reasons

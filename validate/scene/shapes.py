@@ -260,22 +260,38 @@ def _translated(item: object, offset: np.ndarray) -> object:
     return dataclasses.replace(item, **moved) if moved else item  # type: ignore[type-var]
 
 
+def view_point(scene: Scene) -> np.ndarray:
+    """(3,) float64: what the camera looks at, for precision's sake: its target, or the position
+    of the object nearest the eye where that is nearer than the target (a camera 3 m from a
+    sphere whose target lies 1000 m beyond it sees the sphere)."""
+    camera = np.asarray(scene.camera.position, np.float64)
+    best = np.asarray(scene.camera.target, np.float64)
+    for obj in scene.objects:
+        p = np.asarray(obj.position, np.float64)
+        if np.linalg.norm(p - camera) < np.linalg.norm(best - camera):
+            best = p
+    return best
+
+
 def rebase_offset(scene: Scene) -> np.ndarray:
-    """(3,) float64: the translation ``camera_relative`` removes: the camera's target (what it
-    looks at) rounded, per axis, to a multiple of the step G = 2^(floor(log2 d) - 4), d the
-    camera's distance to its target (G is d/32 to d/16). A target or a camera nearer the origin
-    than d, as in every shipped scene, gives 0: the scene is left as it is. Otherwise the target ends
+    """(3,) float64: the translation ``camera_relative`` removes: what the camera looks at
+    (``view_point``: its target, or a nearer object's position) rounded, per axis, to a
+    multiple of the step G = 2^(floor(log2 d) - 4), d the camera's distance to that point (G is
+    d/32 to d/16). A target or a camera nearer the origin than the camera-target distance, as
+    in every shipped scene, gives 0: the scene is left as it is. Otherwise the point ends
     within G/2 per axis of the origin, and since the offset is a multiple of a power of two at
     least as large as the coordinates' own float32 steps (for any coordinate below 2^19 d),
     subtracting it rounds nothing a float32 coordinate held exactly (x - o is exact for float32
     x and o multiples of ulp(x), with |x - o| <= |x|).
 
-    The target, not the camera: the hit points and the geometry need float32's resolution
+    What is seen, not the camera: the hit points and the geometry need float32's resolution
     (their errors move the shading point), the eye much less (its error tilts the view vector
     by ulp / d). Measured on a 0.6 m sphere 100 m from the camera and 2300 m from the origin
     (a probe's scene): rel_mae 6.5e-7 with the sphere at the origin, 7.6e-6 with the camera
     there, 6.8e-5 (an exact scene's fail) where an earlier camera-centred offset on a grid of
-    128 left the sphere 240 m out."""
+    128 left the sphere 240 m out; and on a sphere 3 m from the camera whose target was 1000 m
+    beyond it, 4e4 m from the origin: rel_mae 1.1e-4 (fail) centred on the target, 1.8e-6 at
+    the origin."""
     camera = np.asarray(scene.camera.position, np.float64)
     target = np.asarray(scene.camera.target, np.float64)
     distance = float(np.linalg.norm(target - camera))
@@ -283,8 +299,10 @@ def rebase_offset(scene: Scene) -> np.ndarray:
         return np.zeros(3)
     if not min(float(np.linalg.norm(target)), float(np.linalg.norm(camera))) > distance:
         return np.zeros(3)
-    step = 2.0 ** (math.floor(math.log2(distance)) - 4)
-    return np.round(target / step) * step
+    seen = view_point(scene)
+    near = float(np.linalg.norm(seen - camera))
+    step = 2.0 ** (math.floor(math.log2(near if near > 0.0 else distance)) - 4)
+    return np.round(seen / step) * step
 
 
 def camera_relative(scene: Scene) -> Scene:

@@ -275,8 +275,9 @@ MAX_REFINED_TRIANGLES = 2**22  # a level that would pass this is not taken
 
 def refine_length(scene: Scene) -> float:
     """The longest edge the reference's meshes keep (``REFINE_EDGE`` x the camera's distance
-    to its target; inf when that is not a positive finite length)."""
-    d = float(np.linalg.norm(np.subtract(scene.camera.target, scene.camera.position)))
+    to what it looks at, ``shapes.view_point``: its target, or a nearer object's position; inf
+    when that is not a positive finite length)."""
+    d = float(np.linalg.norm(shapes.view_point(scene) - np.asarray(scene.camera.position)))
     return REFINE_EDGE * d if d > 0.0 and np.isfinite(d) else float("inf")
 
 
