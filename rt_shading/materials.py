@@ -30,6 +30,9 @@ class MaterialMaps:
     """A material's diffuse, normal and bump maps as one draw uses them."""
 
     material: Material
+    # diagnostics (RenderOptions.diffuse_map_undecoded): the diffuse map's file values as they
+    # are, an sRGB-encoded texel taken as linear (textures.py's "display" kind)
+    diffuse_undecoded: bool = False
 
     @property
     def any(self) -> bool:
@@ -66,7 +69,8 @@ class MaterialMaps:
         m = self.material
         out: list[tuple[str, moderngl.Texture]] = []
         if m.diffuse_map is not None:
-            out.append(("diffuse_map", textures.material_texture(m.diffuse_map, "color", m)))
+            out.append(("diffuse_map", textures.material_texture(
+                m.diffuse_map, "display" if self.diffuse_undecoded else "color", m)))
         if m.normal_map is not None:
             out.append(("normal_map", textures.material_texture(m.normal_map, "data", m)))
         if m.bump_map is not None:
@@ -74,5 +78,5 @@ class MaterialMaps:
         return out
 
 
-def material_maps(material: Material) -> MaterialMaps:
-    return MaterialMaps(material)
+def material_maps(material: Material, diffuse_undecoded: bool = False) -> MaterialMaps:
+    return MaterialMaps(material, diffuse_undecoded)

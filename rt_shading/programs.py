@@ -45,6 +45,7 @@ class ProgramKey:
     normal_map_undecoded: bool = False  # diagnostics: the map's rgb used without * 2 - 1
     flip_texture_v: bool = False  # diagnostics: the maps looked up at v' = 1 - v (surface.frag)
     diffuse_map_decoded_twice: bool = False  # diagnostics: pow(texel, 2.2) (surface.frag)
+    vertex_normals_unnormalised: bool = False  # diagnostics: no per-vertex normalize (surface.vert)
     uv_shift: bool = False  # the lookups' uv moved by uv_shift times the agreement reach
     fragment: str = "surface.frag"
     vertex: str = "surface.vert"

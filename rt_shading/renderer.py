@@ -71,10 +71,14 @@ class RenderOptions:
     flip_normal_map_green: bool = False  # diagnostics: the other normal-map green convention
     # diagnostics (validate.judge.findings_geometry's convention findings): the normal map's rgb
     # used without the * 2 - 1 decode, the maps looked up at v' = 1 - v (the other uv
-    # convention), the diffuse map's linear texel decoded again as if sRGB, pow(texel, 2.2)
+    # convention), the diffuse map's linear texel decoded again as if sRGB, pow(texel, 2.2), an
+    # sRGB-encoded (PNG) diffuse map's file values used as linear albedo without the decode, the
+    # vertex normals left at their transformed length (normalised only after interpolation)
     normal_map_undecoded: bool = False
     flip_texture_v: bool = False
     diffuse_map_decoded_twice: bool = False
+    diffuse_map_undecoded: bool = False
+    vertex_normals_unnormalised: bool = False
     # the maps' lookups moved by (du, dv) times the reach within which the other renderer's uv
     # lies (surface.frag's uv_reach; validate.judge.texture_budget): (0, 0) leaves them
     uv_shift: tuple[float, float] = (0.0, 0.0)
@@ -275,7 +279,7 @@ def _object_draw(
             # (a cheaper program; it also kept clear of an llvmpipe crash before the context's
             # workaround: docs/numerical-notes.md)
             material = dataclasses.replace(material, normal_map=None, bump_map=None)
-        maps = material_maps(material)
+        maps = material_maps(material, options.diffuse_map_undecoded)
         key = ProgramKey(
             **shading_modes.program_files(obj.shading),
             light_counts=lights.defines(),
@@ -294,6 +298,7 @@ def _object_draw(
             flip_texture_v=options.flip_texture_v and maps.material.has_maps,
             diffuse_map_decoded_twice=options.diffuse_map_decoded_twice
             and maps.material.diffuse_map is not None,
+            vertex_normals_unnormalised=options.vertex_normals_unnormalised,
             uv_shift=options.uv_shift != (0.0, 0.0) and maps.material.has_maps,
         )
         uniforms.update(material_uniforms(material))

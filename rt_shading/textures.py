@@ -41,7 +41,8 @@ from rt_shading.gpu_cache import ResourceCache, release_object
 from validate.scene import assets, imageio
 from validate.scene.model import Material, TextureFilter, TextureMode, TextureWrap
 
-MapKind = Literal["color", "data"]
+# "display": a colour map's display (file) values, sRGB-encoded, not decoded (diagnostics)
+MapKind = Literal["color", "data", "display"]
 
 GL_TEXTURE_2D = 0x0DE1
 GL_TEXTURE_WRAP_S = 0x2802
@@ -91,7 +92,9 @@ def _file_key(path: Path) -> tuple[str, int, int]:
 
 
 def _texels(path: Path, kind: MapKind) -> np.ndarray:
-    """(H, W, C) float32: linear colour (C = 3) or raw data (C = 1, 3 or 4)."""
+    """(H, W, C) float32: linear colour (C = 3), raw data (C = 1, 3 or 4) or display colour."""
+    if kind == "display":  # decoded and encoded again: an 8-bit file's own values to ~1e-7
+        return imageio.linear_to_srgb(assets.load_color_texture(path))
     return assets.load_color_texture(path) if kind == "color" else assets.load_data_texture(path)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 import signal
 import sys
@@ -21,12 +22,14 @@ from validate.reference.sources import DirectReferences
 from validate.renderers import ExternalCommand
 from validate.runner import RunSettings, run_scene
 from validate.scene.documents import SCHEMA_VERSION, pass_document
+from validate.scene.loader import load_scene
 from validate.scene.passes import model_passes
 
 pytestmark = pytest.mark.usefixtures("gl_context", "mitsuba_variant")
 
 ROOT = Path(__file__).resolve().parent.parent
-RAYCAST = f"{sys.executable} {ROOT / 'examples' / 'external' / 'raycast.py'} {{scene}} {{out}}"
+RAYCAST_DIR = ROOT / "examples" / "external"
+RAYCAST = f"{sys.executable} {RAYCAST_DIR / 'raycast.py'} {{scene}} {{out}}"
 
 SCENE = """
 name = "two_lights_plane"
@@ -290,3 +293,27 @@ def test_a_command_without_the_scene_placeholder_is_refused(make_scene) -> None:
     scene = make_scene(SCENE)
     with pytest.raises(ExternalRendererError, match=r"has no \{scene\} placeholder"):
         run_pass(f"{sys.executable} render.py {{out}}", scene, model_passes(scene)[0])
+
+
+@pytest.mark.parametrize(("scene", "gap"), [("point_plane_red", 1e-3), ("point_plane_red", 1e-2),
+                                            ("cube_point_phong", 1e-3),
+                                            ("directional_plane_tilted", 1e-2)])
+def test_holes_between_triangles_are_diagnosed(scene: str, gap: float, tmp_path: Path) -> None:
+    """The example ray caster with its edge test short of the edges (barycentrics must clear
+    them by ``gap``): rays near every triangle edge miss, black samples where the reference
+    is lit on pixels both renderers cover. The run fails with ``holes`` first."""
+    wrapper = tmp_path / "holes.py"
+    wrapper.write_text(f"import sys\nsys.path.insert(0, {str(RAYCAST_DIR)!r})\nimport raycast\n"
+                       f"raycast.EDGE_EPS = {-gap!r}\nraycast.main(*sys.argv[1:])\n")
+    text = (ROOT / "reference_scenes" / f"{scene}.toml").read_text()
+    text = re.sub(r"(?m)^(width|height) = \d+", r"\1 = 64", text)
+    (tmp_path / f"{scene}.toml").write_text(text)
+    command = f"{sys.executable} {wrapper} {{scene}} {{out}}"
+    r = run_scene(load_scene(tmp_path / f"{scene}.toml"),
+                  RunSettings(timing_frames=0, deviations=False,
+                              renderer=ExternalCommand(command)), DirectReferences())
+    assert r.status == "fail", r.error
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert first.get("bug") == "holes", [d["summary"] for d in r.diagnosis]
+    assert first["residual"] <= 0.1 * first["baseline_residual"]
+    assert first["parameters"]["samples_lost"] >= 1

@@ -722,6 +722,11 @@ def test_falloff_and_light_vector_ports_are_diagnosed_by_name(
         assert r.diagnosis[0]["parameters"][key] == pytest.approx(value, rel=0.06), key
 
 
+SRGB_ENCODED_TEXEL = (
+    "{ vec3 c = clamp(texture(diffuse_map, v_uv * uv_scale).rgb, 0.0, 1.0); "
+    "kd_eff *= mix(12.92 * c, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, step(0.0031308, c)); }")
+
+
 @pytest.mark.parametrize(("old", "new", "scene", "bug"), [
     # GLSL's reflect takes the incident direction: reflect(l, n) is -r, a highlight at the rim
     # where the light is near the camera (on sphere_highlight -r.v stays below 0 in view: the
@@ -749,6 +754,13 @@ def test_falloff_and_light_vector_ports_are_diagnosed_by_name(
     ("kd_eff *= texture(diffuse_map, v_uv * uv_scale).rgb;",
      "kd_eff *= pow(texture(diffuse_map, v_uv * uv_scale).rgb, vec3(2.2));",
      "texture_sphere_point_spot", "diffuse_map_decoded_twice"),
+    # a PNG's display values used as linear albedo (what a program reading the file itself
+    # does when it forgets the decode): the shader's decoded texel encoded again, exact for
+    # nearest lookups, within the bilinear weights' mixing of encoded values otherwise
+    ("kd_eff *= texture(diffuse_map, v_uv * uv_scale).rgb;", SRGB_ENCODED_TEXEL,
+     "texture_plane_point_nearest", "diffuse_map_not_decoded"),
+    ("kd_eff *= texture(diffuse_map, v_uv * uv_scale).rgb;", SRGB_ENCODED_TEXEL,
+     "texture_plane_spot_bilinear", "diffuse_map_not_decoded"),
     ("2.0 * texture(normal_map, v_uv * uv_scale).rgb - 1.0",
      "texture(normal_map, v_uv * uv_scale).rgb", "normalmap_brick_sphere",
      "normal_map_not_decoded"),
@@ -773,3 +785,21 @@ def test_porting_bugs_are_diagnosed_by_name(old: str, new: str, scene: str, bug:
         assert share >= 0.9, first["summary"]
     if bug == "spot_angle_units":
         assert "degrees" in first["parameters"]["best_ramp"]
+
+
+@pytest.mark.parametrize("scene", ["nonuniform_scale_ellipsoid", "hard_extreme_scale"])
+def test_vertex_normals_normalised_only_after_interpolation_are_diagnosed(
+        scene: str, tmp_path: Path) -> None:
+    """The vertex stage's normal left at its length after the inverse transpose (normalised
+    only per pixel): under a non-uniform scale the vertices' weights in the interpolation
+    change, a small error (rel_mae 7e-4 on the ellipsoid) that no finding named."""
+    old = "v_normal_world = unit_or_zero(world_normal_from_object * in_normal);"
+    source = (ROOT / "rt_shading" / "shaders" / "user.vert").read_text()
+    assert old in source
+    vert = tmp_path / "port.vert"
+    vert.write_text(source.replace(old, "v_normal_world = world_normal_from_object * in_normal;"))
+    r = run_with(small_copy(scene, tmp_path), PHONG, vert)
+    assert r.status == "fail", r.error
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert first.get("bug") == "vertex_normal_not_normalised", [d["summary"] for d in r.diagnosis]
+    assert first["residual"] <= 0.1 * first["baseline_residual"]

@@ -37,7 +37,11 @@ vec3 safe_normalize_vs(vec3 x) {
 void main() {
     vec4 position_world = world_from_object * vec4(in_position, 1.0);
     v_position_world = position_world.xyz;
+#if VERTEX_NORMALS_UNNORMALISED
+    v_normal_world = world_normal_from_object * in_normal;   // diagnostics: not unit per vertex
+#else
     v_normal_world = safe_normalize_vs(world_normal_from_object * in_normal);
+#endif
     v_uv = in_uv;
 #if NORMAL_MAP > 0 || BUMP_MAP > 0
     mat3 world_linear_from_object = mat3(world_from_object);

@@ -24,6 +24,8 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``normal_map_not_decoded`` | T = rt_shading's model with the map's rgb as the normal | no * 2 - 1 decode |
 | ``texture_v_flipped`` | T = rt_shading's model with the maps looked up at (u, 1 - v) | the uv convention |
 | ``diffuse_map_decoded_twice`` | T = rt_shading's model with pow(texel, 2.2) | a linear map decoded again |
+| ``diffuse_map_not_decoded`` | T = rt_shading's model with the PNG map's sRGB values as albedo | no sRGB decode of the map |
+| ``vertex_normal_not_normalised`` | T = rt_shading's model with the vertex normals not unit | normalised only per pixel |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
 | ``srgb_encoded`` | T = encode(R), sRGB (clipped or not) or gamma 1/2.2 | sRGB / gamma applied to the output |
 | ``light_reversed`` | T = the model with the direction to the light negated (point, directional) | l reversed |
@@ -32,6 +34,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``half_vector_not_normalised`` | T = the model with the Blinn base n.(l + v) | h = l + v |
 | ``view_from_origin`` | T = the model with v = normalize(-p) | the view from the world origin |
 | ``feature_not_implemented`` | T = rt_shading's model with ``two_sided``, the normal map or the bump map switched off | a declared feature not implemented |
+| ``holes`` | T = R j / k^2 on pixels a shared triangle edge crosses (j samples hit), T = R elsewhere | rays slipping between triangles |
 | ``non_finite`` | where the test's NaN / Inf pixels lie (n.l <= 0, the lobe's base <= 0, n.(l + v)^n > float32's max) | an unguarded pow, division, normalize, sqrt or acos; pow overflowing |
 
 The images decide: geometry per pixel (world position and interpolated normal, rendered by
@@ -56,8 +59,9 @@ term: ``missing_inv_pi``, ``constant_factor``, ``no_falloff``, ``missing_cosine`
 ``view_from_origin``), ``findings_geometry`` (the normal and what is looked up with it:
 ``silhouette_growth``, ``normal_not_renormalised``, ``normal_not_inverse_transpose``,
 ``normal_map_green_inverted``, ``normal_map_not_decoded``, ``texture_v_flipped``,
-``diffuse_map_decoded_twice``, ``feature_not_implemented``, ``cube_map_convention``) and ``findings_output`` (the output image: ``srgb_encoded``,
-``non_finite``), all in ``validate.judge``.
+``diffuse_map_decoded_twice``, ``diffuse_map_not_decoded``, ``vertex_normal_not_normalised``,
+``feature_not_implemented``, ``cube_map_convention``) and ``findings_output`` (the output
+image: ``srgb_encoded``, ``non_finite``, ``holes``), all in ``validate.judge``.
 """
 
 from __future__ import annotations
@@ -96,7 +100,7 @@ from validate.judge.findings_lobes import (
     _specular_findings,
     _ungated_specular,
 )
-from validate.judge.findings_output import _encoding_finding, _nonfinite_finding
+from validate.judge.findings_output import _encoding_finding, _holes_finding, _nonfinite_finding
 from validate.judge.pixel_geometry import geometry, light_field, masked, per_object
 from validate.scene.model import Scene
 
@@ -152,8 +156,9 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         t_sum, r_sum = test.sum(-1), ref.sum(-1)
         floor = 1e-3 * float(r_sum[good].max()) if good.any() else 0.0
         mask = good & (r_sum > floor) & (t_sum > 0)
-        f = _encoding_finding(p.spec.name, test, ref, mask)
-        findings.extend([f] if f else [])
+        for f in (_encoding_finding(p.spec.name, test, ref, mask),
+                  _holes_finding(scene, p.spec, test, ref, good)):
+            findings.extend([f] if f else [])
         if p.spec.kind in ("delta", "reflection"):
             findings.extend(_convention_findings(scene, p.spec, test, mask))
         if p.spec.kind in ("delta", "ambient", "reflection"):

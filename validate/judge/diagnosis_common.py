@@ -98,6 +98,18 @@ BUGS: dict[str, tuple[str, str]] = {
                                   "pow(texel, 2.2) fits", "the diffuse map decoded twice: its "
                                   "texels are linear already (or the GPU decoded an sRGB "
                                   "texture)"),
+    "diffuse_map_not_decoded": ("texture too bright and washed out: the model with the PNG "
+                                "diffuse map's sRGB values used as linear albedo fits",
+                                "the diffuse map not sRGB-decoded: a PNG's texels are display "
+                                "values, decode them to linear (or upload the texture as sRGB)"),
+    "vertex_normal_not_normalised": ("shading of a non-uniformly scaled object slightly off "
+                                     "across its triangles: the model with the vertex normals "
+                                     "interpolated at their transformed length fits",
+                                     "the vertex normals not normalised after the inverse "
+                                     "transpose (only the interpolated one is)"),
+    "holes": ("black samples along triangle edges where the reference is lit",
+              "holes between triangles: a ray slipping between two triangles (an edge test "
+              "with no slack, or a float32 gap), a shared edge neither triangle claims"),
     "cube_map_convention": ("mirror image rotated or flipped",
                             "cube-map face or axis convention"),
     "srgb_encoded": ("the test is the reference display-encoded (sRGB or gamma 1/2.2)",

@@ -114,36 +114,68 @@ def _silhouette_finding(name: str, lq: np.ndarray, nv: np.ndarray) -> Finding | 
 # missing on a normal-mapped sphere left 0.49 of its error to the undecoded map's tilted normals
 CONVENTION_EXPLAINS = 0.1
 
+def _has(field: str) -> Any:
+    """Whether an object's material has ``field`` set (a map, or any map: ``has_maps``)."""
+    return lambda scene, obj: getattr(scene.material_of(obj), field) not in (None, False)
+
+
+def _encoded_diffuse_map(scene: Scene, obj: Any) -> bool:
+    """An sRGB-encoded (PNG) diffuse map: the only kind a reader can forget to decode."""
+    path = scene.material_of(obj).diffuse_map
+    return path is not None and path.suffix.lower() == ".png"
+
+
+def _nonuniform_scale(scene: Scene, obj: Any) -> bool:
+    """A per-pixel shaded object scaled non-uniformly: its vertex normals' lengths differ after the
+    inverse transpose (a uniform scale changes them all alike: normalising after the
+    interpolation then gives the same normal)."""
+    from validate.scene import shapes
+
+    sv = np.linalg.svd(shapes.world_from_object(obj)[:3, :3], compute_uv=False)
+    return obj.shading == "phong" and bool(sv.max() / sv.min() >= 1.05)
+
+
 # finding -> (the diagnostic RenderOptions field that switches rt_shading's model to the bug's
-# convention, the material field that must be set for it to apply, its parameters, the detail,
+# convention, whether an object (scene, obj) is one it applies to, its parameters, the detail,
 # the largest score reported: EXPLAINS for the green convention as it was, else the above)
-_CONVENTIONS: dict[str, tuple[str, str, dict[str, float | str], str, float]] = {
+_CONVENTIONS: dict[str, tuple[str, Any, dict[str, float | str], str, float]] = {
     "normal_map_green_inverted": (
-        "flip_normal_map_green", "normal_map", {"green": "negated"},
+        "flip_normal_map_green", _has("normal_map"), {"green": "negated"},
         "the test matches the model with the normal map's green channel negated", EXPLAINS),
     "normal_map_not_decoded": (
-        "normal_map_undecoded", "normal_map", {"normal": "rgb, not rgb * 2 - 1"},
+        "normal_map_undecoded", _has("normal_map"), {"normal": "rgb, not rgb * 2 - 1"},
         "the test matches the model with the normal map's texel used as the normal",
         CONVENTION_EXPLAINS),
     "texture_v_flipped": (
-        "flip_texture_v", "has_maps", {"lookup": "(u, 1 - v)"},
+        "flip_texture_v", _has("has_maps"), {"lookup": "(u, 1 - v)"},
         "the test matches the model with the maps looked up at v' = 1 - v",
         CONVENTION_EXPLAINS),
     "diffuse_map_decoded_twice": (
-        "diffuse_map_decoded_twice", "diffuse_map", {"texel": "pow(texel, 2.2)"},
+        "diffuse_map_decoded_twice", _has("diffuse_map"), {"texel": "pow(texel, 2.2)"},
         "the test matches the model with the linear diffuse map decoded again, pow(x, 2.2)",
         CONVENTION_EXPLAINS),
+    "diffuse_map_not_decoded": (
+        "diffuse_map_undecoded", _encoded_diffuse_map, {"texel": "the file's sRGB value"},
+        "the test matches the model with the PNG diffuse map's sRGB values used as linear "
+        "albedo (no sRGB decode)", CONVENTION_EXPLAINS),
+    "vertex_normal_not_normalised": (
+        "vertex_normals_unnormalised", _nonuniform_scale,
+        {"normal": "normalize(interpolated M^-T n), not unit per vertex"},
+        "the test matches the model with the vertex normals interpolated at their length "
+        "after the inverse transpose, normalised only per pixel", CONVENTION_EXPLAINS),
 }
 
 
 def _convention_findings(scene: Scene, spec: Any, test: np.ndarray, mask: np.ndarray
                          ) -> list[Finding]:
-    """A map read with another convention: rt_shading's own model with the convention switched
-    (``RenderOptions.flip_normal_map_green``, ``normal_map_undecoded``, ``flip_texture_v``,
-    ``diffuse_map_decoded_twice``) against the test, where the model as specified
-    (rt_shading's pass) fits worse. Each only where a material in the scene has the map, and
-    (but the green convention) only where it leaves at most ``CONVENTION_EXPLAINS`` of the
-    error."""
+    """A map read with another convention, or the vertex normals left unnormalised:
+    rt_shading's own model with the convention switched (``RenderOptions``'s
+    ``flip_normal_map_green``, ``normal_map_undecoded``, ``flip_texture_v``,
+    ``diffuse_map_decoded_twice``, ``diffuse_map_undecoded``, ``vertex_normals_unnormalised``)
+    against the test, where the model as specified (rt_shading's pass) fits worse. Each only
+    where an object in view is one it applies to (its material has the map; a non-uniform
+    scale), and (but the green convention) only where it leaves at most
+    ``CONVENTION_EXPLAINS`` of the error."""
     import rt_shading
     from rt_shading.passes import raster_options_for
 
@@ -156,9 +188,8 @@ def _convention_findings(scene: Scene, spec: Any, test: np.ndarray, mask: np.nda
     options = raster_options_for(spec)
     right: np.ndarray | None = None
     out = []
-    for bug, (flag, needs, parameters, detail, explains) in _CONVENTIONS.items():
-        if not any(getattr(scene.material_of(o), needs) not in (None, False)
-                   for o in scene.objects):
+    for bug, (flag, applies, parameters, detail, explains) in _CONVENTIONS.items():
+        if not any(applies(scene, o) for o in scene.objects):
             continue
         if right is None:
             right = rt_shading.render(scene, options).rgb[mask]

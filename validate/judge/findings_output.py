@@ -1,11 +1,14 @@
 """The diagnosis's findings about the output image as a whole (``validate.judge.diagnosis`` has
-the table of findings): the test display-encoded (``srgb_encoded``), and where its NaN / Inf
-pixels lie (``non_finite``).
+the table of findings): the test display-encoded (``srgb_encoded``), where its NaN / Inf
+pixels lie (``non_finite``), and samples left black along triangle edges (``holes``).
 
 Arrays as in ``validate.judge.diagnosis``.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -85,3 +88,62 @@ def _nonfinite_finding(scene: Scene, name: str, test: np.ndarray, interior: np.n
                 (bad & overflow).sum() / bad.sum())
     return Finding("non_finite", name, params, 0.0, 1.0,
                    "the test has non-finite pixels where the reference is finite")
+
+
+# A crack is thin: at most this share of the hole pixels may have all four neighbours holes
+# too (a black region is something else: a one-sided back side, a light reversed)
+HOLE_REGION_SHARE = 0.25
+
+
+def _edge_pixels(scene: Scene, spec: Any) -> np.ndarray:
+    """(H, W) bool: pixels within one pixel of a sample beside another triangle or off its
+    object (rt_shading's primitive ids, the 3 x 3 samples around it): where a triangle edge
+    crosses the pixel or its neighbours (a gap wider than a sample spacing)."""
+    import rt_shading
+    from rt_shading.passes import raster_options_for
+
+    img = rt_shading.render(scene, replace(raster_options_for(spec), primitive_ids=True))
+    obj, tri = img.object_ids, img.primitive_ids
+    near = np.zeros(obj.shape, bool)
+    po, pt = np.pad(obj, 1, mode="edge"), np.pad(tri, 1, mode="edge")
+    h, w = obj.shape
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            o, t = po[dy:dy + h, dx:dx + w], pt[dy:dy + h, dx:dx + w]
+            near |= (obj > 0) & ((o != obj) | (t != tri))
+    k = scene.render.ssaa
+    crossed = np.pad(near.reshape(h // k, k, w // k, k).any(axis=(1, 3)), 1)
+    hp, wp = h // k, w // k
+    return np.any([crossed[dy:dy + hp, dx:dx + wp] for dy in range(3) for dx in range(3)], 0)
+
+
+def _holes_finding(scene: Scene, spec: Any, test: np.ndarray, ref: np.ndarray,
+                   good: np.ndarray) -> Finding | None:
+    """Holes: samples of pixels both renderers cover that the test leaves black where the
+    reference is lit (a ray slipping between two triangles, a shared edge neither claims).
+    The model: T = R j / k^2 on pixels a triangle edge crosses (``_edge_pixels``), j
+    the k x k samples that hit (the nearest count to k^2 T / R), T = R elsewhere; against
+    T = R, over the judged pixels. Reported where some pixel lost a sample and the pixels that
+    did form thin cracks (``HOLE_REGION_SHARE``), not a black region."""
+    r_sum, t_sum = ref.sum(-1), test.sum(-1)
+    lit = good & (r_sum > 1e-3 * float(r_sum[good].max())) if good.any() else good
+    k2 = scene.render.ssaa ** 2
+    hits = np.clip(np.rint(k2 * t_sum / np.where(lit, r_sum, 1.0)), 0, k2)
+    if lit.sum() < MIN_PIXELS or not (lit & (hits < k2)).any():
+        return None
+    holes = lit & (hits < k2) & _edge_pixels(scene, spec)
+    if not holes.any():
+        return None
+    p = np.pad(holes, 1)
+    region = holes & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+    if region.sum() > HOLE_REGION_SHARE * holes.sum():
+        return None
+    model = np.where(holes[..., None], ref * (hits / k2)[..., None], ref)
+    t = test[good]
+    scale = _rms(t)
+    if scale == 0:
+        return None
+    return Finding("holes", spec.name, {"hole_pixels": float(holes.sum()),
+                                        "samples_lost": float((k2 - hits)[holes].sum())},
+                   _rms(t - model[good]) / scale, _rms(t - ref[good]) / scale,
+                   "the test is the reference with samples along triangle edges left black")
