@@ -356,3 +356,43 @@ def test_finite_difference_bump_is_measurably_not_the_exact_one(gl_context,
     print(f"bump: exact derivative rel_mae {exact:.3g}, finite differences {finite:.3g}")
     assert exact <= 1e-4
     assert finite >= DETECTION * exact
+
+
+def test_flat_bump_keeps_the_specular_where_dp_du_is_along_world_z(tmp_path: Path, gl_context,
+                                                                    mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+    """Mitsuba 3.9's bumpmap orthogonalizes the WORLD dp_du against the LOCAL perturbed normal:
+    on the cube's +x face (dp_du along world -z) a flat height map gives n' = +Z exactly and a
+    NaN tangent, and a Phong highlight there came out 0 (the reference's rt_bumpmap fixes
+    the frame). Camera and light inside a two-sided cube, specular only."""
+    imageio.write_png(tmp_path / "flat.png", np.full((2, 2), 128, np.uint8))
+    path = tmp_path / "s.toml"
+    path.write_text(textwrap.dedent("""
+        name = "flat_bump_inside_cube"
+        [render]
+        width = 64
+        height = 48
+        [camera]
+        position = [0.0, 0.5, 0.0]
+        target = [1.0, 0.0, -1.0]
+        fov = 70.0
+        [[lights]]
+        type = "point"
+        position = [0.5, 1.0, -0.5]
+        intensity = 2.0
+        [materials.m]
+        kd = 0.0
+        ks = 0.2
+        shininess = 10.0
+        two_sided = true
+        bump_map = "flat.png"
+        bump_scale = 0.01
+        [[objects]]
+        shape = "cube"
+        material = "m"
+        position = [0.0, 0.5, 0.0]
+        scale = 4.0
+        """))
+    raster, mitsuba, interior = _render_both(load_scene(path))
+    lit = interior & (raster.max(-1) > 1e-3 * raster.max())
+    assert lit.sum() > 100
+    np.testing.assert_allclose(mitsuba[lit], raster[lit], rtol=FLOAT32, atol=1e-7)

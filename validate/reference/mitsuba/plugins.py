@@ -191,6 +191,81 @@ class RtAmbient(mi.BSDF):
         return "RtAmbient[]"
 
 
+class RtBumpMap(mi.BSDF):
+    """Mitsuba 3.9's ``bumpmap`` (src/bsdfs/bumpmap.cpp: the same gradient, n' = dp_du' x
+    dp_dv' on the si.n side, flip_invalid_normals, the double cutoff; no shadowing function)
+    with ONE fix: its tangent s. bumpmap.cpp's frame() expresses n' in the local shading frame
+    but orthogonalizes the WORLD-space si.dp_du against it, so where dp_du, read as a local
+    vector, is parallel to n' (dp_du along world z on a flat stretch of the map: n' = +Z
+    exactly) s = normalize(0) is NaN, every tangential component of wi and wo with it, and a
+    nested BSDF that reads them (Phong's reflect, a mirror) returns 0; near that, the frame is
+    not orthonormal. Here s is the local dp_du made orthogonal to n'. Properties: ``bsdf``,
+    ``height`` (texture), ``scale``, ``flip_invalid_normals`` (default true)."""
+
+    def __init__(self, props: mi.Properties) -> None:
+        mi.BSDF.__init__(self, props)
+        self.nested = props["bsdf"]
+        self.height = props["height"]
+        self.scale = float(props.get("scale", 1.0))
+        self.flip_invalid = bool(props.get("flip_invalid_normals", True))
+        self.m_flags = self.nested.flags()
+        self.m_components = [self.nested.flags(i) for i in range(self.nested.component_count())]
+
+    def _perturbed(self, si: mi.SurfaceInteraction3f, active: mi.Bool
+                   ) -> mi.SurfaceInteraction3f:
+        grad = self.scale * self.height.eval_1_grad(si, active)
+        n = si.sh_frame.n
+        dp_du = dr.fma(n, grad.x - dr.dot(n, si.dp_du), si.dp_du)
+        dp_dv = dr.fma(n, grad.y - dr.dot(n, si.dp_dv), si.dp_dv)
+        m = dr.normalize(dr.cross(dp_du, dp_dv))
+        m = dr.select(dr.dot(si.n, m) < 0, -m, m)
+        m = si.to_local(m)
+        if self.flip_invalid:
+            flip = mi.Frame3f.cos_theta(si.wi) * dr.dot(si.wi, m) <= 0
+            m = dr.select(flip, mi.Vector3f(-m.x, -m.y, m.z), m)
+        du_local = si.to_local(si.dp_du)   # the fix: bumpmap.cpp uses the world si.dp_du here
+        s = dr.normalize(du_local - m * dr.dot(m, du_local))
+        psi = mi.SurfaceInteraction3f(si)
+        psi.sh_frame = mi.Frame3f(s, dr.cross(m, s), m)
+        psi.wi = psi.to_local(si.wi)
+        return psi
+
+    def sample(self, ctx, si, sample1, sample2, active=True):  # type: ignore[no-untyped-def]
+        psi = self._perturbed(si, active)
+        bs, weight = self.nested.sample(ctx, psi, sample1, sample2, active)
+        active = active & dr.any(weight != 0)
+        wo = psi.to_world(bs.wo)
+        active = active & (mi.Frame3f.cos_theta(bs.wo) * mi.Frame3f.cos_theta(wo) > 0)
+        bs.wo = wo
+        return bs, dr.select(active, weight, 0.0)
+
+    def eval(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
+        psi = self._perturbed(si, active)
+        pwo = psi.to_local(wo)
+        active = active & (mi.Frame3f.cos_theta(wo) * mi.Frame3f.cos_theta(pwo) > 0)
+        return dr.select(active, self.nested.eval(ctx, psi, pwo, active), 0.0)
+
+    def pdf(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
+        psi = self._perturbed(si, active)
+        pwo = psi.to_local(wo)
+        active = active & (mi.Frame3f.cos_theta(wo) * mi.Frame3f.cos_theta(pwo) > 0)
+        return dr.select(active, self.nested.pdf(ctx, psi, pwo, active), 0.0)
+
+    def eval_pdf(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
+        psi = self._perturbed(si, active)
+        pwo = psi.to_local(wo)
+        active = active & (mi.Frame3f.cos_theta(wo) * mi.Frame3f.cos_theta(pwo) > 0)
+        value, pdf = self.nested.eval_pdf(ctx, psi, pwo, active)
+        return dr.select(active, value, 0.0), dr.select(active, pdf, 0.0)
+
+    def traverse(self, callback):  # type: ignore[no-untyped-def]
+        callback.put("nested_bsdf", self.nested, mi.ParamFlags.NonDifferentiable)
+        callback.put("nested_texture", self.height, mi.ParamFlags.NonDifferentiable)
+
+    def to_string(self) -> str:
+        return f"RtBumpMap[scale={self.scale}, nested={self.nested}]"
+
+
 class RtUnshadowed(mi.SamplingIntegrator):
     """The raster model's light transport: every light, no visibility tests (see module doc)."""
 
@@ -266,6 +341,7 @@ def register() -> None:
         return
     mi.register_bsdf("rt_phong", lambda props: RtPhong(props))
     mi.register_bsdf("rt_ambient", lambda props: RtAmbient(props))
+    mi.register_bsdf("rt_bumpmap", lambda props: RtBumpMap(props))
     mi.register_integrator("rt_unshadowed", lambda props: RtUnshadowed(props))
     mi.register_integrator("rt_lookup_direction", lambda props: RtLookupDirection(props))
     _registered.add(variant)

@@ -95,11 +95,11 @@ def perturbed(bsdf: dict[str, Any], material: Material, obj: SceneObject) -> dic
     if material.bump_map is not None:
         heights = assets.load_data_texture(material.bump_map)
         return {
-            "type": "bumpmap",
+            # Mitsuba's bumpmap with its tangent frame fixed (plugins.RtBumpMap)
+            "type": "rt_bumpmap",
             "height": bitmap_texture(heights, material, obj),
             "bsdf": bsdf,
             "scale": float(material.bump_scale),
             "flip_invalid_normals": True,
-            "use_shadowing_function": False,
         }
     return bsdf
