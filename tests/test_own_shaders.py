@@ -803,3 +803,37 @@ def test_vertex_normals_normalised_only_after_interpolation_are_diagnosed(
     first = r.diagnosis[0] if r.diagnosis else {}
     assert first.get("bug") == "vertex_normal_not_normalised", [d["summary"] for d in r.diagnosis]
     assert first["residual"] <= 0.1 * first["baseline_residual"]
+
+
+def test_attenuation_polynomial_not_named_for_a_constant_ratio():
+    """A constant ratio (no 1/pi) with some scatter: the attenuation polynomial's three free
+    constants fit it a little closer (a misfire seen on real_vase_spot with missing_inv_pi);
+    it is named only where it explains what the constant leaves. A true attenuation still is."""
+    import math
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from validate.judge.findings_lighting import _ratio_findings
+
+    rng = np.random.default_rng(1)
+    r = np.linspace(0.6, 2.4, 400)
+    cos = np.full_like(r, 0.7)
+    scatter = 0.03 * rng.standard_normal(r.size) + 0.02 * np.sin(7 * r)
+    names = [f.bug for f in _ratio_findings("light[0]", math.log(math.pi) + scatter,
+                                            SimpleNamespace(r=r), cos)]
+    assert "missing_inv_pi" in names and "attenuation_polynomial" not in names, names
+    lq = np.log(r**2 / (1.0 + 0.7 * r + 0.4 * r**2))
+    names = [f.bug for f in _ratio_findings("light[0]", lq, SimpleNamespace(r=r), cos)]
+    assert "attenuation_polynomial" in names, names
+
+
+def test_a_smooth_darkening_is_not_called_holes(tmp_path: Path) -> None:
+    """Found by a probe: the unclamped-lobe bug (a negative lobe darkening the highlight's rim
+    smoothly) on a 64-pixel copy of hard_shininess_extremes got `holes` as its only finding:
+    nearly every pixel of a small mesh is near a triangle edge, and the model rounds T / R to
+    whole samples. A hole pixel's k^2 T / R must lie near a whole count."""
+    r = run_with(small_copy("hard_shininess_extremes", tmp_path, 64),
+                 SHADERS / "bugs" / "unclamped_lobe.frag")
+    assert r.status == "fail"
+    assert "holes" not in [d["bug"] for d in r.diagnosis], [d["summary"] for d in r.diagnosis]

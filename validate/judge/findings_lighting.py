@@ -51,7 +51,7 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
             unnormalised = True
             out.append(Finding("light_not_normalised", name, {
                 "exponent_of_r": p, "expected": 1.0, "factor": math.exp(a)}, res_r, base))
-        f = _attenuation_finding(name, lq, light.r, base)
+        f = _attenuation_finding(name, lq, light.r, base, res)
         out.extend([f] if f else [])
     ok = cos > 0.05
     if ok.sum() >= MIN_PIXELS and np.ptp(np.log(cos[ok])) > 0.05:
@@ -66,13 +66,15 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
 FACTOR_MATCH = 0.05  # |log factor| within which a fit's free factor is the bug's own 1
 
 
-def _attenuation_finding(name: str, lq: np.ndarray, r: np.ndarray, base: float
-                         ) -> Finding | None:
+def _attenuation_finding(name: str, lq: np.ndarray, r: np.ndarray, base: float,
+                         res_constant: float = math.inf) -> Finding | None:
     """The engine's attenuation 1 / (kc + kl r + kq r^2) in place of 1 / r^2 (a tutorial's
     constants, or 1 / (1 + r^2)): R / T = kc / r^2 + kl / r + kq, linear in (kc, kl, kq). Named
     only where the constant term and a distance term both matter over the pixels' r: kc alone
     is ``no_falloff``, kq alone ``constant_factor``, kl alone (R / T = kl / r) a missing cosine
-    or an unnormalised l on a plane."""
+    or an unnormalised l on a plane. Its three free constants include a constant ratio
+    (kc = kl = 0): named only where it explains at least half of what the constant fit
+    (``res_constant``) leaves, not a constant ratio (no 1/pi) fitted a little closer."""
     inv = np.exp(-lq)
     a = np.stack([1.0 / r**2, 1.0 / r, np.ones_like(r)], axis=1)
     (kc, kl, kq), *_ = np.linalg.lstsq(a, inv, rcond=None)
@@ -80,6 +82,8 @@ def _attenuation_finding(name: str, lq: np.ndarray, r: np.ndarray, base: float
     if not np.all(poly > 0):
         return None
     res = _rms(lq - np.log(r**2 / poly))
+    if res > 0.5 * res_constant:
+        return None
     median = float(np.median(poly))
     rm = float(np.median(r))
     # each term's share of the polynomial at the median distance: a term under 5 % of it is

@@ -93,6 +93,11 @@ def _nonfinite_finding(scene: Scene, name: str, test: np.ndarray, interior: np.n
 # A crack is thin: at most this share of the hole pixels may have all four neighbours holes
 # too (a black region is something else: a one-sided back side, a light reversed)
 HOLE_REGION_SHARE = 0.25
+# A hole pixel's test is the reference less whole samples: k^2 T / R within HOLE_COUNT_SLACK of
+# an integer on at least HOLE_WHOLE_SHARE of them (the lost samples' radiance differs from the
+# pixel's mean by the shading's variation across the pixel, a small part of one sample's share)
+HOLE_COUNT_SLACK = 0.2
+HOLE_WHOLE_SHARE = 0.75
 
 
 def _edge_pixels(scene: Scene, spec: Any) -> np.ndarray:
@@ -133,6 +138,13 @@ def _holes_finding(scene: Scene, spec: Any, test: np.ndarray, ref: np.ndarray,
         return None
     holes = lit & (hits < k2) & _edge_pixels(scene, spec)
     if not holes.any():
+        return None
+    # a lost sample takes away about one k^2-th of the pixel: the test's k^2 T / R lies near a
+    # whole count on most hole pixels (HOLE_COUNT_SLACK of a sample), where a smooth darkening
+    # (an unclamped negative lobe, a probe's misfire) leaves it anywhere between
+    counts = k2 * t_sum / np.where(lit, r_sum, 1.0)
+    whole = np.abs(counts - np.rint(counts)) <= HOLE_COUNT_SLACK
+    if whole[holes].mean() < HOLE_WHOLE_SHARE:
         return None
     p = np.pad(holes, 1)
     region = holes & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
