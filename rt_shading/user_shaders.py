@@ -15,6 +15,7 @@ model's discontinuities) is the built-in program's, drawn over the same geometry
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -220,6 +221,7 @@ class UserPrograms:
                     + _log_with_files(str(err), vertex_path, shader.fragment_path)
                     + _link_declarations(str(err), shader, vertex_path)) from None
             check_interface(shader, defines)
+            check_known_uniforms(shader, program)
             self._programs[key] = program
         return program
 
@@ -392,42 +394,53 @@ INTERFACE_UNIFORMS = frozenset({
 })
 
 
+@functools.lru_cache(maxsize=16)
+def _stage_sources(shader: UserShader) -> tuple[tuple[str, str], ...]:
+    """(path, comment-blanked source) of the shader's own stages, fragment first (memoised:
+    the uniform checks read them for every draw)."""
+    sources = [(shader.fragment_path, _without_comments(shader.fragment_source))]
+    if shader.vertex_source is not None:
+        sources.append((shader.vertex_path or "", _without_comments(shader.vertex_source)))
+    return tuple(sources)
+
+
+def _declared_at(shader: UserShader, pattern: str) -> tuple[str, re.Match[str]] | None:
+    """("file:line", match) of the first match of ``pattern`` in the shader's stages (fragment
+    first), or None."""
+    for path, bare in _stage_sources(shader):
+        match = re.search(pattern, bare)
+        if match is not None:
+            return f"{path}:{bare.count(chr(10), 0, match.start()) + 1}", match
+    return None
+
+
 def check_known_uniforms(shader: UserShader, program: moderngl.Program) -> None:
     """Every uniform ``program`` keeps must be one the suite sets (``INTERFACE_UNIFORMS``) or
     have an initializer: any other reads 0 (an unbound sampler, texture unit 0) in every pass,
     which is a misspelt name or an engine's own uniform (``exposure``) far more often than a
-    constant meant, and the scene then fails with no word of why."""
-    sources = [(shader.fragment_path, _without_comments(shader.fragment_source))]
-    if shader.vertex_source is not None:
-        sources.append((shader.vertex_path or "", _without_comments(shader.vertex_source)))
+    constant meant, and the scene then fails with no word of why. Run once per compiled
+    program (``UserPrograms.get``)."""
     for name in program:
         member = program[name]
         base = name.split("[", 1)[0]
         if isinstance(member, moderngl.UniformBlock):
             # the suite binds no buffer to a uniform block: its members read whatever binding
             # point 0 holds (nothing: zeros on Mesa), the interface's names inside one included
-            found = [(path, bare, decl) for path, bare in sources
-                     if (decl := re.search(rf"\buniform\s+{re.escape(base)}\s*{{", bare))]
-            where = (f"{found[0][0]}:{found[0][1].count(chr(10), 0, found[0][2].start()) + 1}"
-                     if found else shader.fragment_path)
+            found = _declared_at(shader, rf"\buniform\s+{re.escape(base)}\s*{{")
             raise UserShaderError(
-                f"{where}: uniform block '{base}': the suite sets no uniform block, so its "
-                "members would read 0 in every pass (docs/own-shaders.md, 'Uniforms'). Declare "
-                "the interface's uniforms one by one, and a constant of your own as "
-                f"'uniform ... NAME = ...;' or 'const'")
+                f"{found[0] if found else shader.fragment_path}: uniform block '{base}': the "
+                "suite sets no uniform block, so its members would read 0 in every pass "
+                "(docs/own-shaders.md, 'Uniforms'). Declare the interface's uniforms one by "
+                "one, and a constant of your own as 'uniform ... NAME = ...;' or 'const'")
         if not isinstance(member, moderngl.Uniform) or base in INTERFACE_UNIFORMS:
             continue
-        for path, bare in sources:
-            decl = re.search(rf"\buniform\b[^;]*\b{re.escape(base)}\b[^;]*;", bare)
-            if decl is None:
-                continue
-            if "=" in decl.group(0):  # uniform float exposure = 1.0; the linker sets it
-                break
-            line = bare.count("\n", 0, decl.start()) + 1
-            raise UserShaderError(
-                f"{path}:{line}: uniform '{base}' is not one the suite sets (docs/own-shaders.md, "
-                "'Uniforms'): it would read 0 in every pass. Use the interface's name, or give "
-                f"it an initializer ('uniform ... {base} = ...;') if a constant is meant")
+        found = _declared_at(shader, rf"\buniform\b[^;]*\b{re.escape(base)}\b[^;]*;")
+        if found is None or "=" in found[1].group(0):  # an initializer: the linker sets it
+            continue
+        raise UserShaderError(
+            f"{found[0]}: uniform '{base}' is not one the suite sets (docs/own-shaders.md, "
+            "'Uniforms'): it would read 0 in every pass. Use the interface's name, or give "
+            f"it an initializer ('uniform ... {base} = ...;') if a constant is meant")
 
 
 def check_compiles(shader: UserShader) -> None:
@@ -436,7 +449,7 @@ def check_compiles(shader: UserShader) -> None:
     (``check_interface``, under every pass's defines as each is compiled), and that its
     fragment stage writes location 0: without an output there, what the suite reads is
     undefined (garbage that differs between drivers), not a wrong shading."""
-    check_known_uniforms(shader, user_programs.get(shader, {name: 0 for name in DEFINE_NAMES}))
+    user_programs.get(shader, {name: 0 for name in DEFINE_NAMES})
     locations = _output_locations(shader.fragment_source)
     if not locations or all(loc is not None and loc != 0 for loc in locations):
         at = sorted({loc for loc in locations if loc is not None})
@@ -481,8 +494,6 @@ def check_uniforms(shader: UserShader, program: moderngl.Program,
     with the GL binding's bare "invalid uniform size" / "not an integer", naming no file. An
     array may be shorter than the pass's lights (the compiler trims what is never read), not
     longer (``[8]`` for a pass with one light: size it NUM_POINT etc.)."""
-    check_known_uniforms(shader, program)
-    bare = _without_comments(shader.fragment_source)
     for name, value in uniforms.items():
         member = program.get(name, None)
         if not isinstance(member, moderngl.Uniform):
@@ -492,9 +503,8 @@ def check_uniforms(shader: UserShader, program: moderngl.Program,
         length = member.array_length
         if got == want and (length == 1 if count is None else length <= count):
             continue
-        decl = re.search(rf"\buniform\b[^;]*\b{re.escape(name)}\b", bare)
-        where = (f"{shader.fragment_path}:{bare.count(chr(10), 0, decl.start()) + 1}" if decl
-                 else shader.vertex_path or shader.fragment_path)
+        found = _declared_at(shader, rf"\buniform\b[^;]*\b{re.escape(name)}\b")
+        where = found[0] if found else shader.vertex_path or shader.fragment_path
         declared = got + (f"[{length}]" if length > 1 or count is not None else "")
         expected = want + (f"[{count}]" if count is not None else "")
         raise UserShaderError(f"{where}: uniform '{name}' is declared {declared}; the suite "
