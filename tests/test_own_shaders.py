@@ -60,6 +60,16 @@ def run_with(scene_file: Path, fragment: Path, vertex: Path | None = None, **kw)
     return run_scene(load_scene(scene_file), settings, DirectReferences())
 
 
+def run_port(old: str, new: str, scene: str, tmp_path: Path):  # type: ignore[no-untyped-def]
+    """phong.frag with ``old`` replaced by ``new`` (a porting bug), run on a small copy of
+    ``scene``."""
+    source = PHONG.read_text()
+    assert old in source
+    frag = tmp_path / "port.frag"
+    frag.write_text(source.replace(old, new))
+    return run_with(small_copy(scene, tmp_path), frag)
+
+
 # -- the reference implementation against rt_shading ------------------------------------------
 @pytest.mark.parametrize("name", ["point_plane_red", "gold_sphere_spot", "directional_sphere_blinn",
                                   "cube_point_phong", "normalmap_brick_sphere", "bumpmap_brick_sphere",
@@ -709,11 +719,7 @@ def test_a_uniform_block_names_file_and_line(block: str, tmp_path: Path) -> None
 def test_falloff_and_light_vector_ports_are_diagnosed_by_name(
         old: str, new: str, scene: str, bug: str, fitted: dict[str, float],
         tmp_path: Path) -> None:
-    source = PHONG.read_text()
-    assert old in source
-    frag = tmp_path / "port.frag"
-    frag.write_text(source.replace(old, new))
-    r = run_with(small_copy(scene, tmp_path), frag)
+    r = run_port(old, new, scene, tmp_path)
     assert r.status == "fail", r.error
     found = [d["bug"] for d in r.diagnosis]
     assert found and found[0] == bug, [d["summary"] for d in r.diagnosis]
@@ -770,11 +776,7 @@ SRGB_ENCODED_TEXEL = (
 ])
 def test_porting_bugs_are_diagnosed_by_name(old: str, new: str, scene: str, bug: str,
                                             tmp_path: Path) -> None:
-    source = PHONG.read_text()
-    assert old in source
-    frag = tmp_path / "port.frag"
-    frag.write_text(source.replace(old, new))
-    r = run_with(small_copy(scene, tmp_path), frag)
+    r = run_port(old, new, scene, tmp_path)
     assert r.status == "fail", r.error
     first = r.diagnosis[0] if r.diagnosis else {}
     assert first.get("bug") == bug, [d["summary"] for d in r.diagnosis]

@@ -226,8 +226,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return refuse(COMPARE_EXIT_UNREADABLE, str(err))
     code = COMPARE_EXIT[result.verdict]
     if args.heatmap:
-        from validate.scene import imageio
-
         try:
             imageio.write_png(args.heatmap, ic.heatmap(result, args.heatmap_metric))
         except (ComparisonError, ImageError, OSError) as err:

@@ -165,6 +165,14 @@ class BoundUse:
                 "source": self.source, "basis": self.basis, "loose": list(self.loose)}
 
 
+def judged_errors(metrics: m.Metrics, excess: float | None, mae_excess: float | None
+                  ) -> tuple[float, float]:
+    """(rel_mae, max_rel) as the checks judge them: each the smaller of the raw metric and the
+    part beyond its budget where one was computed (None: the raw metric)."""
+    return (metrics.rel_mae if mae_excess is None else min(metrics.rel_mae, mae_excess),
+            metrics.max_rel if excess is None else min(metrics.max_rel, excess))
+
+
 def bound_use(scene: Scene, tol: Tolerance | None, metrics: m.Metrics | None,
               excess: float | None, mae_excess: float | None = None,
               edges: EdgeCheck | None = None, background: m.Metrics | None = None,
@@ -175,8 +183,7 @@ def bound_use(scene: Scene, tol: Tolerance | None, metrics: m.Metrics | None,
     nearest of them."""
     if tol is None or metrics is None or metrics.pixels == 0:
         return None
-    judged_max = metrics.max_rel if excess is None else min(metrics.max_rel, excess)
-    judged_mae = metrics.rel_mae if mae_excess is None else min(metrics.rel_mae, mae_excess)
+    judged_mae, judged_max = judged_errors(metrics, excess, mae_excess)
     use_mae = judged_mae / tol.rel_mae if tol.rel_mae > 0 else float("inf")
     use_max = judged_max / tol.max_rel if tol.max_rel > 0 else float("inf")
     use_edges = 0.0
@@ -245,8 +252,7 @@ def scene_verdict(scene: Scene, verdict: Verdict, use: BoundUse | None,
                               f"{WARN_USE:.0%}: little margin)" + frac, cls)
     if cls == "approximation":
         exact = exact_bounds(scene)
-        judged_max = metrics.max_rel if excess is None else min(metrics.max_rel, excess)
-        judged_mae = metrics.rel_mae if mae_excess is None else min(metrics.rel_mae, mae_excess)
+        judged_mae, judged_max = judged_errors(metrics, excess, mae_excess)
         over = [f"{name} {value:.3g} > {bound:.3g}" for name, value, bound in (
             ("rel_mae", judged_mae, exact.rel_mae), ("max_rel", judged_max, exact.max_rel))
             if value > bound]

@@ -440,12 +440,13 @@ def _coverage(scene: Scene, aov: np.ndarray) -> np.ndarray:
     hit = aov[..., 3] > 0.0
     ids = np.where(hit, np.rint(aov[..., 0] * COVERAGE_ID_SCALE), 0.0)
     # the positions are camera-relative (scene_dict)
-    camera = shapes.camera_relative(scene).camera.position
+    moved = shapes.camera_relative(scene)
+    camera = moved.camera.position
     to_camera = np.asarray(camera, np.float64) - aov[..., 7:10]
     back = hit & (np.einsum("...i,...i->...", aov[..., 4:7].astype(np.float64), to_camera) < 0)
     primitive = np.where(hit, np.rint(aov[..., 10]), -1.0)
     # the triangle of the object's own mesh: a subdivided mesh's child i * 4^k + j is of i
-    levels = object_levels(shapes.camera_relative(scene))
+    levels = object_levels(moved)
     divisor = np.ones_like(primitive)
     for index, level in levels.items():
         divisor[ids == index + 1] = 4.0**level

@@ -239,22 +239,23 @@ class RtBumpMap(mi.BSDF):
         bs.wo = wo
         return bs, dr.select(active, weight, 0.0)
 
-    def eval(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
+    def _toward(self, si, wo, active):  # type: ignore[no-untyped-def]
+        """(perturbed interaction, wo in its frame, active): wo kept only on the same side of
+        the unperturbed and the perturbed normal (bumpmap.cpp's double cutoff)."""
         psi = self._perturbed(si, active)
         pwo = psi.to_local(wo)
-        active = active & (mi.Frame3f.cos_theta(wo) * mi.Frame3f.cos_theta(pwo) > 0)
+        return psi, pwo, active & (mi.Frame3f.cos_theta(wo) * mi.Frame3f.cos_theta(pwo) > 0)
+
+    def eval(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
+        psi, pwo, active = self._toward(si, wo, active)
         return dr.select(active, self.nested.eval(ctx, psi, pwo, active), 0.0)
 
     def pdf(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
-        psi = self._perturbed(si, active)
-        pwo = psi.to_local(wo)
-        active = active & (mi.Frame3f.cos_theta(wo) * mi.Frame3f.cos_theta(pwo) > 0)
+        psi, pwo, active = self._toward(si, wo, active)
         return dr.select(active, self.nested.pdf(ctx, psi, pwo, active), 0.0)
 
     def eval_pdf(self, ctx, si, wo, active=True):  # type: ignore[no-untyped-def]
-        psi = self._perturbed(si, active)
-        pwo = psi.to_local(wo)
-        active = active & (mi.Frame3f.cos_theta(wo) * mi.Frame3f.cos_theta(pwo) > 0)
+        psi, pwo, active = self._toward(si, wo, active)
         value, pdf = self.nested.eval_pdf(ctx, psi, pwo, active)
         return dr.select(active, value, 0.0), dr.select(active, pdf, 0.0)
 
