@@ -50,10 +50,13 @@ def test_refs_builds_then_reads_and_update_rerenders(scenes, tmp_path, capsys,
     assert run("refs", "--verify", "--cache-dir", cache) == 0
     assert "3 entries" in capsys.readouterr().err
 
-    # a run reads them all
+    # a run reads them all, and says the reference came from the cache (not "0.00 s")
     out = tmp_path / "out"
+    capsys.readouterr()
     assert run("run", scene, "--cache-dir", cache, "--out", str(out), "--frames", "0",
                "--no-baseline") == 0
+    said = capsys.readouterr()
+    assert "reference cached" in (said.out + said.err).replace("\n", " ")
     data = results(out)
     entry = data["scenes"][0]
     assert entry["cached"] is True and entry["reference_s"] == 0.0
@@ -82,11 +85,14 @@ def test_verify_of_a_missing_cache_is_an_error_and_creates_nothing(tmp_path, cap
     assert not missing.exists()
 
 
-def test_no_cache_neither_reads_nor_writes(scenes, tmp_path, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+def test_no_cache_neither_reads_nor_writes(scenes, tmp_path, capsys, gl_context,
+                                           mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
     cache = tmp_path / "cache"
     out = tmp_path / "out"
     assert run("run", str(scenes / SCENE.name), "--no-cache", "--cache-dir", str(cache),
                "--out", str(out), "--frames", "0", "--no-baseline") == 0
+    said = capsys.readouterr()
+    assert "reference cached" not in said.out + said.err  # rendered: its seconds are printed
     assert not list(cache.glob("references/*/*.ref"))
     data = results(out)
     assert "cache" not in data and data["scenes"][0]["cached"] is False

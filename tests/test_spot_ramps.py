@@ -80,4 +80,5 @@ def test_a_narrow_soft_spot_passes_and_a_ramp_bug_fails(make_scene, gl_context, 
     assert not buggy.passed
     reason = " ".join(buggy.verdict.reasons)
     assert "rel_mae" in reason and "beyond the float32 budget of its spot ramps" in reason, reason
+    assert "map lookups" not in reason, reason  # no map: only what the budget drew
     assert buggy.rel_mae_excess is not None and np.isfinite(buggy.rel_mae_excess)

@@ -89,3 +89,4 @@ def test_a_detailed_map_passes_as_exact_and_a_one_percent_bug_fails(  # type: ig
     assert not buggy.passed
     reason = " ".join(buggy.verdict.reasons)
     assert "rel_mae" in reason and "map lookups" in reason, reason
+    assert "spot ramps" not in reason, reason  # a point light: only what the budget drew

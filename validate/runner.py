@@ -78,6 +78,7 @@ class SceneResult:
     # rel_mae beyond the budget and the spot ramps' (only where rel_mae alone breaks its bound
     # and the scene has a soft spot: validate.judge.spot_ramps)
     rel_mae_excess: float | None = None
+    amplifiers: tuple[str, ...] = ()  # what that budget draws: "spot ramps", "map lookups"
     interior: np.ndarray | None = None  # (H, W) bool: the mask both renderers agree on
     mask_counts: dict[str, int] = field(default_factory=dict)
     passes: dict[str, PassResult] = field(default_factory=dict)
@@ -253,7 +254,8 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     if not stochastic:
         _judge_amplified(scene, full.rgb, reference, interior, budget, result)
         compare.check_metrics("interior", result.metrics, result.tolerance, result.verdict,
-                              result.max_rel_excess, result.rel_mae_excess)
+                              result.max_rel_excess, result.rel_mae_excess,
+                              amplifiers=result.amplifiers)
         _judge_edges(scene, full.rgb, reference, masks, displacement, result)
         _judge_model(scene, full, reference, interior, budget, displacement, result)
     else:
@@ -344,10 +346,13 @@ def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
                         and result.max_rel_excess <= tol.max_rel))
     if not (mae_over or max_over):
         return
-    parts = [b for b in (spot_ramps.ramp_budget(scene), texture_budget.lookup_budget(scene))
+    drawn = [(name, b) for name, b in (("spot ramps", spot_ramps.ramp_budget(scene)),
+                                        ("map lookups", texture_budget.lookup_budget(scene)))
              if b is not None]
-    if not parts:
+    if not drawn:
         return
+    result.amplifiers = tuple(name for name, _ in drawn)
+    parts = [b for _, b in drawn]
     amplified = np.sum(parts, axis=0)
     result.rel_mae_excess = compare.mean_excess(test, reference, interior, amplified)
     result.max_rel_excess, _ = compare.excess_error(test, reference, interior,

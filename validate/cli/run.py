@@ -189,8 +189,11 @@ def _print_scene(console, r) -> None:  # type: ignore[no-untyped-def]
               "not_applicable": "[blue]n/a[/]"}.get(r.status, "[yellow]too noisy[/]")
     metric = (f"rel_mae {r.metrics.rel_mae:.2e} max_rel {r.metrics.max_rel:.2e}"
               if r.metrics else r.error.splitlines()[0] if r.error else "")
+    # a reference read from the cache took no time in this run: say so rather than "0.00 s"
+    from_cache = r.passes and all(p.cached for p in r.passes.values()) and r.reference_s == 0.0
+    reference = "reference cached" if from_cache else f"reference {r.reference_s:.2f} s"
     timing = ("" if r.raster is None else
-              f"  raster {r.raster.timing.median_ms:.2f} ms  reference {r.reference_s:.2f} s")
+              f"  raster {r.raster.timing.median_ms:.2f} ms  {reference}")
     console.print(f"{status} {esc(r.scene.name):<36} {esc(metric)}{timing}")
     for reason in r.verdict.reasons:
         console.print(f"      [red]{esc(reason)}[/]")

@@ -131,13 +131,15 @@ class Verdict:
 
 
 def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict: Verdict,
-                  excess: float | None = None, mae_excess: float | None = None) -> None:
+                  excess: float | None = None, mae_excess: float | None = None,
+                  amplifiers: tuple[str, ...] = ("spot ramps", "map lookups")) -> None:
     """Fail ``verdict`` where ``metrics`` break ``tol`` (or contain non-finite values).
 
     ``excess`` is the max_rel left after each pixel's float32 budget (``excess_error``); when
     given, max_rel fails only if the error beyond that budget also exceeds the bound.
     ``mae_excess`` likewise for rel_mae (``mean_excess`` beyond the spot ramps' budget,
-    ``validate.judge.spot_ramps``).
+    ``validate.judge.spot_ramps``, and the map lookups', ``validate.judge.texture_budget``);
+    ``amplifiers`` names the ones that budget drew, for the message.
     """
     if metrics.nonfinite:
         # counted over the whole image, not only the pixels ``name`` judges (DESIGN.md: a
@@ -154,8 +156,8 @@ def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict:
     if not (metrics.rel_mae <= tol.rel_mae
             or (mae_excess is not None and mae_excess <= tol.rel_mae)):
         extra = ("" if mae_excess is None
-                 else f" ({mae_excess:.3g} beyond the float32 budget of its spot ramps and "
-                      "map lookups)")
+                 else f" ({mae_excess:.3g} beyond the float32 budget of its "
+                      f"{' and '.join(amplifiers)})")
         verdict.fail(f"{name}: rel_mae {metrics.rel_mae:.3g}{extra} > {tol.rel_mae:.3g}")
     beyond = metrics.max_rel if excess is None else excess
     if not (metrics.max_rel <= tol.max_rel or beyond <= tol.max_rel):
