@@ -60,6 +60,9 @@ def test_refs_builds_then_reads_and_update_rerenders(scenes, tmp_path, capsys,
     data = results(out)
     entry = data["scenes"][0]
     assert entry["cached"] is True and entry["reference_s"] == 0.0
+    # ... and its cost as timed when it was rendered, cached with it (speed against error)
+    assert entry["reference_render_s"] > 0.0
+    assert all(p["reference_render_s"] > 0.0 for p in entry["passes"].values())
     assert all(p["cached"] for p in entry["passes"].values())
     assert data["cache"]["hits"] == 3 and data["cache"]["rendered"] == 0
 

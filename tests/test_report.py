@@ -371,3 +371,38 @@ def test_scene_files_that_did_not_load_are_in_the_title_and_the_summary(tmp_path
     summary = summary[:summary.index("</p>")]
     assert '<a class="fail" href="#scene-errors">2 scene file(s) did not load</a>' in summary
     assert 'id="scene-errors"' in html
+
+
+def test_a_cached_reference_is_plotted_at_the_time_it_took_to_render(tmp_path: Path) -> None:
+    # a warm run reads every reference from the cache (reference_s 0): the reference-time plot
+    # places each at the render time cached with it; a folder written before that key existed
+    # falls back to reference_s
+    warm = {"reference_s": 0.0, "cached": True, "reference_render_s": 1.5}
+    scenes = [runfolder.Synthetic("warm", lambda r: (r * np.float32(1.001)).astype(np.float32),
+                                  True, [], 1.0, 0.0, extra=warm),
+              runfolder.Synthetic("old", lambda r: (r * np.float32(1.002)).astype(np.float32),
+                                  True, [], 1.0, 3.0)]
+    run = runfolder.make_run(tmp_path / "run", scenes)
+    data = json.loads((run / "results.json").read_text())
+    plot = report.scatter(data["scenes"], "reference_render_s", "rel_mae", "t", "x", "y",
+                          x_fallback="reference_s")
+    assert {p["name"]: p["x"] for p in plot.points}.keys() == {"warm", "old"}
+    assert not plot.note
+    without = report.scatter(data["scenes"], "reference_s", "rel_mae", "t", "x", "y")
+    assert {p["name"] for p in without.points} == {"old"}  # time 0: not on a log axis
+    html = _html(run)
+    assert html.count('class="pt pt-') == 2 * 2  # both plots place both scenes
+    assert "1.5 (cached)" in html  # the overview states the cached reference's render time
+
+
+def test_the_overview_names_the_likeliest_bug(tmp_path: Path) -> None:
+    finding = {"bug": "missing_inv_pi", "pass": "light[0]", "looks_like": "ratio constant at pi",
+               "likely_bug": "missing 1/pi in the <diffuse> term", "parameters": {"ratio": 3.14},
+               "residual": 0.01, "baseline_residual": 1.1, "score": 0.01, "detail": "",
+               "summary": "light[0]: ..."}
+    scenes = [runfolder.Synthetic("bad", lambda r: (r * np.float32(3.14)).astype(np.float32),
+                                  False, [], 1.0, 1.0,
+                                  extra={"diagnosis": [finding, {**finding, "pass": "light[1]"}]})]
+    html = _html(runfolder.make_run(tmp_path / "run", scenes))
+    overview = html.split('id="overview-table"', 1)[1].split("</table>", 1)[0]
+    assert "likely: missing 1/pi in the &lt;diffuse&gt; term (light[0]); 1 more" in overview

@@ -106,7 +106,7 @@ JUDGED = ("name", "file", "passed", "status", "reasons", "too_noisy", "error", "
 
 def _judged(entry: dict) -> dict:  # type: ignore[type-arg]
     out = {k: entry.get(k) for k in JUDGED}
-    out["passes"] = {n: {k: v for k, v in p.items() if k not in ("reference_s", "cached")}
+    out["passes"] = {n: {k: v for k, v in p.items() if k not in ("reference_s", "reference_render_s", "cached")}
                      for n, p in entry["passes"].items()}
     out["baseline_record"] = {k: v for k, v in entry["baseline_record"].items()
                               if k not in ("raster_ms",)}

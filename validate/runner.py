@@ -57,6 +57,8 @@ class PassResult:
             "kind": self.spec.kind,
             "metrics": self.metrics.to_dict(),
             "reference_s": 0.0 if self.cached else self.reference.time_s,
+            # what the reference took when it was rendered: this run, or the run that cached it
+            "reference_render_s": self.reference.time_s,
             "cached": self.cached,
             "spp": self.reference.spp,
             "seed": self.reference.seed,
@@ -86,7 +88,10 @@ class SceneResult:
     deviation_images: dict[str, np.ndarray] = field(default_factory=dict)
     raster: Any = None  # rt_shading.RasterImage of the full, timed frame
     reference_rgb: np.ndarray | None = None
-    reference_s: float = 0.0
+    reference_s: float = 0.0  # the reference passes' render time in this run (0 when cached)
+    # their render time whether rendered now or read back from the cache with its timing (the
+    # cost of the reference, for speed against error; reference_s is what this run spent)
+    reference_render_s: float = 0.0
     reference_meta: dict[str, Any] = field(default_factory=dict)
     error: str = ""
     noise: NoiseCheck | None = None  # full frame, when a model pass is stochastic
@@ -240,6 +245,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             spec, m.compute(raster_pass, ref.rgb, pass_mask(spec, full, interior)), ref, cached,
             raster_pass, check)
     ref_time = summed.seconds
+    render_time = sum(ref.time_s for _, ref, _ in summed.passes)
     result.reference_meta = summed.meta
     reference = summed.rgb
     result.reference_rgb = reference
@@ -311,6 +317,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             assert spec.model_pass is not None
             real, cached = references.get(scene, spec, spp=reference_spp(spec, settings))
             ref_time += 0.0 if cached else real.time_s
+            render_time += real.time_s
             expectation = getattr(scene.expect, str(spec.info.expectation))
             model = result.passes[spec.model_pass].reference.rgb
             # A stochastic pass samples the whole pixel area, not the k x k grid: compare it
@@ -326,6 +333,7 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             elif dev.status == "too_noisy":
                 result.verdict.undecided(dev.reason)
     result.reference_s = ref_time
+    result.reference_render_s = render_time
 
 
 def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,

@@ -48,6 +48,7 @@ RESULTS_FILE = "results.json"
 KNOWN_SCENE_KEYS = frozenset({
     "name", "file", "description", "tags", "passed", "reasons", "error", "tolerance",
     "metrics", "silhouette", "passes", "deviations", "raster_ms", "reference_s", "cached",
+    "reference_render_s",
     "images", "expect_note", "raster", "reference", "source_text", "flip", "max_rel_excess",
     "rel_mae_excess", "pixel_counts", "status", "too_noisy", "noise", "warnings",
     "not_applicable", "diagnosis",
@@ -55,8 +56,8 @@ KNOWN_SCENE_KEYS = frozenset({
 KNOWN_RUN_KEYS = frozenset({"schema", "summary", "provenance", "scenes", "regression", "cache",
                             "sweeps", "scene_errors", "renderer"})
 PASS_METRIC_COLUMNS = ("rel_mae", "max_rel", "rmse", "psnr")
-KNOWN_PASS_KEYS = frozenset({"kind", "metrics", "reference_s", "cached", "spp", "seed",
-                             "stochastic", "noise"})
+KNOWN_PASS_KEYS = frozenset({"kind", "metrics", "reference_s", "reference_render_s", "cached",
+                             "spp", "seed", "stochastic", "noise"})
 KNOWN_DEVIATION_KEYS = frozenset({"model_pass", "expectation", "fraction_over_1pct",
                                   "mean_signed_rel", "ok", "reason", "metrics", "status",
                                   "noise"})
@@ -94,13 +95,15 @@ def _log_axis(values: list[float]) -> tuple[float, float]:
 
 
 def scatter(scenes: list[dict[str, Any]], x_key: str, y_key: str, title: str, x_label: str,
-            y_label: str) -> Plot:
-    """Per-scene ``x_key`` (a top-level time) against ``metrics[y_key]``, log-log."""
+            y_label: str, x_fallback: str | None = None) -> Plot:
+    """Per-scene ``x_key`` (a top-level time) against ``metrics[y_key]``, log-log;
+    ``x_fallback``: the key read where a scene has no ``x_key`` (a run folder written before
+    that key existed)."""
     plot = Plot(title, x_label, y_label)
     rows = []
     skipped = 0
     for index, s in enumerate(scenes):
-        x = s.get(x_key)
+        x = s.get(x_key, s.get(x_fallback) if x_fallback else None)
         y = (s.get("metrics") or {}).get(y_key)
         if (isinstance(x, int | float) and isinstance(y, int | float) and x > 0 and y > 0
                 and math.isfinite(x) and math.isfinite(y)):
@@ -109,7 +112,7 @@ def scatter(scenes: list[dict[str, Any]], x_key: str, y_key: str, title: str, x_
             skipped += 1
     if skipped:
         plot.note = (f"{skipped} scene(s) without a positive, finite {x_key} and {y_key} "
-                     "are not shown (a cached reference has time 0; an exact match has error 0)")
+                     "are not shown (an exact match has error 0)")
     if not rows:
         return plot
     x_lo, x_hi = _log_axis([r[0] for r in rows])
@@ -360,8 +363,9 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
         "scene_errors": [e for e in data.get("scene_errors") or [] if isinstance(e, dict)],
         "plots": [scatter(scenes, "raster_ms", "rel_mae", "raster time against error",
                           "raster ms per frame (median)", "rel_mae (interior)"),
-                  scatter(scenes, "reference_s", "rel_mae", "reference time against error",
-                          "reference s (all passes)", "rel_mae (interior)")],
+                  scatter(scenes, "reference_render_s", "rel_mae", "reference time against error",
+                          "reference s (all passes, as timed when rendered)",
+                          "rel_mae (interior)", x_fallback="reference_s")],
         "sweeps": sweep_views(folder, data),
         "legends": {"flip": legend(falsecolor.flip_scale())},  # relative: per scene (view)
         "config": {
