@@ -391,6 +391,42 @@ def test_malformed_baseline_stops_the_run_before_anything_renders(scenes, tmp_pa
     assert not out.exists()
 
 
+def test_an_approximate_scene_without_bounds_is_refused_before_anything_renders(
+        scenes, tmp_path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A Gouraud scene (an approximation) that states no expected error could only fail after
+    rendering ("approximate scene without bounds"): bad input, named by file and key, exit 2,
+    nothing written; --keep-going runs the others and lists it."""
+    import validate.jobs
+
+    text = SCENE.read_text().replace('name = "point_plane_red"', 'name = "gouraud_plane"')
+    text = text.replace('scale = 4.0\n', 'scale = 4.0\nshading = "gouraud"\n', 1)
+    assert 'shading = "gouraud"' in text
+    bad = scenes / "gouraud_plane.toml"
+    bad.write_text(text)
+    real = validate.jobs.RunJobs
+
+    def no_render(*a, **k):  # type: ignore[no-untyped-def]
+        raise AssertionError("rendered before the scene was refused")
+
+    monkeypatch.setattr(validate.jobs, "RunJobs", no_render)
+    out = tmp_path / "out"
+    assert run("run", str(scenes), "--out", str(out), "--cache-dir", str(tmp_path / "c"),
+               "--no-sweeps") == 2
+    err = capsys.readouterr().err.replace("\n", "")
+    assert f"{bad}: expect.rel_mae and expect.max_rel:" in err and "gouraud shading" in err
+    assert not out.exists()
+    # with one bound stated, the other is named
+    bad.write_text(text.replace("[expect]\n", "[expect]\nrel_mae = 0.01\n"))
+    assert run("run", str(bad), "--out", str(out), "--no-sweeps") == 2
+    assert f"{bad}: expect.max_rel:" in capsys.readouterr().err.replace("\n", "")
+    monkeypatch.setattr(validate.jobs, "RunJobs", real)
+    assert run("run", str(scenes), "--out", str(out), "--cache-dir", str(tmp_path / "c"),
+               "--no-sweeps", "--no-baseline", "--keep-going", "--frames", "0") == 2
+    errors = results(out)["scene_errors"]
+    assert [e["key"] for e in errors] == ["expect.max_rel"]
+    assert len(results(out)["scenes"]) == 2
+
+
 @pytest.mark.parametrize("edit, key", [
     ({"value": "abc"}, r"scenes.x.metrics.rel_mae.value: must be a number"),
     ({"margin": "x"}, r"scenes.x.metrics.rel_mae.margin: must be a number"),

@@ -86,6 +86,24 @@ def test_pass_document_is_versioned_and_holds_only_its_light(make_scene) -> None
     assert cam["tan_half_fov_y"] == pytest.approx(cam["tan_half_fov_x"] * 16 / 24)
 
 
+
+def test_pass_document_says_what_geometry_the_reference_renders(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: a sphere's document held only its mesh, so a program tracing spheres
+    analytically could not tell a scene judged against Mitsuba's analytic sphere (where it
+    agrees to 5e-7) from one judged against the mesh (where it fails by its tessellation
+    error, rel_mae 4e-4), nor the sphere's radius but from the mesh's vertices."""
+    text = SCENE.replace('shape = "plane"', 'shape = "sphere"\nradius = 0.7\n'
+                         'reference_geometry = "analytic"\nsegments = 8\nrings = 4')
+    text = text.replace("scale = 3.0", "scale = 2.0")
+    text += '[[objects]]\nshape = "plane"\nmaterial = "m"\nposition = [0.0, -2.0, 0.0]\n'
+    for scene_text, geometry in ((text, "analytic"),
+                                 (text.replace('reference_geometry = "analytic"', ""), "mesh")):
+        scene = make_scene(scene_text)
+        doc = json.loads(json.dumps(pass_document(scene, model_passes(scene)[0])))
+        sphere, plane = doc["objects"]
+        assert sphere["reference_geometry"] == geometry and sphere["radius"] == 0.7
+        assert plane["reference_geometry"] == "mesh" and plane["radius"] is None
+
 def test_example_ray_caster_passes_through_the_suite(make_scene) -> None:  # type: ignore[no-untyped-def]
     scene = make_scene(SCENE)
     r = run_scene(scene, RunSettings(timing_frames=0, deviations=False,

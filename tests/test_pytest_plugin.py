@@ -260,3 +260,67 @@ def test_a_baseline_that_does_not_load_is_said_not_a_traceback(
     baseline.write_text(json.dumps(data))
     res = pytester.runpytest_subprocess("--rt-report", str(tmp_path / "rep"), *common)
     assert "1 scene(s) regressed against" in res.stdout.str()
+
+
+def _regressed_baseline(baseline: Path) -> None:
+    """Make the accepted rel_mae of every scene in ``baseline`` 0 with margin 0: any real
+    error regresses."""
+    import json
+
+    data = json.loads(baseline.read_text())
+    for entry in data["scenes"].values():
+        entry["metrics"]["rel_mae"].update(value=0.0, margin=0.0)
+    baseline.write_text(json.dumps(data))
+
+
+def test_a_regression_against_the_accepted_baseline_fails_the_session(
+        pytester: pytest.Pytester, scene_files, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe (a user's project outside the repository): after `--rt-accept`, a
+    plain `pytest` never read the baseline, and with `--rt-report` a regressed scene was only
+    a note: "4 passed", exit 0, so CI stayed green (`validate run` exits 1). Under xdist a
+    baseline that does not load was likewise only a note (exit 0; exit 1 without -n)."""
+    pytester.makepyfile(test_one=textwrap.dedent(f"""
+        def test_good(rt_validate):
+            rt_validate(r"{scene_files['good']}")
+
+        def test_spot(rt_validate):
+            rt_validate(r"{scene_files['spot']}")
+        """))
+    baseline = scene_files["good"].parent / "baseline.json"
+    common = ["--rt-cache-dir", str(tmp_path / "cache"), "-p", "no:cacheprovider"]
+    res = pytester.runpytest_subprocess("--rt-accept", *common)
+    assert res.ret == pytest.ExitCode.OK and "accepted 2 scene(s)" in res.stdout.str()
+    for xdist in ([], ["-n", "2"]):  # accepted and unchanged: passes
+        res = pytester.runpytest_subprocess(*xdist, *common)
+        assert res.ret == pytest.ExitCode.OK, res.stdout.str()
+    _regressed_baseline(baseline)
+    for xdist in ([], ["-n", "2"]):
+        res = pytester.runpytest_subprocess(*xdist, *common)
+        out = res.stdout.str()
+        assert res.ret == pytest.ExitCode.TESTS_FAILED, out
+        assert "regressed against" in out and "Traceback" not in out + res.stderr.str()
+    baseline.write_text("{not json")
+    res = pytester.runpytest_subprocess("-n", "2", *common)
+    assert res.ret == pytest.ExitCode.TESTS_FAILED
+    assert "not valid JSON" in res.stdout.str()
+
+
+def test_a_report_folder_it_must_not_replace_is_said_not_a_traceback(
+        pytester: pytest.Pytester, scene_files, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: `--rt-report DIR` where DIR holds an xdist session's report (DIR/gw0,
+    DIR/gw1, no results.json of its own) ended the session in a ValidateError traceback
+    out of pytest_sessionfinish."""
+    pytester.makepyfile(test_one=textwrap.dedent(f"""
+        def test_good(rt_validate):
+            rt_validate(r"{scene_files['good']}")
+        """))
+    report = tmp_path / "rep"
+    (report / "gw0").mkdir(parents=True)
+    (report / "gw0" / "results.json").write_text("{}")
+    res = pytester.runpytest_subprocess("--rt-report", str(report), "--rt-cache-dir",
+                                        str(tmp_path / "cache"), "-p", "no:cacheprovider")
+    out = res.stdout.str() + res.stderr.str()
+    assert res.ret == pytest.ExitCode.TESTS_FAILED, out
+    assert "Traceback" not in out
+    assert "the report was not written" in out and str(report) in out
+    assert (report / "gw0" / "results.json").is_file()  # nothing of the folder was deleted

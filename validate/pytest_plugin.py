@@ -33,7 +33,9 @@ entries; nothing else ever rewrites one), ``--rt-variant`` (the Mitsuba variant)
 results.json, images and the HTML report ``validate run`` writes, with the comparison against
 the baseline), ``--rt-accept`` (accept the metrics of every scene checked into the baseline,
 ``baseline.json`` in the scenes' folder unless ``--rt-baseline FILE``; pytest-mpl's
-``--mpl-generate-path``). Under pytest-xdist every worker opens the same cache (its per-entry
+``--mpl-generate-path``). Where that baseline exists, every session compares its scenes with
+it: a regressed scene (or a baseline that does not load) is named in the summary and fails the
+session, exit status 1, as ``validate run`` exits 1. Under pytest-xdist every worker opens the same cache (its per-entry
 locks make concurrent workers render each reference once) and writes its own report,
 ``DIR/<worker id>``; ``--rt-accept`` is refused there (one writer per baseline: a usage error,
 pytest's exit status 4, before any test runs).
@@ -56,6 +58,7 @@ _CACHE = pytest.StashKey[Any]()
 _RESULTS = pytest.StashKey[list[Any]]()
 _NOTES = pytest.StashKey[list[str]]()
 _FROM_WORKERS = pytest.StashKey[list[dict[str, Any]]]()  # the xdist controller's: their summaries
+_FAILED = pytest.StashKey[bool]()  # this process failed the session (baseline, regression)
 REPORT_PAGE = "index.html"
 MAX_MESSAGE_LINES = 5
 
@@ -245,15 +248,26 @@ def _baseline_path(config: pytest.Config, results: list[Any]) -> Path:
                                                               for r in results])
 
 
+def _fail_session(session: pytest.Session) -> None:
+    """Make the session's exit status TESTS_FAILED (unless something worse already set it),
+    and remember that this process did, for the xdist controller (``_summary``)."""
+    session.config.stash[_FAILED] = True
+    if session.exitstatus == pytest.ExitCode.OK:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     config = session.config
     results = _scene_results(config)
     folder = report_dir(config)
     notes: list[str] = []
-    if results and (folder is not None or config.getoption("rt_accept")):
+    path = _baseline_path(config, results) if results else None
+    # the baseline is checked whenever there is one (as `validate run` does), not only when a
+    # report is asked for: an accepted baseline that a plain `pytest` never reads guards nothing
+    if path is not None and (folder is not None or config.getoption("rt_accept")
+                             or path.is_file()):
         from validate.judge import baselines
 
-        path = _baseline_path(config, results)
         records = {r.scene.name: baselines.record(r) for r in results}
         # a baseline that does not load is said (and fails the session), never a traceback
         # that also loses the report
@@ -263,29 +277,39 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
             previous, problem = None, err
             if not (config.getoption("rt_accept") and baselines.older_format(path)):
                 notes.append(f"error: {err}")
-                if session.exitstatus == pytest.ExitCode.OK:
-                    session.exitstatus = pytest.ExitCode.TESTS_FAILED
+                _fail_session(session)
+        regression = baselines.compare(previous, path, records)
+        if problem is not None:
+            regression["note"] = str(problem)
         if folder is not None:
+            from validate.errors import ValidateError
             from validate.report import results as results_io
             from validate.runner import RunSettings
 
             settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
                                    reference_spp=config.getoption("rt_reference_spp"))
-            regression = baselines.compare(previous, path, records)
-            if problem is not None:
-                regression["note"] = str(problem)
-            results_io.write_run(folder, results, settings, {"regression": regression})
-            notes.append(f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
-            regressed = [e["name"] for e in regression["scenes"] if e["status"] == "regressed"]
-            if regressed:
-                notes.append(f"{len(regressed)} scene(s) regressed against {path}: "
-                             f"{', '.join(regressed)}")
+            try:
+                results_io.write_run(folder, results, settings, {"regression": regression})
+            except ValidateError as err:  # a folder it must not replace: said, no traceback
+                notes.append(f"error: --rt-report: the report was not written: {err}")
+                _fail_session(session)
+            else:
+                notes.append(f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
+        regressed = [e["name"] for e in regression["scenes"] if e["status"] == "regressed"]
+        if regressed and not config.getoption("rt_accept"):  # as `validate run`: exit 1
+            notes.append(f"{len(regressed)} scene(s) regressed against {path}: "
+                         f"{', '.join(regressed)} (accept them with --rt-accept)")
+            _fail_session(session)
         if config.getoption("rt_accept"):
             if hasattr(config, "workerinput"):
                 notes.append("--rt-accept is ignored in an xdist worker (run without -n)")
             elif problem is None or baselines.older_format(path):  # an older one is replaced
                 baselines.write(path, baselines.build(records, path, {}, previous))
                 notes.append(f"accepted {len(records)} scene(s) into {path}")
+    if any(summary.get("failed") for summary in config.stash.get(_FROM_WORKERS, [])):
+        # the xdist controller: a worker's baseline error or regression fails the session
+        if session.exitstatus == pytest.ExitCode.OK:
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
     config.stash[_NOTES] = notes
     if hasattr(config, "workeroutput"):  # an xdist worker's terminal is not shown: tell the
         config.workeroutput["rt_validate"] = _summary(config)  # controller (plain types)
@@ -305,7 +329,7 @@ def _summary(config: pytest.Config) -> dict[str, Any]:
         lines += cache.messages
         counts = {"folder": str(cache.folder), "rendered": cache.stats.rendered,
                   "hits": cache.stats.hits, "corrupt": cache.stats.corrupt}
-    return {"lines": lines, "cache": counts}
+    return {"lines": lines, "cache": counts, "failed": config.stash.get(_FAILED, False)}
 
 
 @pytest.hookimpl(optionalhook=True)  # pytest-xdist's hook: absent without it

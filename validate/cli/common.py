@@ -117,6 +117,29 @@ def load_each(paths: Sequence[str]) -> tuple[list, list[SceneError]]:  # type: i
     return scenes, errors
 
 
+def unjudgeable(scenes: Sequence) -> list[SceneError]:  # type: ignore[type-arg]
+    """An error for each scene that ``validate run`` could render but never pass: an
+    approximation (flat or Gouraud shading, a native texture path, a cube map, ...) that does
+    not state its expected error, ``[expect] rel_mae`` and ``max_rel`` (the suite's exact bounds
+    do not apply to it: validate.judge.tolerances.scene_tolerance). ``validate render`` and the
+    sweeps (whose points are judged by their own targets) do not need them."""
+    from validate.judge.tolerances import scene_tolerance
+    from validate.scene.classes import approximations
+
+    errors = []
+    for s in scenes:
+        if scene_tolerance(s) is not None:
+            continue
+        missing = [k for k in ("rel_mae", "max_rel") if getattr(s.expect, k) is None]
+        why = approximations(s)
+        errors.append(SceneError(
+            s.file, "expect." + " and expect.".join(missing),
+            f"an approximate scene ({'; '.join(why)}) must state its expected error: the exact "
+            f"bounds do not apply to it, so without {' and '.join(missing)} under [expect] it "
+            "cannot pass (docs/scene-format.md)"))
+    return errors
+
+
 def load_all(paths: Sequence[str]) -> list:  # type: ignore[type-arg]
     """Load every scene first: bad files stop the command before anything is rendered, and
     every one of them is named (``SceneFilesError``)."""

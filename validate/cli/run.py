@@ -28,6 +28,7 @@ from validate.cli.common import (
     renderer_under_test,
     retime_option,
     scene_arguments,
+    unjudgeable,
     variant_options,
 )
 from validate.errors import ValidateError
@@ -47,6 +48,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     # default nothing is rendered and the previous report stays as it was; with --keep-going
     # the others run, results.json lists the broken files ("scene_errors") and the run exits 2.
     scenes, scene_errors = load_each(args.scenes or [DEFAULT_SCENES])
+    # an approximate scene without its expected error could only fail, after rendering: it is
+    # a scene file that cannot be judged, refused with the others
+    unbounded = unjudgeable(scenes)
+    scenes = [s for s in scenes if s.file not in {e.file for e in unbounded}]
+    scene_errors += unbounded
     if scene_errors and not (args.keep_going and scenes):
         if len(scene_errors) == 1:
             raise scene_errors[0]

@@ -97,6 +97,10 @@ def pass_document(scene: Scene, spec: PassSpec) -> dict[str, Any]:
             "world_from_object": _matrix(world),
             "world_normal_from_object": _matrix(shapes.normal_matrix(world)),
             "uv_scale": _vec(obj.uv_scale),
+            # what the reference renders: the mesh below, or (a sphere's "analytic") the
+            # exact sphere of `radius` at the object-space origin (docs/scene-json.md)
+            "reference_geometry": "analytic" if obj.analytic_reference else "mesh",
+            "radius": float(obj.radius) if obj.shape == "sphere" else None,
             "mesh": {"positions": [_vec(p) for p in mesh.positions],
                      "normals": [_vec(n) for n in mesh.normals],
                      "uvs": [_vec(t) for t in mesh.uvs],
