@@ -2,7 +2,7 @@
 of a run against them.
 
 The baseline (default ``reference_scenes/baseline.json``) is a small JSON file written only by
-``validate baseline --update``; no run and no test rewrites it. Per scene it holds the quantities
+``validate baseline --update`` (or the pytest plugin's ``--rt-accept``); no run and no test rewrites it. Per scene it holds the quantities
 the verdict judges, each with the margin its regression check allows:
 
 - ``rel_mae``: the interior's mean relative error;
@@ -236,7 +236,8 @@ def build(records: dict[str, dict[str, Any]], path: Path, provenance: dict[str, 
         scenes[name] = rec
     return {
         "format": BASELINE_FORMAT,
-        "about": "Accepted metrics per scene; written only by `validate baseline --update`. "
+        "about": "Accepted metrics per scene; written only by `validate baseline --update` "
+                 "(or the pytest plugin's `--rt-accept`). "
                  "See validate/judge/baselines.py for the regression margins and fingerprints.",
         "updated": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "provenance": provenance,
