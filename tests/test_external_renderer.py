@@ -180,6 +180,7 @@ def test_cli_garbage_command_exits_2_without_a_report(make_scene, tmp_path: Path
     err = capsys.readouterr().err
     assert code == 2
     assert "pass light[0]" in err and "unreadable image" in err and "Traceback" not in err
+    assert "rt-validate-pass-" not in err  # not the temporary file's path, gone by now
     assert not out.exists()
 
 

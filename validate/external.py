@@ -139,8 +139,11 @@ def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.
             channels, origin = imageio.read_exr_window(out, types)
             rgb = imageio.rgb_of_channels(channels, out)
         except (ImageError, OSError, ValueError) as err:
-            raise ExternalRendererError(f"{where}: wrote an unreadable image "
-                                        f"(not a linear RGB EXR): {err}") from None
+            # the file is the suite's temporary {out}, gone when this is read: not its path
+            why = str(err.message if isinstance(err, ImageError) else err).replace(str(out),
+                                                                                "{out}")
+            raise ExternalRendererError(f"{where}: wrote an unreadable image to {{out}} "
+                                        f"(not a linear RGB EXR): {why}") from None
         integer = sorted(name for name, kind in types.items()
                          if name in ("R", "G", "B", "Y") and not kind.startswith("float"))
         if integer:  # UINT channels are codes, not radiance (docs/scene-json.md)
