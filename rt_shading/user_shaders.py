@@ -182,8 +182,12 @@ def _link_declarations(log: str, shader: UserShader, vertex_path: str) -> str:
     stage."""
     vertex = (shader.vertex_source if shader.vertex_source is not None
               else shader_source("user.vert"))
+    vertex, fragment = _without_comments(vertex), _without_comments(shader.fragment_source)
     outs = _global_variables(vertex, "out") or {}
-    ins = _global_variables(shader.fragment_source, "in") or {}
+    ins = _global_variables(fragment, "in") or {}
+    # Mesa names a block, not a line: "definitions of interface block `VS_OUT' do not match"
+    outs.update({k: b.line for k, b in (_global_blocks(vertex, "out") or {}).items()})
+    ins.update({k: b.line for k, b in (_global_blocks(fragment, "in") or {}).items()})
     lines = []
     for name in dict.fromkeys(re.findall(r"[`'\"](\w+)['\"]", log)):
         if name in outs:
@@ -253,18 +257,68 @@ def _output_locations(source: str) -> list[int | None]:
 
 def _global_variables(bare: str, qualifier: str) -> dict[str, int] | None:
     """name -> line of each global ``in`` / ``out`` (``qualifier``) variable the comment-blanked
-    source ``bare`` declares; None where one is an interface block (``out Name { ... }``: not
-    matched by variable name, so not checked)."""
+    source ``bare`` declares, interface blocks (``out Name { ... } inst;``, ``_global_blocks``)
+    left out; None where a block's declaration is beyond the small parser there."""
     found: dict[str, int] = {}
     for match in _global_qualifiers(bare, qualifier):
         end = bare.find(";", match.end())
         declaration = bare[match.end():end if end >= 0 else len(bare)]
         if "{" in declaration:
-            return None
+            if _BLOCK.match(bare, match.end()) is None:
+                return None
+            continue
         for part in re.sub(r"\[[^\]]*\]", "", declaration).split(","):
             names = re.findall(r"[A-Za-z_]\w*", part)
             if names:
                 found.setdefault(names[-1], bare.count("\n", 0, match.start()) + 1)
+    return found
+
+
+# an interface block after its ``in`` / ``out``: name, members, instance name (optional, not an
+# array: the vertex -> fragment interface has none)
+_BLOCK = re.compile(r"\s*([A-Za-z_]\w*)\s*\{([^{}]*)\}\s*([A-Za-z_]\w*)?\s*;")
+
+
+@dataclass(frozen=True)
+class _Block:
+    """An interface block one stage declares: where, its members (name -> line) and instance."""
+
+    line: int
+    members: dict[str, int]
+    instance: str | None
+
+    def uses(self, bare: str, member: str) -> int:
+        """How often ``bare`` names ``member`` of this block (through its instance name; a
+        block without one puts its members in the global scope, the declaration included)."""
+        if self.instance is None:
+            return _mentions(bare, member) - 1
+        return len(re.findall(rf"\b{re.escape(self.instance)}\s*\.\s*{re.escape(member)}\b",
+                              bare))
+
+
+def _global_blocks(bare: str, qualifier: str) -> dict[str, _Block] | None:
+    """block name -> ``_Block`` of each global ``in`` / ``out`` (``qualifier``) interface block
+    of comment-blanked ``bare``; None where one is beyond this small parser."""
+    found: dict[str, _Block] = {}
+    for match in _global_qualifiers(bare, qualifier):
+        end = bare.find(";", match.end())
+        if "{" not in bare[match.end():end if end >= 0 else len(bare)]:
+            continue
+        block = _BLOCK.match(bare, match.end())
+        if block is None:
+            return None
+        members: dict[str, int] = {}
+        offset = block.start(2)
+        for statement in block.group(2).split(";"):
+            # the statement's first character: after the previous ';' and its newline
+            line = bare.count("\n", 0, offset + len(statement) - len(statement.lstrip())) + 1
+            offset += len(statement) + 1
+            for part in re.sub(r"\[[^\]]*\]", "", statement).split(","):
+                names = re.findall(r"[A-Za-z_]\w*", part)
+                if names:
+                    members.setdefault(names[-1], line)
+        found[block.group(1)] = _Block(bare.count("\n", 0, match.start()) + 1, members,
+                                       block.group(3))
     return found
 
 
@@ -359,6 +413,7 @@ def check_interface(shader: UserShader, defines: dict[str, int]) -> None:
                           else shader_source("user.vert"), defines)
     if fragment is None or vertex is None:
         return
+    _check_blocks(shader, fragment, vertex, vertex_path)
     inputs = _global_variables(fragment, "in")
     outputs = _global_variables(vertex, "out")
     if inputs is None or outputs is None:
@@ -376,6 +431,29 @@ def check_interface(shader: UserShader, defines: dict[str, int]) -> None:
             raise UserShaderError(
                 f"{where}, which {vertex_path}:{outputs[name]} declares but never writes: "
                 "what it would read is undefined (docs/own-shaders.md)")
+
+
+def _check_blocks(shader: UserShader, fragment: str, vertex: str, vertex_path: str) -> None:
+    """``check_interface`` for interface blocks (``in VS_OUT { vec3 normal; } fs_in;``): every
+    member the fragment stage reads must be written by the vertex stage's block of that name
+    (the linker has matched the blocks' names and members)."""
+    inputs = _global_blocks(fragment, "in")
+    outputs = _global_blocks(vertex, "out")
+    if not inputs or outputs is None:
+        return
+    for name, block in inputs.items():
+        written = outputs.get(name)
+        if written is None:
+            continue  # the linker refuses an input block the vertex stage does not declare
+        for member, line in block.members.items():
+            if block.uses(fragment, member) < 1 or member not in written.members:
+                continue
+            if written.uses(vertex, member) < 1:
+                raise UserShaderError(
+                    f"{shader.fragment_path}:{line}: the fragment shader reads '{member}' of "
+                    f"interface block '{name}', which {vertex_path}:{written.members[member]} "
+                    "declares but never writes: what it would read is undefined "
+                    "(docs/own-shaders.md)")
 
 
 # Every uniform the suite sets in some pass (docs/own-shaders.md, "Uniforms", and the vertex

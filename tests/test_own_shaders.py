@@ -839,3 +839,91 @@ def test_a_smooth_darkening_is_not_called_holes(tmp_path: Path) -> None:
                  SHADERS / "bugs" / "unclamped_lobe.frag")
     assert r.status == "fail"
     assert "holes" not in [d["bug"] for d in r.diagnosis], [d["summary"] for d in r.diagnosis]
+
+
+BLOCK_VERT = """#version 330 core
+in vec3 in_position;
+in vec3 in_normal;
+uniform mat4 world_from_object;
+uniform mat3 world_normal_from_object;
+uniform mat4 clip_from_world;
+out VS_OUT {{
+    vec3 position;
+    {normal_type} normal;
+}} vs_out;
+void main() {{
+    vec4 p = world_from_object * vec4(in_position, 1.0);
+    vs_out.position = p.xyz;
+    {normal_write}
+    gl_Position = clip_from_world * p;
+}}
+"""
+BLOCK_FRAG = """#version 330 core
+in VS_OUT {
+    vec3 position;
+    vec3 normal;
+} fs_in;
+uniform vec3 kd;
+layout(location = 0) out vec4 o;
+void main() {
+    o = vec4(kd * max(normalize(fs_in.normal).y, 0.0) + 0.0 * fs_in.position, 1.0);
+}
+"""
+
+
+@pytest.mark.parametrize(("normal_type", "normal_write", "message"), [
+    ("vec3", "vs_out.normal = world_normal_from_object * in_normal;", None),
+    # a probe: the block was not checked at all, and Mesa reads the unwritten member as 0
+    # (black, NaN where it is normalised: diagnosed as an unguarded pow)
+    ("vec3", "", "{frag}:4: the fragment shader reads 'normal' of interface block 'VS_OUT', "
+                 "which {vert}:9 declares but never writes"),
+    # the linker's log names the block, no line: "definitions of interface block `VS_OUT'
+    # do not match"
+    ("vec4", "vs_out.normal = vec4(in_normal, 0.0);", "{vert}:7: 'VS_OUT' is declared here"),
+])
+def test_interface_blocks_are_checked_like_plain_varyings(
+        normal_type: str, normal_write: str, message: str | None, tmp_path: Path) -> None:
+    vert, frag = tmp_path / "block.vert", tmp_path / "block.frag"
+    vert.write_text(BLOCK_VERT.format(normal_type=normal_type, normal_write=normal_write))
+    frag.write_text(BLOCK_FRAG)
+    shader = load_user_shader(frag, vert)
+    if message is None:
+        check_compiles(shader)
+        return
+    with pytest.raises(UserShaderError) as err:
+        check_compiles(shader)
+    assert message.format(frag=frag, vert=vert) in str(err.value), str(err.value)
+    if normal_type == "vec4":
+        assert f"{frag}:2: 'VS_OUT' is declared here" in str(err.value), str(err.value)
+
+
+def test_an_hdr_output_clamped_to_one_is_not_diagnosed_as_srgb(tmp_path: Path) -> None:
+    # a probe: every pixel fitted lies above 1 on hard_hdr_bright, where the clipped sRGB curve
+    # and a plain clamp are both 1: "srgb_encoded, residual 0" was named for a clamp
+    r = run_port("out_radiance = vec4(radiance, 1.0);",
+                 "out_radiance = vec4(clamp(radiance, 0.0, 1.0), 1.0);", "hard_hdr_bright",
+                 tmp_path)
+    assert r.status == "fail"
+    found = [d["bug"] for d in r.diagnosis]
+    assert found and found[0] == "output_clamped", [d["summary"] for d in r.diagnosis]
+    assert "srgb_encoded" not in found
+    # a gamma-encoded output on the same scene is still named as such
+    (tmp_path / "gamma").mkdir()
+    r = run_with(small_copy("hard_hdr_bright", tmp_path / "gamma"),
+                 SHADERS / "bugs/srgb_output.frag")
+    assert [d["bug"] for d in r.diagnosis][:1] == ["srgb_encoded"], \
+        [d["summary"] for d in r.diagnosis]
+
+
+@pytest.mark.parametrize("scene", ["ambient_sphere", "mixed_lights_sphere_on_plane"])
+def test_the_ambient_term_added_twice_is_a_constant_factor(scene: str, tmp_path: Path) -> None:
+    # a probe: the ambient pass failed at a ratio of exactly 2 with no finding (the ratio fits
+    # ran for the light passes only)
+    r = run_port("radiance += ka * ambient_radiance;",
+                 "radiance += ka * ambient_radiance;\n        radiance += ka * ambient_radiance;",
+                 scene, tmp_path)
+    assert r.status == "fail"
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert (first.get("bug"), first.get("pass")) == ("constant_factor", "ambient"), \
+        [d["summary"] for d in r.diagnosis]
+    assert first["parameters"]["ratio"] == pytest.approx(2.0, rel=1e-3)

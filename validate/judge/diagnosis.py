@@ -7,7 +7,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | finding | model fitted | the bug it points to |
 |---|---|---|
 | ``missing_inv_pi`` | log(T/R) = c, c = log(pi) | the diffuse term lacks 1/pi |
-| ``constant_factor`` | log(T/R) = c, c != 0 | a light or material scaled by exp(c) |
+| ``constant_factor`` | log(T/R) = c, c != 0 (also in the ambient and reflection passes) | a light or material scaled by exp(c) |
 | ``no_falloff`` | log(T/R) = a + p log r, p = 2 | no inverse-square falloff |
 | ``missing_cosine`` | log(T/R) = a + p log(n.l), p = -1 | n.l missing in the diffuse term |
 | ``light_not_normalised`` | log(T/R) = a + p log r, p = 1, a = 0 | l = light - p not normalised |
@@ -28,6 +28,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``vertex_normal_not_normalised`` | T = rt_shading's model with the vertex normals not unit | normalised only per pixel |
 | ``cube_map_convention`` | T = kr env(A r) for the 48 signed axis permutations A, A != I | a cube-map face or axis convention |
 | ``srgb_encoded`` | T = encode(R), sRGB (clipped or not) or gamma 1/2.2 | sRGB / gamma applied to the output |
+| ``output_clamped`` | T = min(R, 1) where R exceeds 1, fitting at least as well as the encodings | the output clamped to [0, 1] |
 | ``light_reversed`` | T = the model with the direction to the light negated (point, directional) | l reversed |
 | ``specular_times_cos`` | T = D + b S n.l, the declared lobe times n.l | n.l in the specular term |
 | ``phong_reflect_sign`` | T = the model with the Phong base -r.v | reflect(l, n) for reflect(-l, n) |
@@ -61,7 +62,7 @@ term: ``missing_inv_pi``, ``constant_factor``, ``no_falloff``, ``missing_cosine`
 ``normal_map_green_inverted``, ``normal_map_not_decoded``, ``texture_v_flipped``,
 ``diffuse_map_decoded_twice``, ``diffuse_map_not_decoded``, ``vertex_normal_not_normalised``,
 ``feature_not_implemented``, ``cube_map_convention``) and ``findings_output`` (the output
-image: ``srgb_encoded``, ``non_finite``, ``holes``), all in ``validate.judge``.
+image: ``srgb_encoded``, ``output_clamped``, ``non_finite``, ``holes``), all in ``validate.judge``.
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ from validate.judge.findings_geometry import (
 )
 from validate.judge.findings_lighting import (
     _clamp_finding,
+    _constant_ratio_finding,
     _ratio_findings,
     _reversed_finding,
     _spot_finding,
@@ -156,13 +158,23 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         t_sum, r_sum = test.sum(-1), ref.sum(-1)
         floor = 1e-3 * float(r_sum[good].max()) if good.any() else 0.0
         mask = good & (r_sum > floor) & (t_sum > 0)
-        for f in (_encoding_finding(p.spec.name, test, ref, mask),
-                  _holes_finding(scene, p.spec, test, ref, good)):
+        encoded = _encoding_finding(p.spec.name, test, ref, mask)
+        for f in (encoded, _holes_finding(scene, p.spec, test, ref, good)):
             findings.extend([f] if f else [])
         if p.spec.kind in ("delta", "reflection"):
             findings.extend(_convention_findings(scene, p.spec, test, mask))
         if p.spec.kind in ("delta", "ambient", "reflection"):
             findings.extend(_feature_findings(scene, p.spec, test, good))
+        if p.spec.kind in ("ambient", "reflection") and mask.sum() >= MIN_PIXELS:
+            # no light to fit against: a constant ratio alone (ka La added twice). A uniform
+            # ambient colour encoded for display is a constant ratio too (one free constant
+            # fits one colour exactly): where the encoding fits within the pass's own
+            # tolerance, the constant says nothing more and is left out
+            f = _constant_ratio_finding(p.spec.name, np.log(t_sum[mask] / r_sum[mask]))
+            within = max(f.residual if f else 0.0,
+                         tolerance.rel_mae if tolerance is not None else 1e-3)
+            if f is not None and (encoded is None or encoded.residual > within):
+                findings.append(f)
         if p.spec.kind == "reflection":
             f = _cube_finding(scene, p.spec.name, test, mask, g)
             findings.extend([f] if f else [])

@@ -63,7 +63,9 @@ BUGS: dict[str, tuple[str, str]] = {
     "no_falloff": ("ratio proportional to r^2", "no inverse-square falloff"),
     "missing_cosine": ("ratio proportional to 1/cos(theta)", "n.l missing"),
     "light_not_normalised": ("ratio equal to the distance r to the light",
-                             "the direction to the light not normalised (n . (light - p))"),
+                             "the direction to the light not normalised (n . (light - p)), "
+                             "or the falloff 1 / r in place of 1 / r^2 (the ratio alone does "
+                             "not tell them apart)"),
     "attenuation_polynomial": ("ratio r^2 / (kc + kl r + kq r^2)",
                                "an engine's attenuation 1 / (kc + kl r + kq r^2) in place of "
                                "the inverse square 1 / r^2"),
@@ -114,6 +116,9 @@ BUGS: dict[str, tuple[str, str]] = {
                             "cube-map face or axis convention"),
     "srgb_encoded": ("the test is the reference display-encoded (sRGB or gamma 1/2.2)",
                      "sRGB or gamma encoding applied to the output: write linear radiance"),
+    "output_clamped": ("the test is the reference clamped to [0, 1] (an HDR scene)",
+                       "the output clamped (clamp / saturate / min(c, 1)): write the linear "
+                       "radiance unclamped, it exceeds 1 here"),
     "light_reversed": ("lit where the reference is dark: the model with the light's direction "
                        "negated fits", "the direction to the light reversed (p - light "
                        "instead of light - p, or the light's direction of travel used as l)"),

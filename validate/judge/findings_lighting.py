@@ -63,6 +63,17 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
     return out
 
 
+def _constant_ratio_finding(name: str, lq: np.ndarray) -> Finding | None:
+    """``constant_factor`` for a pass with no light to fit against (the ambient term, the
+    reflection): log(T/R) = c, c != 0 (ka La added twice, or divided by pi as if diffuse)."""
+    if _rms(lq) == 0:
+        return None
+    c = float(np.mean(lq))
+    if abs(c) <= 0.01:
+        return None
+    return Finding("constant_factor", name, {"ratio": math.exp(c)}, _rms(lq - c), _rms(lq))
+
+
 FACTOR_MATCH = 0.05  # |log factor| within which a fit's free factor is the bug's own 1
 
 

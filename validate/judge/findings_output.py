@@ -1,5 +1,6 @@
 """The diagnosis's findings about the output image as a whole (``validate.judge.diagnosis`` has
-the table of findings): the test display-encoded (``srgb_encoded``), where its NaN / Inf
+the table of findings): the test display-encoded (``srgb_encoded``) or clamped to [0, 1]
+(``output_clamped``), where its NaN / Inf
 pixels lie (``non_finite``), and samples left black along triangle edges (``holes``).
 
 Arrays as in ``validate.judge.diagnosis``.
@@ -35,7 +36,8 @@ _ENCODINGS = {
 def _encoding_finding(name: str, test: np.ndarray, ref: np.ndarray, mask: np.ndarray
                       ) -> Finding | None:
     """The output display-encoded: T = encode(R) for an sRGB or gamma curve, where T = R (the
-    model as specified) fits worse. Each pass is one program's output, so each is encoded on
+    model as specified) fits worse; or, where the reference exceeds 1, clamped to [0, 1]
+    (``output_clamped``: T = min(R, 1), an LDR habit in an HDR pipeline). Each pass is one program's output, so each is encoded on
     its own."""
     if mask.sum() < MIN_PIXELS:
         return None
@@ -45,8 +47,17 @@ def _encoding_finding(name: str, test: np.ndarray, ref: np.ndarray, mask: np.nda
         return None
     fits = {k: _rms(t - f(r)) / scale for k, f in _ENCODINGS.items()}
     best = min(fits, key=fits.__getitem__)
+    detail = "encoding residuals: " + ", ".join(f"{k} {v:.3g}" for k, v in fits.items())
+    if (r > 1.0).any():
+        # an HDR reference: the clipped sRGB curve and a plain clamp both send every value
+        # above 1 to 1; where the pixels fitted are all above 1 they fit alike, and only the
+        # curve below 1 tells them apart. The clamp is named unless the curve fits better
+        clamped = _rms(t - np.clip(r, 0.0, 1.0)) / scale
+        if clamped <= fits[best]:
+            return Finding("output_clamped", name, {"clamped_to": 1.0}, clamped,
+                           _rms(t - r) / scale, detail + f"; clamped to [0, 1] {clamped:.3g}")
     return Finding("srgb_encoded", name, {"encoding": best}, fits[best], _rms(t - r) / scale,
-                   "encoding residuals: " + ", ".join(f"{k} {v:.3g}" for k, v in fits.items()))
+                   detail)
 
 
 def _nonfinite_finding(scene: Scene, name: str, test: np.ndarray, interior: np.ndarray,
