@@ -347,3 +347,23 @@ def test_scenes_names_each_bad_file_once_and_lists_a_file_given_twice_once(
     assert main(["scenes", str(folder), str(folder / "a.toml")]) == 0
     captured = capsys.readouterr()
     assert captured.out.count("a\t") == 1 and "error" not in captured.err, captured
+
+
+def test_run_prints_a_warning_verdict_as_warn(tmp_path: Path, gl_context, mitsuba_variant,
+                                              capsys) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: a scene whose verdict is warn (results.json, the report) was printed
+    as a green "pass" line with no word of the warning (an approximation passing only under its
+    relaxed bounds; a reference black everywhere)."""
+    folder = scene_dir(tmp_path, ok="",
+                       flat='shading = "flat"\n[expect]\nrel_mae = 1.0\nmax_rel = 100.0\n')
+    out = tmp_path / "report"
+    assert main(["run", str(folder), "--out", str(out), "--frames", "0", "--no-sweeps",
+                 "--jobs", "1"]) == 0
+    captured = capsys.readouterr()
+    lines = (captured.out + captured.err).splitlines()
+    data = json.loads((out / "results.json").read_text())
+    assert {s["name"]: s["verdict"] for s in data["scenes"]} == {"flat": "warn", "ok": "pass"}
+    flat = next(i for i, line in enumerate(lines) if " flat " in f" {line} ")
+    assert lines[flat].split()[:2] == ["warn", "flat"], lines
+    assert "relaxed bounds" in lines[flat + 1], lines
+    assert any(line.split()[:2] == ["pass", "ok"] for line in lines), lines

@@ -245,3 +245,54 @@ scale = 4.0
     assert expected[8, 8, 0] == pytest.approx(0.5 / math.pi)
     for image in _render_both(two):
         np.testing.assert_allclose(image[hit], expected[hit], rtol=FLOAT32, atol=1e-9)
+
+
+def _up_off_the_view_by(position: np.ndarray, target: np.ndarray, angle: float) -> list[float]:
+    """An up vector ``angle`` radians from the reversed view direction (legal above ~4.5e-5)."""
+    f = (target - position) / np.linalg.norm(target - position)
+    perpendicular = np.cross(f, [0.3, 0.5, 0.8])
+    perpendicular /= np.linalg.norm(perpendicular)
+    return [float(c) for c in -f + angle * perpendicular]
+
+
+UP_NEARLY_PARALLEL = """
+[render]
+width = 96
+height = 96
+[camera]
+position = [1.3, 5.1, 2.7]
+target = [0.1, 0.2, -0.3]
+up = {up}
+fov = 40.0
+[[lights]]
+type = "point"
+position = [1.0, 1.5, 1.0]
+intensity = 4.0
+[materials.m]
+kd = [0.8, 0.6, 0.4]
+[[objects]]
+shape = "plane"
+material = "m"
+scale = 10.0
+"""
+
+
+@pytest.mark.parametrize("angle", [5e-5, 1e-4, 1e-2])
+def test_up_nearly_parallel_to_the_view_rolls_neither_camera(make_scene, gl_context,
+                                                             mitsuba_variant, angle: float) -> None:  # type: ignore[no-untyped-def]
+    # The camera basis must be DESIGN.md's (right = normalize(f x up)) to float32 rounding of
+    # its entries, however close the (legal) up vector is to the view direction: Mitsuba's own
+    # look_at, in float32, rolled the reference camera by 7e-4 rad at 5e-5 rad (a fifth of a
+    # pixel at this image's edge, a rel_mae of 4e-4 on a lit scene). A plane under a point
+    # light has a smooth closed form, so a roll shows as an error growing from the centre.
+    position, target = np.array([1.3, 5.1, 2.7]), np.array([0.1, 0.2, -0.3])
+    scene = make_scene(UP_NEARLY_PARALLEL.format(up=_up_off_the_view_by(position, target, angle)))
+    expected, hit = oracle.shade_plane(scene)
+    # away from the plane's edge (a sample there may fall on either side by round-off)
+    inside = hit.copy()
+    inside[1:-1, 1:-1] &= hit[:-2, 1:-1] & hit[2:, 1:-1] & hit[1:-1, :-2] & hit[1:-1, 2:]
+    inside[[0, -1], :] = inside[:, [0, -1]] = False
+    assert inside.mean() > 0.5
+    for name, image in zip(("raster", "mitsuba"), _render_both(scene), strict=True):
+        rel = np.abs(image - expected)[inside] / expected[inside]
+        assert rel.max() < FLOAT32, f"{name}: max relative error {rel.max():.2e} at up {angle:g} rad"

@@ -372,3 +372,19 @@ def test_the_floor_failure_names_the_flags_no_light_sets(make_scene) -> None:  #
     assert flagged > 0.1 * result.mask_counts["covered"], result.mask_counts
     assert f"{flagged} flagged without any light (grazing views" in reason, reason
     assert f"light[0] (directional) {flagged}" in reason, reason
+
+
+def test_an_approximate_scene_without_bounds_says_what_it_measured(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: a flat-shaded scene without [expect] bounds failed with only "give
+    expect.rel_mae and expect.max_rel"; its author took the printed interior max_rel as the
+    bound and the next run failed on the edge pixels (max_rel 125 against 90), which
+    expect.max_rel bounds too. The reasons now give both measurements."""
+    scene = make_scene(PLANE.replace('shape = "plane"', 'shape = "sphere"')
+                       .replace("height = 32", "height = 32\nssaa = 2")
+                       + 'shading = "flat"\nradius = 0.5\nsegments = 12\nrings = 6\n')
+    result = run_scene(scene, EXACT)
+    assert not result.passed
+    reasons = result.verdict.reasons
+    assert any("without bounds" in r and "measured here: rel_mae" in r for r in reasons), reasons
+    assert any(r.startswith("edges:") and "expect.max_rel bounds it too" in r
+               for r in reasons), reasons

@@ -409,6 +409,13 @@ def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: A
               + compare.framebuffer_budget(scene, reference))
     result.edges = bounds.check_edges(test, reference, masks.edges, masks.interior, budget)
     tol = result.tolerance
+    if tol is None and result.edges.pixels:
+        # an approximate scene without bounds (failed by check_metrics): expect.max_rel will
+        # bound the edge pixels too, so say what they measure beside the interior's numbers
+        result.verdict.fail(
+            f"edges: {result.edges.pixels} edge pixels, max_rel {result.edges.max_rel_excess:.3g} "
+            f"beyond the sub-pixel bound at pixel {result.edges.pixel} (expect.max_rel bounds "
+            "it too)")
     if tol is not None and result.edges.pixels and not result.edges.max_rel_excess <= tol.max_rel:
         result.verdict.fail(
             f"edges: {result.edges.pixels} edge pixels, max_rel {result.edges.max_rel_excess:.3g} "

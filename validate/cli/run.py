@@ -193,6 +193,13 @@ def _portable(path: Path) -> str:
 def _print_scene(console, r) -> None:  # type: ignore[no-untyped-def]
     status = {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]",
               "not_applicable": "[blue]n/a[/]"}.get(r.status, "[yellow]too noisy[/]")
+    # a quality warning passes (exit 0) but is not a plain pass: say so, as results.json's
+    # verdict and the report do (a black reference, a bound nearly used up, an approximation
+    # passing only under its relaxed bounds)
+    judgement = r.judgement if r.status == "pass" and r.metrics is not None else None
+    warned = judgement is not None and judgement.verdict == "warn"
+    if warned:
+        status = "[yellow]warn[/]"
     metric = (f"rel_mae {r.metrics.rel_mae:.2e} max_rel {r.metrics.max_rel:.2e}"
               if r.metrics else r.error.splitlines()[0] if r.error else "")
     # a reference read from the cache took no time in this run: say so rather than "0.00 s"
@@ -201,6 +208,8 @@ def _print_scene(console, r) -> None:  # type: ignore[no-untyped-def]
     timing = ("" if r.raster is None else
               f"  raster {r.raster.timing.median_ms:.2f} ms  {reference}")
     console.print(f"{status} {esc(r.scene.name):<36} {esc(metric)}{timing}")
+    if warned:
+        console.print(f"      [yellow]{esc(judgement.why)}[/]")
     for reason in r.verdict.reasons:
         console.print(f"      [red]{esc(reason)}[/]")
     for reason in r.verdict.too_noisy:

@@ -147,8 +147,10 @@ def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict:
         verdict.fail(f"{name}: {metrics.nonfinite_test} non-finite values in the image under test, "
                      f"{metrics.nonfinite_reference} in the reference (anywhere in the image)")
     if tol is None:
+        measured = ("" if metrics.pixels == 0 else
+                    f" (measured here: rel_mae {metrics.rel_mae:.3g}, max_rel {metrics.max_rel:.3g})")
         verdict.fail(f"{name}: approximate scene without bounds: give expect.rel_mae and "
-                     "expect.max_rel")
+                     f"expect.max_rel{measured}")
         return
     if metrics.pixels == 0:
         verdict.fail(f"{name}: no interior pixels to compare")

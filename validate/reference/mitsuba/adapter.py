@@ -81,6 +81,25 @@ def _mi() -> Any:
 
 
 # -- sensor ------------------------------------------------------------------------------
+def camera_to_world(scene: Scene) -> np.ndarray:
+    """Mitsuba's ``look_at(position, target, up)`` computed in float64 (4x4, columns left,
+    up', forward, position). Mitsuba's own look_at runs in the variant's float32: with an up
+    vector close to the view direction (legal down to an angle of about 4.5e-5 rad, the
+    loader's limit) cross(up, dir) loses most of its digits and the camera rolls (7e-4 rad at
+    5e-5 rad, a fifth of a pixel at the edge of a 256 pixel image), where the raster's float64
+    basis (rt_shading.cameras.camera_basis) is right. Rounding this matrix to float32 moves no
+    entry by more than an ulp."""
+    cam = scene.camera
+    origin = np.asarray(cam.position, np.float64)
+    forward = np.asarray(cam.target, np.float64) - origin
+    forward /= np.linalg.norm(forward)
+    left = np.cross(np.asarray(cam.up, np.float64), forward)
+    left /= np.linalg.norm(left)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = left, np.cross(forward, left), forward, origin
+    return m
+
+
 def sensor_dict(scene: Scene, sampler: dict[str, Any]) -> dict[str, Any]:
     mi = _mi()
     cam = scene.camera
@@ -90,9 +109,7 @@ def sensor_dict(scene: Scene, sampler: dict[str, Any]) -> dict[str, Any]:
         "fov_axis": "x",
         "near_clip": cam.near,
         "far_clip": cam.far,
-        "to_world": mi.ScalarTransform4f().look_at(
-            origin=list(cam.position), target=list(cam.target), up=list(cam.up)
-        ),
+        "to_world": mi.ScalarTransform4f(camera_to_world(scene).tolist()),
         "film": {
             "type": "hdrfilm",
             "width": scene.render.width,
