@@ -7,6 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.conftest import REFERENCE_SCENES
@@ -356,7 +357,26 @@ def test_exact_scene_may_double_its_round_off(tmp_path) -> None:  # type: ignore
     assert baselines.fp_margin(3e-6, exact=True, shininess=1.0) == 3e-6
     assert baselines.fp_margin(3e-9, exact=True, shininess=1.0) == pytest.approx(4 * 2**-24)
     assert baselines.fp_margin(3e-2, exact=False, shininess=100.0) == pytest.approx(
-        4 * 2**-24 * 100)
+        4 * 2**-24 * 100 * 1.03)
+
+
+def test_round_off_margin_grows_with_the_error_it_is_relative_to() -> None:
+    # e = |t - r| / r: k ulps in t and r move it by k u (1 + e) per side, so an approximation's
+    # max_rel of 25.7 (bumpmap_finite_difference_sphere) moves 26.7 times as far as one near 0.
+    # Measured: a last-ulp change of the reference camera moved it by 2.07e-5
+    margin = baselines.fp_margin(25.716439, exact=False, shininess=15.0)
+    assert margin == pytest.approx(4 * 2**-24 * 15 * 26.716439)
+    assert margin > 25.716460 - 25.716439
+    # the round-off of e itself: e computed from t and r each rounded by 2 ulps
+    rng = np.random.default_rng(0)
+    r = rng.uniform(0.1, 1.0, 10000)
+    for e in (1e-3, 0.5, 25.0):
+        t = r * (1 + e)
+        u = 2 * 2**-24
+        moved_t = t * (1 + u * rng.choice([-1, 1], r.size))
+        moved_r = r * (1 + u * rng.choice([-1, 1], r.size))
+        worst = np.max(np.abs(np.abs(moved_t - moved_r) / moved_r - np.abs(t - r) / r))
+        assert worst <= baselines.fp_margin(e, exact=False, shininess=1.0) * 1.01, e
 
 
 def test_malformed_baseline_names_file_and_key(tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -20,7 +20,8 @@ the other vector width: a measured sample of machine-to-machine round-off) and `
     margin = max(SPREAD_FACTOR * spread, fp)
 
 ``fp`` is how far float32 round-off alone can move the metric: FP_ULPS ulps per pixel channel
-times the shininess amplification (a highlight of shininess n loses about n eps), and in an exact
+times the shininess amplification (a highlight of shininess n loses about n eps) times
+(1 + value) (a relative error e moves by k ulps times 1 + e: ``fp_margin``), and in an exact
 scene the value itself (every bit of its error IS round-off, so it may double without anything
 being wrong). SPREAD_FACTOR = 3: the two targets exercise one source of machine-to-machine
 difference (Dr.Jit's code generation); Embree's ISA and the GL driver are two more of the same
@@ -85,10 +86,22 @@ def default_path(scene_files: list[Path]) -> Path:
 
 
 def fp_margin(value: float | None, exact: bool, shininess: float) -> float:
+    """How far float32 round-off alone can move a relative-error metric of ``value``.
+
+    A pixel channel's relative error is e = |t - r| / d, d = max(|r|, tau P). Round-off of k
+    ulps (relative k u, u = EPS32) in t and in r moves it by about
+    k u (|t| + |r|) / d + e k u <= k u (2 + 2e) (t = r (1 +- e), d = |r|), i.e. k u (1 + e)
+    per side: FP_ULPS = 2 ulps on each side, times (1 + value). The factor (1 + value) matters
+    only for large errors: an approximation's max_rel of 25 (a finite-difference bump's worst
+    pixel, whose reference lies near the tau P floor) moves by 25 x as much as a max_rel near
+    0 when the reference's last bits change (the camera's look_at, 2026-12-24: 25.716439 ->
+    25.716460, beyond the former margin of 7.2e-6). The mean rel_mae likewise. A highlight of
+    shininess n amplifies the shading's round-off by about n."""
     ulps = FP_ULPS * EPS32 * max(1.0, shininess)
-    if exact and value is not None and math.isfinite(value):
-        return max(ulps, value)
-    return ulps
+    if value is None or not math.isfinite(value):
+        return ulps
+    fp = ulps * (1.0 + abs(value))
+    return max(fp, value) if exact else fp
 
 
 @functools.cache
