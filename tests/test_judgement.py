@@ -388,3 +388,17 @@ def test_an_approximate_scene_without_bounds_says_what_it_measured(make_scene) -
     assert any("without bounds" in r and "measured here: rel_mae" in r for r in reasons), reasons
     assert any(r.startswith("edges:") and "expect.max_rel bounds it too" in r
                for r in reasons), reasons
+
+
+def test_a_scene_with_nothing_in_view_says_so(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: a camera looking away from every object failed with only "no interior
+    pixels to compare"; nothing was checked, so failing is right, and the reason says why."""
+    scene = make_scene(PLANE.replace("target = [0.0, 0.0, 0.0]", "target = [0.0, 4.0, 4.0]"))
+    result = run_scene(scene, EXACT)
+    assert not result.passed
+    assert result.mask_counts["covered"] == 0
+    assert any("no interior pixels" in r and "nothing in view" in r
+               for r in result.verdict.reasons), result.verdict.reasons
+    # an object in view: no such words
+    seen = run_scene(make_scene(PLANE), EXACT)
+    assert not any("nothing in view" in r for r in seen.verdict.reasons)

@@ -259,9 +259,12 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     result.max_rel_excess, _ = compare.excess_error(full.rgb, reference, interior, budget)
     if not stochastic:
         _judge_amplified(scene, full.rgb, reference, interior, budget, result)
+        nothing = ("" if result.mask_counts.get("covered", 1) else
+                   " (nothing in view: no object covers any pixel, the camera sees only the "
+                   "background)")
         compare.check_metrics("interior", result.metrics, result.tolerance, result.verdict,
                               result.max_rel_excess, result.rel_mae_excess,
-                              amplifiers=result.amplifiers)
+                              amplifiers=result.amplifiers, empty_why=nothing)
         _judge_edges(scene, full.rgb, reference, masks, displacement, result)
         _judge_model(scene, full, reference, interior, budget, displacement, result)
     else:

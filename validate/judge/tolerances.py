@@ -132,14 +132,16 @@ class Verdict:
 
 def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict: Verdict,
                   excess: float | None = None, mae_excess: float | None = None,
-                  amplifiers: tuple[str, ...] = ("spot ramps", "map lookups")) -> None:
+                  amplifiers: tuple[str, ...] = ("spot ramps", "map lookups"),
+                  empty_why: str = "") -> None:
     """Fail ``verdict`` where ``metrics`` break ``tol`` (or contain non-finite values).
 
     ``excess`` is the max_rel left after each pixel's float32 budget (``excess_error``); when
     given, max_rel fails only if the error beyond that budget also exceeds the bound.
     ``mae_excess`` likewise for rel_mae (``mean_excess`` beyond the spot ramps' budget,
     ``validate.judge.spot_ramps``, and the map lookups', ``validate.judge.texture_budget``);
-    ``amplifiers`` names the ones that budget drew, for the message.
+    ``amplifiers`` names the ones that budget drew, for the message; ``empty_why`` says why
+    no pixel is judged, where the caller knows.
     """
     if metrics.nonfinite:
         # counted over the whole image, not only the pixels ``name`` judges (DESIGN.md: a
@@ -153,7 +155,7 @@ def check_metrics(name: str, metrics: m.Metrics, tol: Tolerance | None, verdict:
                      f"expect.max_rel{measured}")
         return
     if metrics.pixels == 0:
-        verdict.fail(f"{name}: no interior pixels to compare")
+        verdict.fail(f"{name}: no interior pixels to compare{empty_why}")
         return
     if not (metrics.rel_mae <= tol.rel_mae
             or (mae_excess is not None and mae_excess <= tol.rel_mae)):
