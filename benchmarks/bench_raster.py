@@ -38,6 +38,7 @@ def main() -> None:
     print(f"{'scene':<32} {'ssaa':>4} {'lights':>6} {'tris':>7} {'model ms':>9} {'fill ms':>8} "
           f"{'ratio':>6} {'gpu model':>9} {'gpu fill':>8}")
     ratios_one_light = []
+    ratios_plain = []  # one-light scenes without maps or an environment (the split)
     for path in scene_files(args.scenes):
         data = tomllib.loads(path.read_text())
         data.setdefault("render", {}).update(width=args.size, height=args.size)
@@ -58,6 +59,9 @@ def main() -> None:
         lights = len(scene.delta_lights)
         if lights == 1:
             ratios_one_light.append(ratio)
+            mapped = any(scene.material_of(o).has_maps for o in scene.objects)
+            if not mapped and scene.environment is None:
+                ratios_plain.append(ratio)
         gm = statistics.median(gpu["model"]) if gpu["model"] else float("nan")
         gf = statistics.median(gpu["constant"]) if gpu["constant"] else float("nan")
         print(f"{scene.name:<32} {scene.render.ssaa:>4} {lights:>6} {img.meta['triangles']:>7} "
@@ -65,6 +69,9 @@ def main() -> None:
     if ratios_one_light:
         print(f"one-light scenes: model/fill median {statistics.median(ratios_one_light):.2f}, "
               f"max {max(ratios_one_light):.2f} (aim: within 1.5)")
+    if ratios_plain:
+        print(f"  of which without maps or an environment ({len(ratios_plain)} scenes): median "
+              f"{statistics.median(ratios_plain):.2f}, max {max(ratios_plain):.2f}")
 
 
 if __name__ == "__main__":
