@@ -338,6 +338,57 @@ def test_compare_classifies_every_case(tmp_path) -> None:  # type: ignore[no-unt
     assert {s["name"]: s["status"] for s in strict["scenes"]}["elsewhere"] == "regressed"
 
 
+def test_each_scene_has_its_nearest_baseline_whatever_the_others(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The pytest plugin's rule (baselines.assign): a scene's baseline is the nearest
+    baseline.json at or above its folder, up to the rootdir; scenes with none go to the one
+    file in the deepest folder holding them (the file the rule then finds for each)."""
+    root = tmp_path / "proj"
+    files = {n: root / n / "s.toml" for n in ("a", "a/deep", "b", "c/x", "c/y")}
+    outside = tmp_path / "elsewhere" / "s.toml"
+    for f in [*files.values(), outside]:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("")
+    (root / "a" / "baseline.json").write_text("{}")
+    (root / "b" / "baseline.json").write_text("{}")
+    (tmp_path / "baseline.json").write_text("{}")  # above the rootdir: never used
+    a, b = root / "a" / "baseline.json", root / "b" / "baseline.json"
+    for f, want in ((files["a"], a), (files["a/deep"], a), (files["b"], b), (files["c/x"], None),
+                    (outside, None)):
+        assert baselines.nearest_path(f, root) == want, f
+    everything = baselines.assign([*files.values(), outside], root)
+    assert everything == {a: [files["a"], files["a/deep"]], b: [files["b"]],
+                          root / "c" / "baseline.json": [files["c/x"], files["c/y"]],
+                          outside.parent / "baseline.json": [outside]}
+    # any selection gives each scene with a baseline the same file
+    for subset in ([files["a/deep"]], [files["a/deep"], files["b"]],
+                   [files["a/deep"], files["c/x"], outside]):
+        got = {f: p for p, fs in baselines.assign(subset, root).items() for f in fs}
+        assert got[files["a/deep"]] == a
+    # accepting c/x alone writes c/x/baseline.json, which then is c/x's
+    assert baselines.assign([files["c/x"]], root) == {
+        root / "c" / "x" / "baseline.json": [files["c/x"]]}
+
+
+def test_comparisons_against_several_baselines_merge_into_one_block(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    (tmp_path / "a.toml").write_text("")
+    path = tmp_path / "baseline.json"
+    base = baselines.build({"same": _rec(str(tmp_path / "a.toml"), 1e-3)}, path, {})
+    worse = {"same": _rec(str(tmp_path / "a.toml"), 2e-3)}
+    found = baselines.compare(base, path, worse)
+    elsewhere = tmp_path / "other" / "baseline.json"
+    fresh = {"fresh": _rec(str(tmp_path / "other" / "f.toml"), 1e-3)}
+    missing = baselines.compare(None, elsewhere, fresh)
+    merged = baselines.merge_comparisons([(found, worse), (missing, fresh)])
+    assert merged["found"] and merged["baseline"] is None
+    assert merged["summary"]["regressed"] == 1 and merged["summary"]["new"] == 1
+    assert [(s["name"], s["status"], s["baseline"]) for s in merged["scenes"]] == [
+        ("same", "regressed", str(path)), ("fresh", "new", str(elsewhere))]
+    assert [b["found"] for b in merged["baselines"]] == [True, False]
+    assert "no baseline at" in merged["baselines"][1]["note"]
+    one = baselines.merge_comparisons([(found, worse)])
+    assert one["baseline"] == str(path) and one["updated"] == found["updated"]
+
+
 def test_margin_comes_from_the_measured_spread() -> None:
     # the spread between two numeric targets sets the margin (SPREAD_FACTOR times it) where it
     # exceeds the float32 derivation; a scene that does not move keeps the derived margin

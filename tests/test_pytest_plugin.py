@@ -324,3 +324,86 @@ def test_a_report_folder_it_must_not_replace_is_said_not_a_traceback(
     assert "Traceback" not in out
     assert "the report was not written" in out and str(report) in out
     assert (report / "gw0" / "results.json").is_file()  # nothing of the folder was deleted
+
+
+def _two_folder_project(pytester: pytest.Pytester, scene_files: dict[str, Path]) -> Path:
+    """Tests of the scenes in scenes/ (good, spot) and of one in other/ (a red plane under
+    another name); returns other/."""
+    other = pytester.path / "other"
+    other.mkdir()
+    text = scene_files["good"].read_text().replace('name = "point_plane_red"',
+                                                   'name = "other_red"')
+    (other / "other_red.toml").write_text(text)
+    pytester.makepyfile(test_two=textwrap.dedent(f"""
+        def test_good(rt_validate):
+            rt_validate(r"{scene_files['good']}")
+
+        def test_spot(rt_validate):
+            rt_validate(r"{scene_files['spot']}")
+
+        def test_other(rt_validate):
+            rt_validate(r"{other / 'other_red.toml'}")
+        """))
+    return other
+
+
+def test_a_scenes_baseline_does_not_depend_on_the_selection(
+        pytester: pytest.Pytester, scene_files, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: the baseline was baseline.json in the deepest folder holding the
+    scenes THIS process checked, so an accepted scenes/baseline.json was checked under
+    `-k test_good` and silently skipped by a plain `pytest` (which also checks other/: it
+    looked for baseline.json in the folder above, absent), and under -n by the worker split."""
+    _two_folder_project(pytester, scene_files)
+    baseline = scene_files["good"].parent / "baseline.json"
+    common = ["--rt-cache-dir", str(tmp_path / "cache"), "-p", "no:cacheprovider"]
+    res = pytester.runpytest_subprocess("-n", "0", "--rt-accept", "-k", "good or spot", *common)
+    assert f"accepted 2 scene(s) into {baseline}" in res.stdout.str()
+    assert not (pytester.path / "baseline.json").exists()
+    _regressed_baseline(baseline)
+    for selection in ([], ["-n", "2"], ["-k", "test_good"]):
+        res = pytester.runpytest_subprocess(*selection, *common)
+        out = res.stdout.str()
+        assert res.ret == pytest.ExitCode.TESTS_FAILED, (selection, out)
+        assert f"regressed against {baseline}: point_plane_red" in out, (selection, out)
+    # other/ has no baseline: it is not compared, and accepting writes one beside it, leaving
+    # scenes/baseline.json (updated in place) the one its scenes are held to
+    res = pytester.runpytest_subprocess("-n", "0", "--rt-accept", *common)
+    out = res.stdout.str()
+    assert f"accepted 2 scene(s) into {baseline}" in out
+    assert f"accepted 1 scene(s) into {pytester.path / 'other' / 'baseline.json'}" in out
+    assert not (pytester.path / "baseline.json").exists()
+
+
+def test_scenes_in_two_folders_are_each_checked_against_their_own_baseline(
+        pytester: pytest.Pytester, scene_files, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    other = _two_folder_project(pytester, scene_files)
+    mine, theirs = scene_files["good"].parent / "baseline.json", other / "baseline.json"
+    common = ["--rt-cache-dir", str(tmp_path / "cache"), "-p", "no:cacheprovider"]
+    for selection in ("good or spot", "other"):  # each folder accepted on its own
+        res = pytester.runpytest_subprocess("-n", "0", "--rt-accept", "-k", selection, *common)
+        assert res.ret == pytest.ExitCode.OK, res.stdout.str()
+    assert sorted(json.loads(mine.read_text())["scenes"]) == ["point_plane_red",
+                                                                "spot_plane_cone"]
+    assert sorted(json.loads(theirs.read_text())["scenes"]) == ["other_red"]
+    for xdist in ([], ["-n", "2"]):  # accepted and unchanged: passes
+        res = pytester.runpytest_subprocess(*xdist, *common)
+        assert res.ret == pytest.ExitCode.OK, res.stdout.str()
+    _regressed_baseline(theirs)
+    report = tmp_path / "rep"
+    res = pytester.runpytest_subprocess("-n", "0", "--rt-report", str(report), *common)
+    out = res.stdout.str()
+    assert res.ret == pytest.ExitCode.TESTS_FAILED, out
+    assert f"1 scene(s) regressed against {theirs}: other_red" in out
+    assert f"regressed against {mine}" not in out
+    regression = json.loads((report / "results.json").read_text())["regression"]
+    assert regression["summary"]["regressed"] == 1 and regression["summary"]["unchanged"] == 2
+    assert [(b["baseline"], b["summary"]["regressed"]) for b in regression["baselines"]] == [
+        (str(theirs), 1), (str(mine), 0)]
+    assert {s["name"]: (s["baseline"], s["status"]) for s in regression["scenes"]} == {
+        "other_red": (str(theirs), "regressed"), "point_plane_red": (str(mine), "unchanged"),
+        "spot_plane_cone": (str(mine), "unchanged")}
+    page = (report / "index.html").read_text()
+    assert str(mine) in page and str(theirs) in page
+    assert f"--baseline {theirs} other_red" in page  # the accept command names its file

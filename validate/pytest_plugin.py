@@ -31,11 +31,21 @@ entries; nothing else ever rewrites one), ``--rt-variant`` (the Mitsuba variant)
 ``--rt-out`` (where images go; default: each test's ``tmp_path``), ``--rt-reference-spp``,
 ``--rt-report DIR`` (at the end of the session, the run folder of every scene checked:
 results.json, images and the HTML report ``validate run`` writes, with the comparison against
-the baseline), ``--rt-accept`` (accept the metrics of every scene checked into the baseline,
-``baseline.json`` in the scenes' folder unless ``--rt-baseline FILE``; pytest-mpl's
-``--mpl-generate-path``). Where that baseline exists, every session compares its scenes with
-it: a regressed scene (or a baseline that does not load) is named in the summary and fails the
-session, exit status 1, as ``validate run`` exits 1. Under pytest-xdist every worker opens the same cache (its per-entry
+the baselines), ``--rt-accept`` (accept the metrics of every scene checked into its baseline;
+pytest-mpl's ``--mpl-generate-path``), ``--rt-baseline FILE`` (one baseline for every scene).
+
+A scene's baseline is the nearest ``baseline.json`` in its own folder or a folder above it, up
+to pytest's rootdir (a scene outside the rootdir: its own folder's), so that it is the same
+file whatever else the session, or its xdist worker, checks (``-k``, ``-n``). ``--rt-accept``
+updates an existing baseline in place and puts the checked scenes that have none into
+``baseline.json`` in the deepest folder holding them (the file the rule then finds for each).
+Every session compares each scene with its baseline where that exists: a regressed scene (or a
+baseline that does not load) is named in the summary with its file and fails the session, exit
+status 1, as ``validate run`` exits 1. The report's results.json has one ``regression`` block:
+the counts added up, the scenes of every baseline, each entry naming its file
+(``baseline``), and per file its counts (``baselines``); its accept commands name the file.
+
+Under pytest-xdist every worker opens the same cache (its per-entry
 locks make concurrent workers render each reference once) and writes its own report,
 ``DIR/<worker id>``; ``--rt-accept`` is refused there (one writer per baseline: a usage error,
 pytest's exit status 4, before any test runs).
@@ -83,9 +93,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                     help="write the HTML report (and results.json) of every scene checked "
                          "into DIR at the end of the session")
     group.addoption("--rt-accept", action="store_true", default=False,
-                    help="accept the metrics of every scene checked into the baseline")
+                    help="accept the metrics of every scene checked into its baseline")
     group.addoption("--rt-baseline", default=None, metavar="FILE",
-                    help="baseline file (default: baseline.json in the scenes' folder)")
+                    help="one baseline file for every scene (default: each scene's nearest "
+                         "baseline.json in its folder or above, up to the rootdir)")
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -240,12 +251,21 @@ def _scene_results(config: pytest.Config) -> list[Any]:
     return list(by_name.values())
 
 
-def _baseline_path(config: pytest.Config, results: list[Any]) -> Path:
+def _baseline_groups(config: pytest.Config, results: list[Any]) -> dict[Path, list[Any]]:
+    """Baseline file -> the results compared with it. ``--rt-baseline FILE``: that one for
+    all; else each scene's nearest ``baseline.json`` at or above its folder, up to the rootdir
+    (``validate.judge.baselines.assign``): the same file whatever else this session (or this
+    xdist worker) checks, so that ``-k`` and ``-n`` never change what a scene is held to."""
     from validate.judge import baselines
 
     given = config.getoption("rt_baseline")
-    return Path(given) if given else baselines.default_path([Path(r.scene.file)
-                                                              for r in results])
+    if given:
+        return {Path(given).resolve(): list(results)}
+    by_file: dict[Path, list[Any]] = {}
+    for r in results:
+        by_file.setdefault(Path(r.scene.file), []).append(r)
+    return {path: [r for f in files for r in by_file[f]]
+            for path, files in baselines.assign(list(by_file), config.rootpath).items()}
 
 
 def _fail_session(session: pytest.Session) -> None:
@@ -261,51 +281,58 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     results = _scene_results(config)
     folder = report_dir(config)
     notes: list[str] = []
-    path = _baseline_path(config, results) if results else None
-    # the baseline is checked whenever there is one (as `validate run` does), not only when a
+    accept = config.getoption("rt_accept")
+    parts: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    # the baselines are checked whenever they exist (as `validate run` does), not only when a
     # report is asked for: an accepted baseline that a plain `pytest` never reads guards nothing
-    if path is not None and (folder is not None or config.getoption("rt_accept")
-                             or path.is_file()):
+    for path, group in _baseline_groups(config, results).items():
+        if not (folder is not None or accept or path.exists()):
+            continue  # scenes with no baseline, and nothing asks for one
         from validate.judge import baselines
 
-        records = {r.scene.name: baselines.record(r) for r in results}
+        records = {r.scene.name: baselines.record(r) for r in group}
         # a baseline that does not load is said (and fails the session), never a traceback
         # that also loses the report
         try:
             previous, problem = baselines.load(path), None
         except baselines.BaselineError as err:
             previous, problem = None, err
-            if not (config.getoption("rt_accept") and baselines.older_format(path)):
+            if not (accept and baselines.older_format(path)):
                 notes.append(f"error: {err}")
                 _fail_session(session)
         regression = baselines.compare(previous, path, records)
         if problem is not None:
             regression["note"] = str(problem)
-        if folder is not None:
-            from validate.errors import ValidateError
-            from validate.report import results as results_io
-            from validate.runner import RunSettings
-
-            settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
-                                   reference_spp=config.getoption("rt_reference_spp"))
-            try:
-                results_io.write_run(folder, results, settings, {"regression": regression})
-            except ValidateError as err:  # a folder it must not replace: said, no traceback
-                notes.append(f"error: --rt-report: the report was not written: {err}")
-                _fail_session(session)
-            else:
-                notes.append(f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
+        elif previous is None:
+            regression["note"] = f"no baseline at {path} (--rt-accept writes it)"
+        parts.append((regression, records))
         regressed = [e["name"] for e in regression["scenes"] if e["status"] == "regressed"]
-        if regressed and not config.getoption("rt_accept"):  # as `validate run`: exit 1
+        if regressed and not accept:  # as `validate run`: exit 1
             notes.append(f"{len(regressed)} scene(s) regressed against {path}: "
                          f"{', '.join(regressed)} (accept them with --rt-accept)")
             _fail_session(session)
-        if config.getoption("rt_accept"):
+        if accept:
             if hasattr(config, "workerinput"):
                 notes.append("--rt-accept is ignored in an xdist worker (run without -n)")
             elif problem is None or baselines.older_format(path):  # an older one is replaced
                 baselines.write(path, baselines.build(records, path, {}, previous))
                 notes.append(f"accepted {len(records)} scene(s) into {path}")
+    if folder is not None and results:
+        from validate.errors import ValidateError
+        from validate.judge import baselines
+        from validate.report import results as results_io
+        from validate.runner import RunSettings
+
+        settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
+                               reference_spp=config.getoption("rt_reference_spp"))
+        extra = {"regression": baselines.merge_comparisons(parts)} if parts else {}
+        try:
+            results_io.write_run(folder, results, settings, extra)
+        except ValidateError as err:  # a folder it must not replace: said, no traceback
+            notes.append(f"error: --rt-report: the report was not written: {err}")
+            _fail_session(session)
+        else:
+            notes.append(f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
     if any(summary.get("failed") for summary in config.stash.get(_FROM_WORKERS, [])):
         # the xdist controller: a worker's baseline error or regression fails the session
         if session.exitstatus == pytest.ExitCode.OK:

@@ -2,7 +2,9 @@
 of a run against them.
 
 The baseline (default ``reference_scenes/baseline.json``) is a small JSON file written only by
-``validate baseline --update`` (or the pytest plugin's ``--rt-accept``); no run and no test rewrites it. Per scene it holds the quantities
+``validate baseline --update`` (or the pytest plugin's ``--rt-accept``); no run and no test rewrites it. Which file: ``default_path``
+for ``validate run`` and ``validate baseline`` (beside the scenes given), ``assign`` for the
+pytest plugin (each scene's nearest ``baseline.json``, whatever else a session checks). Per scene it holds the quantities
 the verdict judges, each with the margin its regression check allows:
 
 - ``rel_mae``: the interior's mean relative error;
@@ -78,11 +80,52 @@ class BaselineError(ValidateError):
 
 
 def default_path(scene_files: list[Path]) -> Path:
-    """``baseline.json`` in the deepest folder holding all the scene files."""
+    """``baseline.json`` in the deepest folder holding all the scene files (``validate run``'s
+    and ``validate baseline``'s rule: the scenes are those given on the command line)."""
     if not scene_files:
         return Path("reference_scenes") / BASELINE_NAME
     folders = [str(Path(f).resolve().parent) for f in scene_files]
     return Path(os.path.commonpath(folders)) / BASELINE_NAME
+
+
+def _within(path: Path, top: Path) -> bool:
+    return path == top or top in path.parents
+
+
+def nearest_path(scene_file: Path, top: Path) -> Path | None:
+    """The nearest existing ``baseline.json`` in the scene file's folder or a folder above it,
+    up to ``top`` (pytest's rootdir) included; a scene outside ``top``: its own folder only.
+    None when there is none. It depends on the scene file alone, never on which other scenes
+    are checked with it."""
+    folder, top = Path(scene_file).resolve().parent, Path(top).resolve()
+    chain = [folder, *folder.parents] if _within(folder, top) else [folder]
+    for candidate in chain:
+        if (candidate / BASELINE_NAME).exists():
+            return candidate / BASELINE_NAME
+        if candidate == top:
+            break
+    return None
+
+
+def assign(scene_files: list[Path], top: Path) -> dict[Path, list[Path]]:
+    """The pytest plugin's rule: baseline path -> the scene files it holds. Each scene goes
+    to its ``nearest_path``; the scenes that have none, to the one file that accepting them
+    writes and that ``nearest_path`` then finds for each: ``default_path`` of those inside
+    ``top``, and ``baseline.json`` in its own folder for a scene outside ``top``."""
+    groups: dict[Path, list[Path]] = {}
+    homeless: list[Path] = []
+    top = Path(top).resolve()
+    for file in scene_files:
+        found = nearest_path(file, top)
+        if found is not None:
+            groups.setdefault(found, []).append(file)
+        elif _within(Path(file).resolve().parent, top):
+            homeless.append(file)
+        else:
+            groups.setdefault(Path(file).resolve().parent / BASELINE_NAME, []).append(file)
+    if homeless:
+        groups.setdefault(default_path(homeless), []).extend(homeless)
+    return dict(sorted(groups.items()))
 
 
 def fp_margin(value: float | None, exact: bool, shininess: float) -> float:
@@ -371,4 +414,45 @@ def compare(baseline: dict[str, Any] | None, baseline_path: Path,
         counts[status] += 1
         out["scenes"].append({"name": name, "status": status,
                               "baseline_status": base.get("status"), "file": base.get("file")})
+    return out
+
+
+def merge_comparisons(parts: list[tuple[dict[str, Any], dict[str, dict[str, Any]]]]
+                      ) -> dict[str, Any]:
+    """One ``regression`` block (results.json) for several baselines: ``parts`` holds, per
+    baseline, ``compare``'s result and the records it compared (the pytest plugin's groups,
+    ``assign``). ``summary`` adds up the counts, ``scenes`` is the merged list, each entry
+    naming its ``baseline`` file, and ``baselines`` has each file's ``baseline``, ``found``,
+    ``updated``, ``summary`` (and ``note``). ``baseline``, ``updated`` and
+    ``baseline_provenance`` are the file's where there is one file, else null; ``found``:
+    whether any was. A baseline not found lists its scenes as ``new`` (so that every scene
+    names the file accepting it writes)."""
+    counts = {k: 0 for k in STATUSES}
+    files: list[dict[str, Any]] = []
+    scenes: list[dict[str, Any]] = []
+    for comp, records in parts:
+        entries = [dict(e, baseline=comp["baseline"]) for e in comp["scenes"]]
+        summary = dict(comp["summary"])
+        if not comp["found"]:
+            entries = [{"name": name, "status": "new", "current_status": rec.get("status"),
+                        "baseline": comp["baseline"]} for name, rec in records.items()]
+            summary["new"] = len(entries)
+        for k in STATUSES:
+            counts[k] += int(summary.get(k, 0))
+        block = {"baseline": comp["baseline"], "found": comp["found"],
+                 "updated": comp.get("updated"), "summary": summary}
+        if comp.get("note"):
+            block["note"] = comp["note"]
+        files.append(block)
+        scenes.extend(entries)
+    comparisons = [comp for comp, _ in parts]
+    one = comparisons[0] if len(comparisons) == 1 else {}
+    out: dict[str, Any] = {"baseline": one.get("baseline"),
+                           "found": any(c["found"] for c in comparisons),
+                           "summary": counts, "scenes": scenes, "baselines": files,
+                           "updated": one.get("updated"),
+                           "baseline_provenance": one.get("baseline_provenance")}
+    notes = [b["note"] for b in files if b.get("note")]
+    if notes:
+        out["note"] = "; ".join(notes)
     return out

@@ -312,6 +312,7 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
     data = load_run(folder)
     scenes = [s for s in data["scenes"] if isinstance(s, dict)]
     regressed = triage.regressed_names(data)
+    files = triage.baseline_files(data)  # where each scene's accept command writes
     order = triage.overview_order(scenes, regressed)
     # a run of a renderer under test (--shader, --renderer-cmd): the baseline holds
     # rt_shading's accepted metrics, so the page offers no command accepting these into it
@@ -343,7 +344,8 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
                     "bars": error_bars(scenes[i]),
                     "state": triage.scene_state(scenes[i], regressed),
                     "class": triage.scene_class(scenes[i]),
-                    "accept": (triage.accept_command(results_path, str(scenes[i].get("name")))
+                    "accept": (triage.accept_command(results_path, str(scenes[i].get("name")),
+                                                     files.get(str(scenes[i].get("name"))))
                                if not test_renderer and triage.scene_state(scenes[i], regressed)
                                in ("fail", "regressed") else ""),
                     "tolerance_note": _tolerance_note(scenes[i]),

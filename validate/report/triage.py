@@ -84,7 +84,19 @@ def scene_class(scene: dict[str, Any]) -> str:
     return "-"
 
 
-def accept_command(results_path: Path, name: str) -> str:
-    """The shell command that accepts scene ``name``'s reviewed metrics into the baseline."""
-    return (f"validate baseline --update --from {shlex.quote(str(results_path))} "
+def baseline_files(data: dict[str, Any]) -> dict[str, str]:
+    """Scene name -> the baseline file its ``regression`` entry names (the pytest plugin's
+    entries do: each scene has its own nearest baseline; ``validate run``'s do not)."""
+    reg = data.get("regression")
+    if not isinstance(reg, dict):
+        return {}
+    return {str(s.get("name")): str(s["baseline"]) for s in reg.get("scenes") or []
+            if isinstance(s, dict) and isinstance(s.get("baseline"), str)}
+
+
+def accept_command(results_path: Path, name: str, baseline: str | None = None) -> str:
+    """The shell command that accepts scene ``name``'s reviewed metrics into the baseline
+    (``baseline``: the file, where the scene's entry names one)."""
+    into = f" --baseline {shlex.quote(baseline)}" if baseline else ""
+    return (f"validate baseline --update --from {shlex.quote(str(results_path))}{into} "
             f"{shlex.quote(name)}")
