@@ -4,10 +4,12 @@ compile errors, and the diagnosis of the shipped bug shaders (examples/shaders/b
 from __future__ import annotations
 
 import json
+import math
 import re
 import shutil
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -927,3 +929,174 @@ def test_the_ambient_term_added_twice_is_a_constant_factor(scene: str, tmp_path:
     assert (first.get("bug"), first.get("pass")) == ("constant_factor", "ambient"), \
         [d["summary"] for d in r.diagnosis]
     assert first["parameters"]["ratio"] == pytest.approx(2.0, rel=1e-3)
+
+
+# Scenes of the probe for the findings below (no reference scene has them): a spot whose
+# backward cone meets a ceiling, and a one-sided card seen from its back (black, occluding) in
+# front of a lit wall
+SPOT_FLOOR_CEILING = """name = "spot_floor_ceiling"
+[render]
+width = 64
+height = 64
+ssaa = 2
+[camera]
+position = [0.0, 1.0, 3.5]
+target = [0.0, 1.0, 0.0]
+fov = 70.0
+[[lights]]
+type = "spot"
+position = [0.0, 1.0, 0.0]
+target = [0.3, 0.0, 0.0]
+intensity = 5.0
+cutoff_angle = 40.0
+beam_width = 30.0
+[materials.floor]
+kd = 0.7
+ks = 0.2
+shininess = 20.0
+[materials.ceiling]
+kd = [0.6, 0.7, 0.8]
+[[objects]]
+shape = "plane"
+material = "floor"
+scale = 4.0
+[[objects]]
+shape = "plane"
+material = "ceiling"
+position = [0.0, 2.0, 0.0]
+rotation = [180.0, 0.0, 0.0]
+scale = 4.0
+[expect]
+shadow = "absent"
+"""
+BACKFACE_BEFORE_WALL = """name = "backface_before_wall"
+[render]
+width = 64
+height = 64
+ssaa = 2
+[camera]
+position = [0.0, 0.0, 3.0]
+target = [0.0, 0.0, 0.0]
+fov = 50.0
+[[lights]]
+type = "point"
+position = [0.5, 0.8, 2.0]
+intensity = 4.0
+[[lights]]
+type = "ambient"
+radiance = 0.1
+[materials.wall]
+ka = 0.5
+kd = [0.7, 0.6, 0.5]
+ks = 0.2
+shininess = 10.0
+[materials.card]
+ka = 0.5
+kd = [0.2, 0.6, 0.7]
+[[objects]]
+shape = "plane"
+material = "wall"
+position = [0.0, 0.0, -1.0]
+rotation = [90.0, 0.0, 0.0]
+scale = 4.0
+[[objects]]
+shape = "plane"
+material = "card"
+position = [0.0, 0.0, 0.5]
+rotation = [-80.0, 20.0, 0.0]
+scale = 1.0
+[expect]
+shadow = "absent"
+ambient_occlusion = "ignore"
+"""
+PROBE_SCENES = {"spot_floor_ceiling": SPOT_FLOOR_CEILING,
+                "backface_before_wall": BACKFACE_BEFORE_WALL}
+
+
+def scene_copy(name: str, folder: Path) -> Path:
+    """A reference scene at 64 x 64, or one of PROBE_SCENES."""
+    if name in PROBE_SCENES:
+        out = folder / f"{name}.toml"
+        out.write_text(PROBE_SCENES[name])
+        return out
+    return small_copy(name, folder)
+
+
+SPOT_AXIS = ("float cos_theta = dot(-l, spot_axis_world[i]);",
+             "float cos_theta = dot(l, spot_axis_world[i]);")
+VIEW_REVERSED = ("vec3 v = normalize(camera_position_world - v_position_world);",
+                 "vec3 v = normalize(v_position_world - camera_position_world);")
+DISCARD = ("    vec3 radiance = vec3(0.0);\n    if (dot(n, v) > 0.0) {",
+           "    vec3 radiance = vec3(0.0);\n    if (dot(n, v) <= 0.0) discard;\n    {")
+NO_VIEW_GATE = ("    if (dot(n, v) > 0.0) {", "    {")
+SPEC = "f_cos += ks * (specular_norm * lobe);"
+REFLECT_SIGN = ("dot(reflect(-l, n), v)", "dot(reflect(l, n), v)")
+
+
+@pytest.mark.parametrize(("edit", "scene", "bug", "params"), [
+    # (a) the cone test with the axis' sign flipped: the cone points back from the light. On a
+    # scene where it meets something (the ceiling) the model fits; where it meets nothing in
+    # view the pass is black, and the finding says a spot not added fits alike (no finding
+    # before: on gold_sphere_spot, spot_plane_cone and mixed_lights_sphere_on_plane alike)
+    (SPOT_AXIS, "spot_floor_ceiling", "spot_axis_reversed", {"cone_test": "dot(l, axis)"}),
+    (SPOT_AXIS, "gold_sphere_spot", "spot_axis_reversed", {"test": "not added at all"}),
+    (SPOT_AXIS, "mixed_lights_sphere_on_plane", "spot_axis_reversed", {"test": "black"}),
+    # (b) v = p - eye: the n.v test keeps the one-sided card's back (ambient pass: exactly its
+    # ka La); a scene whose surfaces all face the camera is black, and said to be
+    (VIEW_REVERSED, "backface_before_wall", "view_reversed", {"v": "p - eye"}),
+    (VIEW_REVERSED, "backfaces_two_sided", "view_reversed", {"v": "p - eye"}),
+    (VIEW_REVERSED, "sphere_highlight", "view_reversed", {"test": "nothing is written"}),
+    # (c) discard where n.v <= 0: the wall shows through the card's back (the light pass: not
+    # the card's own shading); with the n.v test left out it is the card's own shading
+    (DISCARD, "backface_before_wall", "back_facing_not_black", {"shows": "discarded"}),
+    (NO_VIEW_GATE, "backface_before_wall", "back_facing_not_black",
+     {"shows": "without the n.v > 0 test"}),
+    # (d) a constant factor in the specular term alone, the slip it matches named
+    ((SPEC, "f_cos += 2.0 * ks * (specular_norm * lobe);"), "sphere_highlight",
+     "specular_factor", {"scale": 2.0, "matches": "ks doubled"}),
+    ((SPEC, "f_cos += 2.0 * ks * (specular_norm * lobe);"), "directional_sphere_blinn",
+     "specular_factor", {"scale": 2.0, "matches": "ks doubled"}),
+    ((SPEC, "f_cos += ks * ((shininess + 2.0) / (2.0 * PI) * lobe);"), "sphere_highlight",
+     "specular_factor", {"scale": 51.0, "matches": "(n + 2) / (2 pi) applied"}),
+    ((SPEC, "f_cos += ks * lobe;"), "directional_sphere_blinn", "specular_factor",
+     {"scale": math.pi, "matches": "S (specular_norm) left out"}),
+    ((SPEC, "f_cos += ks * lobe;"), "normalized_blinn_plane", "specular_factor",
+     {"matches": "S (specular_norm) left out"}),
+    # (e) reflect(l, n) where -r.v stays below 0 in view: no highlight at all (no finding
+    # before), the reflect sign named beside the specular term not added
+    (REFLECT_SIGN, "sphere_highlight", "specular_factor", {"matches": "reflect(l, n)"}),
+    (REFLECT_SIGN, "gold_sphere_spot", "specular_factor", {"matches": "reflect(l, n)"}),
+])
+def test_probe_bugs_without_a_finding_before_are_named(
+        edit: tuple[str, str], scene: str, bug: str, params: dict[str, Any],
+        tmp_path: Path) -> None:
+    source = PHONG.read_text()
+    assert source.count(edit[0]) == 1
+    frag = tmp_path / "port.frag"
+    frag.write_text(source.replace(*edit))
+    r = run_with(scene_copy(scene, tmp_path), frag)
+    assert r.status == "fail", r.error
+    first = r.diagnosis[0] if r.diagnosis else {}
+    found = [d for d in r.diagnosis if d["bug"] == bug]
+    assert found and found[0]["score"] <= first["score"], [d["summary"] for d in r.diagnosis]
+    f = found[0]
+    assert f["likely_bug"] == BUGS[bug][1]
+    assert f["residual"] <= 0.5 * f["baseline_residual"]
+    for key, value in params.items():
+        if isinstance(value, str):
+            assert value in f["parameters"][key], f["summary"]
+        else:
+            assert f["parameters"][key] == pytest.approx(value, rel=0.01), f["summary"]
+    if bug == "specular_factor":  # the diffuse term is right: nothing about it, nor the lobe
+        assert not {"constant_factor", "wrong_exponent", "phong_blinn_swapped",
+                    "output_clamped", "srgb_encoded"} & {d["bug"] for d in r.diagnosis}, \
+            [d["summary"] for d in r.diagnosis]
+
+
+@pytest.mark.parametrize("scene", [*sorted(PROBE_SCENES), "normalized_blinn_plane",
+                                   "directional_sphere_blinn", "gold_sphere_spot"])
+def test_correct_shader_gets_none_of_the_probe_findings(scene: str, tmp_path: Path) -> None:
+    r = run_with(scene_copy(scene, tmp_path), PHONG)
+    assert r.status == "pass", r.verdict.reasons
+    every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
+    assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []

@@ -15,6 +15,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``missing_clamp`` | the error lies where n.l < 0, fitted by the signed diffuse term and the ungated lobe | max(n.l, 0) missing, or the lobe not zeroed there |
 | ``phong_blinn_swapped`` | T = D + b S(lobe', n') with the other lobe fitting best | Phong and Blinn swapped |
 | ``wrong_exponent`` | the same with n' != shininess | a wrong specular exponent |
+| ``specular_factor`` | T = D + c S(declared lobe, declared n), c != 1, a diffuse scale fitted beside it staying 1 (per material where several are in view) | ks or S applied wrongly; c ~ 0: no highlight (the term missing, or reflect(l, n) where -r.v < 0 in view) |
 | ``spot_ramp`` | the error lies in the spot's transition; the effective ramp f_T = f T/R fitted by candidate ramps | the ramp |
 | ``spot_angle_units`` | the same, Mitsuba's ramp with degrees(theta) or radians(cutoff) fitting best | degrees and radians mixed |
 | ``silhouette_growth`` | log abs(log(T/R)) = a + p log(1/(n.v)), p > 0 | normal not renormalised, or not through the inverse transpose |
@@ -30,6 +31,9 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``srgb_encoded`` | T = encode(R), sRGB (clipped or not) or gamma 1/2.2 | sRGB / gamma applied to the output |
 | ``output_clamped`` | T = min(R, 1) where R exceeds 1, fitting at least as well as the encodings | the output clamped to [0, 1] |
 | ``light_reversed`` | T = the model with the direction to the light negated (point, directional) | l reversed |
+| ``spot_axis_reversed`` | T = the model with the spot's ramp at pi - theta (black where that cone meets nothing in view: said so) | dot(l, axis) for dot(-l, axis) |
+| ``view_reversed`` | T = the model with v = p - eye (its n.v test, its lobe, the two-sided flip; delta and ambient passes; black where every surface faces the camera: said so) | v = p - eye |
+| ``back_facing_not_black`` | the error lies where the visible surface has n.v < 0; the near surface shaded without the n.v test fitted there, else what lies behind | a discard where n.v <= 0, or the n.v test missing |
 | ``specular_times_cos`` | T = D + b S n.l, the declared lobe times n.l | n.l in the specular term |
 | ``phong_reflect_sign`` | T = the model with the Phong base -r.v | reflect(l, n) for reflect(-l, n) |
 | ``half_vector_not_normalised`` | T = the model with the Blinn base n.(l + v) | h = l + v |
@@ -54,10 +58,12 @@ Where the code lies: this module runs the findings over a scene's failing passes
 the thresholds and the fitting helpers are in ``validate.judge.diagnosis_common`` (and
 importable from here); the findings are in ``findings_lighting`` (the light and the diffuse
 term: ``missing_inv_pi``, ``constant_factor``, ``no_falloff``, ``missing_cosine``,
-``missing_clamp``, ``spot_ramp``, ``spot_angle_units``, ``light_reversed``), ``findings_lobes``
-(the specular lobe and the view: ``phong_blinn_swapped``, ``wrong_exponent``,
-``specular_times_cos``, ``phong_reflect_sign``, ``half_vector_not_normalised``,
-``view_from_origin``), ``findings_geometry`` (the normal and what is looked up with it:
+``missing_clamp``, ``spot_ramp``, ``spot_angle_units``, ``light_reversed``,
+``spot_axis_reversed``), ``findings_lobes`` (the specular lobe and the view:
+``phong_blinn_swapped``, ``wrong_exponent``, ``specular_factor``, ``specular_times_cos``,
+``phong_reflect_sign``, ``half_vector_not_normalised``, ``view_from_origin``,
+``view_reversed``), ``findings_geometry`` (the normal and what is looked up with it:
+``back_facing_not_black``,
 ``silhouette_growth``, ``normal_not_renormalised``, ``normal_not_inverse_transpose``,
 ``normal_map_green_inverted``, ``normal_map_not_decoded``, ``texture_v_flipped``,
 ``diffuse_map_decoded_twice``, ``diffuse_map_not_decoded``, ``vertex_normal_not_normalised``,
@@ -83,6 +89,7 @@ from validate.judge.diagnosis_common import (
     _rms,
 )
 from validate.judge.findings_geometry import (
+    _back_facing_finding,
     _convention_findings,
     _cube_finding,
     _feature_findings,
@@ -95,12 +102,15 @@ from validate.judge.findings_lighting import (
     _constant_ratio_finding,
     _ratio_findings,
     _reversed_finding,
+    _spot_axis_finding,
     _spot_finding,
 )
 from validate.judge.findings_lobes import (
+    NO_LOBE,
     _lobe_variant_findings,
     _specular_findings,
     _ungated_specular,
+    _view_reversed_finding,
 )
 from validate.judge.findings_output import _encoding_finding, _holes_finding, _nonfinite_finding
 from validate.judge.pixel_geometry import geometry, light_field, masked, per_object
@@ -175,6 +185,12 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
                          tolerance.rel_mae if tolerance is not None else 1e-3)
             if f is not None and (encoded is None or encoded.residual > within):
                 findings.append(f)
+        if p.spec.kind in ("delta", "ambient"):
+            lf = (light_field(scene, p.spec.light_index, g) if p.spec.kind == "delta"
+                  else None)
+            for f in (_view_reversed_finding(scene, p.spec.name, test, good, g, lf),
+                      _back_facing_finding(scene, p.spec.name, test, ref, good, g, lf)):
+                findings.extend([f] if f else [])
         if p.spec.kind == "reflection":
             f = _cube_finding(scene, p.spec.name, test, mask, g)
             findings.extend([f] if f else [])
@@ -190,8 +206,9 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         f = _clamp_finding(p.spec.name, test, ref, good, cos, diffuse_signed,
                            _ungated_specular(scene, g, light))
         findings.extend([f] if f else [])
-        f = _reversed_finding(scene, p.spec.name, test, good, g, light)
-        findings.extend([f] if f else [])
+        for f in (_reversed_finding(scene, p.spec.name, test, good, g, light),
+                  _spot_axis_finding(scene, p.spec.name, test, good, g, light)):
+            findings.extend([f] if f else [])
         findings.extend(_lobe_variant_findings(scene, p.spec.name, test, good, g, light))
         if mask.sum() < MIN_PIXELS:
             continue
@@ -208,6 +225,13 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
                   _renormalise_finding(scene, p.spec.name, test, mask, g, light)):
             findings.extend([f] if f else [])
     findings = [f for f in findings if f.score <= EXPLAINS]
+    # a material without a highlight where reflect(l, n) draws the rest of the pass's: the
+    # Phong lobe of -r is 0 there (``specular_factor`` at scale 0 names it as one candidate);
+    # where that model fits the whole pass, it is the one finding
+    reflected = {f.pass_name for f in findings if f.bug == "phong_reflect_sign"}
+    findings = [f for f in findings if not (
+        f.bug == "specular_factor" and f.pass_name in reflected
+        and abs(float(f.parameters["scale"])) <= NO_LOBE)]
     findings.sort(key=lambda f: f.score)
     return [f.to_dict() for f in findings]
 

@@ -73,6 +73,11 @@ BUGS: dict[str, tuple[str, str]] = {
     "phong_blinn_swapped": ("highlight displaced or the wrong size: the other lobe fits",
                             "Phong and Blinn swapped"),
     "wrong_exponent": ("highlight the wrong size", "a wrong specular exponent"),
+    "specular_factor": ("highlight too bright or too dim (or missing) with the diffuse term "
+                        "right: the declared lobe scaled by a constant fits",
+                        "the specular term scaled by mistake: ks or S (specular_norm) applied "
+                        "wrongly (`matches` names the usual slips that give this factor); at "
+                        "scale 0, no highlight at all"),
     "spot_ramp": ("spot edge too hard or too soft", "the spot ramp"),
     "spot_angle_units": ("spot transition far from the ramp (negative): Mitsuba's ramp with "
                          "an angle in degrees fits", "the spot's angles in degrees and radians "
@@ -122,6 +127,19 @@ BUGS: dict[str, tuple[str, str]] = {
     "light_reversed": ("lit where the reference is dark: the model with the light's direction "
                        "negated fits", "the direction to the light reversed (p - light "
                        "instead of light - p, or the light's direction of travel used as l)"),
+    "spot_axis_reversed": ("the spot lights the wrong side (or nothing in view): the model "
+                           "with its cone pointing backward fits",
+                           "the spot's axis sign flipped in the cone test: cos theta = "
+                           "dot(l, axis) where it is dot(-l, axis) (l points to the light, "
+                           "the axis away from it)"),
+    "view_reversed": ("surfaces facing the camera black, those facing away shaded: the model "
+                      "with v = p - eye fits", "the view vector reversed (p - "
+                      "camera_position_world): the n.v > 0 test then keeps the back sides"),
+    "back_facing_not_black": ("lit where the visible surface faces away from the viewer "
+                              "(n.v < 0: black in the model, and occluding)",
+                              "a discard (or no depth write) where n.v <= 0, showing what "
+                              "lies behind, or the n.v > 0 test missing (`shows` says which "
+                              "the image supports): write black there"),
     "specular_times_cos": ("highlight dimmed toward the light's horizon: the lobe times n.l "
                            "fits", "n.l multiplied into the specular term (the model's lobe "
                            "has no n.l factor)"),

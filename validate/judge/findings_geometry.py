@@ -22,6 +22,7 @@ import numpy as np
 from validate.judge.diagnosis_common import (
     EXPLAINS,
     MIN_PIXELS,
+    REGION_SHARE,
     Finding,
     _linear_fit,
     _rms,
@@ -287,3 +288,57 @@ def _cube_finding(scene: Scene, name: str, test: np.ndarray, mask: np.ndarray,
         return None
     return Finding("cube_map_convention", name, {"lookup_direction": best}, fits[best],
                    identity, "the test's reflection matches env(A r) with A = " + best)
+
+
+def _back_facing_finding(scene: Scene, name: str, test: np.ndarray, ref: np.ndarray,
+                         good: np.ndarray, g: Geometry, light: LightField | None
+                         ) -> Finding | None:
+    """``back_facing_not_black``: the error lies where the visible surface's normal faces away
+    from the viewer (n.v < 0 at the pixel's mean normal; the model, and the reference, are
+    black there, and such a sample still occludes), and the test is lit there. The model of
+    the near surface shaded without the n.v test (``light``: a delta pass; None: the ambient
+    pass, ka La) is fitted there: where it explains the test (EXPLAINS, against a black
+    image) the n.v test is missing; else the test shows something the near surface does not
+    give: a farther object, the sample discarded (``discard`` where n.v <= 0 lets the depth
+    test keep what lies behind). The geometry behind is not rendered: that case is named by
+    elimination. Constant one-sided materials in that region."""
+    nv = np.einsum("...i,...i", g.normal, g.view)
+    # pixels within 0.02 of n.v = 0 may have samples on both sides (as missing_clamp's n.l)
+    below = good & (nv < -0.02)
+    if below.sum() < MIN_PIXELS:
+        return None
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        if (g.ids[below] == obj.index + 1).any() and (m.has_maps or m.two_sided):
+            return None
+    err = np.abs(test - ref).sum(axis=-1)
+    total = float(err[below].sum() + err[good & (nv > 0.02)].sum())
+    share = float(err[below].sum()) / total if total > 0 else 0.0
+    t = test[below]
+    if share < REGION_SHARE or _rms(t) == 0:
+        return None
+    if light is not None:
+        ungated = pass_model(scene, g, light, g.normal, view_gate=False)[below]
+    else:
+        la = np.asarray(scene.ambient_radiance, np.float64)
+        ungated = np.zeros(g.position.shape)
+        for obj in scene.objects:
+            ungated[g.ids == obj.index + 1] = np.asarray(scene.material_of(obj).ka) * la
+        ungated = ungated[below]
+    params: dict[str, float | str] = {"error_share_where_n_dot_v_lt_0": share,
+                                      "pixels": float(below.sum())}
+    res_ungated = _rms(t - ungated) / _rms(t)
+    if res_ungated <= EXPLAINS:
+        shows = "the near surface shaded without the n.v > 0 test"
+        if light is None:  # the ambient pass: ka La alone, which a surface behind may share
+            shows += " (or what lies behind it, discarded, if its ka La is the same)"
+        params["shows"] = shows
+        detail = "the test there matches the model with no n.v test: it is missing"
+        res = res_ungated
+    else:
+        params["shows"] = ("not the near surface (its model without the n.v test does not "
+                           "fit): what lies behind it, the samples discarded")
+        detail = ("write black where n.v <= 0 instead of discarding: such a sample still "
+                  "occludes what lies behind")
+        res = 1.0 - share  # named by elimination: the error's share outside the region
+    return Finding("back_facing_not_black", name, params, res, 1.0, detail)

@@ -255,3 +255,39 @@ def _reversed_finding(scene: Scene, name: str, test: np.ndarray, good: np.ndarra
     return Finding("light_reversed", name, {"direction_to_light": "negated"},
                    _rms(t - wrong) / scale, _rms(t - right) / scale,
                    "the test matches the model lit from the opposite direction")
+
+
+def _spot_axis_finding(scene: Scene, name: str, test: np.ndarray, good: np.ndarray,
+                       g: Geometry, light: LightField) -> Finding | None:
+    """The spot's axis negated in the cone test (cos theta = dot(l, axis) for dot(-l, axis)):
+    the model with the ramp taken at pi - theta, the cone pointing back from the light,
+    against the model as specified, over every judged pixel (the two light different
+    pixels). Where that cone reaches nothing in view the model is black, and so is the test:
+    named then with the word that a spot pass drawn black (the light not added) fits alike."""
+    c, th = light.spot, light.spot_theta
+    if c is None or th is None or good.sum() < MIN_PIXELS:
+        return None
+    for obj in scene.objects:
+        m = scene.material_of(obj)
+        if (g.ids[good] == obj.index + 1).any() and m.has_maps:
+            return None
+    f = np.clip((c["cutoff_rad"] - (math.pi - th)) * c["inv_transition_rad"], 0.0, 1.0)
+    flipped = LightField(light.to_light, light.r, light.e_unramped * f[..., None],
+                         light.e_unramped, math.pi - th, c)
+    wrong = pass_model(scene, g, flipped, g.normal)[good]
+    right = pass_model(scene, g, light, g.normal)[good]
+    t = test[good]
+    scale = max(_rms(t), _rms(right))
+    if scale == 0 or _rms(right) == 0:
+        return None
+    # as ``light_reversed``: the reversed cone must explain the test better than a black image
+    # does (EXPLAINS); a black test is fitted by a black model only exactly
+    if _rms(t - wrong) > EXPLAINS * _rms(t):
+        return None
+    params: dict[str, float | str] = {"cone_test": "dot(l, axis)"}
+    if _rms(wrong) == 0:
+        params["test"] = ("black, as is that model (its cone points away from everything in "
+                          "view): or the spot's light is not added at all")
+    return Finding("spot_axis_reversed", name, params, _rms(t - wrong) / scale,
+                   _rms(t - right) / scale,
+                   "the test matches the model with the spot's cone pointing backward")

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from validate.judge.diagnosis_common import MIN_PIXELS, Finding, _rms
+from validate.judge.diagnosis_common import EXPLAINS, MIN_PIXELS, Finding, _rms
 from validate.judge.pixel_geometry import Geometry, LightField
 from validate.scene.imageio import SRGB_LINEAR_MAX, linear_to_srgb
 from validate.scene.model import Scene
@@ -48,14 +48,21 @@ def _encoding_finding(name: str, test: np.ndarray, ref: np.ndarray, mask: np.nda
     fits = {k: _rms(t - f(r)) / scale for k, f in _ENCODINGS.items()}
     best = min(fits, key=fits.__getitem__)
     detail = "encoding residuals: " + ", ".join(f"{k} {v:.3g}" for k, v in fits.items())
-    if (r > 1.0).any():
+    # like every image model, an encoding must explain the test better than a black image
+    # does (EXPLAINS of its RMS, ``scale``): a probe's too-dim highlight (S left out) came
+    # closer to min(R, 1) than to R, 3x the test's RMS off from both
+    if (r > 1.0).any() and (t <= 1.0).all():
         # an HDR reference: the clipped sRGB curve and a plain clamp both send every value
         # above 1 to 1; where the pixels fitted are all above 1 they fit alike, and only the
-        # curve below 1 tells them apart. The clamp is named unless the curve fits better
+        # curve below 1 tells them apart. The clamp is named unless the curve fits better.
+        # A clamped output never exceeds 1 (a probe: a highlight too dim, S left out, came
+        # closer to min(R, 1) than to R and was called clamped, though it rose above 1)
         clamped = _rms(t - np.clip(r, 0.0, 1.0)) / scale
-        if clamped <= fits[best]:
+        if clamped <= fits[best] and clamped <= EXPLAINS:
             return Finding("output_clamped", name, {"clamped_to": 1.0}, clamped,
                            _rms(t - r) / scale, detail + f"; clamped to [0, 1] {clamped:.3g}")
+    if fits[best] > EXPLAINS:
+        return None
     return Finding("srgb_encoded", name, {"encoding": best}, fits[best], _rms(t - r) / scale,
                    detail)
 

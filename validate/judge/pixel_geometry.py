@@ -92,15 +92,16 @@ def light_field(scene: Scene, index: int, g: Geometry) -> LightField:
     return LightField(to_light, r, e0 * f[..., None], e0, theta, c)
 
 
-def pass_model(scene: Scene, g: Geometry, light: LightField, normal: np.ndarray) -> np.ndarray:
+def pass_model(scene: Scene, g: Geometry, light: LightField, normal: np.ndarray,
+               view_gate: bool = True) -> np.ndarray:
     """(H, W, 3) the model of one delta pass at the pixels' mean points with ``normal``
-    (constant materials; zero where n.v <= 0 or n.l <= 0)."""
+    (constant materials; zero where n.v <= 0 (unless not ``view_gate``) or n.l <= 0)."""
     out = np.zeros(g.position.shape)
     cos = np.einsum("...i,...i", normal, light.to_light)
     nv = np.einsum("...i,...i", normal, g.view)
     for obj in scene.objects:
         m = scene.material_of(obj)
-        sel = (g.ids == obj.index + 1) & (cos > 0) & (nv > 0)
+        sel = (g.ids == obj.index + 1) & (cos > 0) & ((nv > 0) | (not view_gate))
         n, to_light, v, e, c = normal[sel], light.to_light[sel], g.view[sel], light.e[sel], cos[sel]
         value = np.asarray(m.kd) / math.pi * c[:, None]
         if m.has_specular:
