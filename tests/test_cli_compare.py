@@ -510,3 +510,124 @@ def test_heatmap_path_must_be_a_png_and_a_failed_comparison_keeps_its_code(
     capsys.readouterr()
     assert run(files["ref"], bad, "--heatmap", tmp_path / "f.png", "--heatmap-metric", "flip") == 2
     assert "no heatmap written" in capsys.readouterr().err.replace("\n", "")
+
+
+def _write_parts(path: Path, parts: list[tuple[str, dict[str, np.ndarray]]]) -> Path:
+    import OpenEXR
+
+    with OpenEXR.File([OpenEXR.Part({"compression": OpenEXR.ZIP_COMPRESSION,
+                                     "type": OpenEXR.scanlineimage}, channels, name)
+                       for name, channels in parts]) as f:
+        f.write(str(path))
+    return path
+
+
+def test_a_multi_part_exr_is_refused_not_read_as_its_first_part(
+        files: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # the binding's channels() are part 0's: a file whose first part is an AOV ("diffuse")
+    # and whose second is the picture was compared as the AOV, without a word; one whose first
+    # part holds no colour was "an EXR with no R, G, B" though it has them
+    rgb = {c: REF[..., i].copy() for i, c in enumerate("RGB")}
+    aov = {c: np.full((16, 16), 0.1, np.float32) for c in "RGB"}
+    both = _write_parts(tmp_path / "parts.exr", [("diffuse", aov), ("beauty", rgb)])
+    depth = _write_parts(tmp_path / "depth_first.exr",
+                         [("depth", {"Z": np.ones((16, 16), np.float32)}), ("beauty", rgb)])
+    for path, listed in ((both, "'diffuse' (B, G, R); 'beauty' (B, G, R)"),
+                         (depth, "'depth' (Z); 'beauty' (B, G, R)")):
+        for args in ((files["ref"], path), (path, files["ref"]),
+                     (files["ref"], files["ref"], "--mask", path)):
+            assert run(*args, "--json") == 4
+            captured = capsys.readouterr()
+            doc = json.loads(captured.out)
+            assert doc["verdict"] == "error"
+            assert f"{path.name}: multi-part EXR (2 parts: {listed})" in captured.err
+            assert "Traceback" not in captured.err
+
+
+def test_uint_colour_channels_are_refused(files: dict[str, Path], tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    # UINT codes above 2^24 differ by 1 where float32 holds them equal: compared as float32
+    # the two files passed with zero error
+    import OpenEXR
+
+    codes = np.full((16, 16), 2**24, np.uint32)  # (write_exr_channels writes float32 only)
+
+    for name, bump in (("ua", 0), ("ub", 1)):
+        ch = {c: codes.copy() for c in "RGB"}
+        ch["R"][0, 0] += bump
+        with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION,
+                           "type": OpenEXR.scanlineimage}, ch) as f:
+            f.write(str(tmp_path / f"{name}.exr"))
+    assert run(tmp_path / "ua.exr", tmp_path / "ub.exr") == 4
+    assert "ua.exr: EXR channels R, G, B are UINT" in capsys.readouterr().err
+    # a UINT channel beside float colour (an object id) is ignored, as any other channel
+    imageio.write_exr(tmp_path / "rgb.exr", REF)
+    with OpenEXR.File(str(tmp_path / "rgb.exr"), separate_channels=True) as f:
+        ch = {n: np.asarray(c.pixels) for n, c in f.channels().items()}
+    ch["objectid"] = codes
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION,
+                       "type": OpenEXR.scanlineimage}, ch) as f:
+        f.write(str(tmp_path / "rgb_id.exr"))
+    assert run(files["ref"], tmp_path / "rgb_id.exr") == 0
+
+
+def _png_with_chunks(path: Path, codes: np.ndarray, chunks: list[tuple[bytes, bytes]]) -> Path:
+    """An 8-bit RGB PNG of ``codes`` with ``chunks`` (tag, data) before its IDAT."""
+    import struct
+    import zlib
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + tag + data
+                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+    h, w, _ = codes.shape
+    raw = b"".join(b"\x00" + codes[y].astype(np.uint8).tobytes() for y in range(h))
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0,
+                                                                       0, 0))
+                     + b"".join(chunk(t, d) for t, d in chunks)
+                     + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+    return path
+
+
+def test_a_png_declaring_another_transfer_than_srgb_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # gAMA 1.0 (linear codes) or a cICP PQ transfer was decoded as sRGB all the same: other
+    # linear values than the file states, and a pass against the sRGB file of the same codes
+    import struct
+
+    codes = np.arange(16 * 16 * 3).reshape(16, 16, 3) % 256
+    plain = _png_with_chunks(tmp_path / "plain.png", codes, [])
+    srgb = _png_with_chunks(tmp_path / "srgb.png", codes,
+                            [(b"sRGB", b"\x00"), (b"gAMA", struct.pack(">I", 45455))])
+    g22 = _png_with_chunks(tmp_path / "g22.png", codes, [(b"gAMA", struct.pack(">I", 45455))])
+    cicp_srgb = _png_with_chunks(tmp_path / "cicp_srgb.png", codes, [(b"cICP", bytes([1, 13, 0, 1]))])
+    # 0.45: what older writers store for the same sRGB-like content (imageio.SRGB_LIKE_GAMA)
+    g045 = _png_with_chunks(tmp_path / "g045.png", codes, [(b"gAMA", struct.pack(">I", 45000))])
+    for ok in (srgb, g22, cicp_srgb, g045):
+        assert run(plain, ok) == 0, ok
+    capsys.readouterr()
+    linear = _png_with_chunks(tmp_path / "linear.png", codes, [(b"gAMA", struct.pack(">I", 100000))])
+    pq = _png_with_chunks(tmp_path / "pq.png", codes, [(b"cICP", bytes([9, 16, 0, 1]))])
+    for bad, why in ((linear, "its gAMA chunk declares gamma 1 "),
+                     (pq, "its cICP chunk declares transfer characteristics 16")):
+        assert run(plain, bad, "--json") == 4
+        captured = capsys.readouterr()
+        assert json.loads(captured.out)["verdict"] == "error"
+        assert f"{bad.name}: PNG is not sRGB-encoded: {why}" in captured.err
+        # code values (idiff's) do not depend on the transfer; nor does a mask
+        assert run(plain, bad, "--idiff") == 0
+        assert run(plain, plain, "--mask", bad) == 0
+        capsys.readouterr()
+
+
+def test_the_report_names_the_channels_read_and_those_left_out(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # a layered file (R, G, B beside an AOV layer): which layer was compared is said in the
+    # text report too, not only under --json's ignored_channels
+    aov = {f"diffuse.{c}": np.full((16, 16), 0.1, np.float32) for c in "RGB"}
+    imageio.write_exr(tmp_path / "layered.exr", REF, aov)
+    imageio.write_exr(tmp_path / "ref.exr", REF)
+    assert run(tmp_path / "ref.exr", tmp_path / "layered.exr") == 0
+    out = capsys.readouterr().out
+    assert "  reference channels: R, G, B\n" in out
+    assert "  test channels: R, G, B (ignored: diffuse.B, diffuse.G, diffuse.R)\n" in out

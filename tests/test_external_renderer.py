@@ -147,6 +147,12 @@ BAD_COMMANDS = {  # what the command does -> what the error must say
                       "z = np.zeros((16, 24), np.uint32); "
                       "OpenEXR.File({}, {c: z for c in 'RGB'}).write(sys.argv[1])\" "
                       "{out} {scene}", "wrote integer (UINT) channels B, G, R"),
+    "multi-part": (f"{sys.executable} -c \"import sys, numpy as np, OpenEXR; "
+                   "z = np.zeros((16, 24), np.float32); "
+                   "OpenEXR.File([OpenEXR.Part({}, {c: z + 0.25 for c in 'RGB'}, 'aov'), "
+                   "OpenEXR.Part({}, {c: z for c in 'RGB'}, 'beauty')]).write(sys.argv[1])\" "
+                   "{out} {scene}",  # read as its first part, the AOV, without a word
+                   "multi-part EXR (2 parts: 'aov' (B, G, R); 'beauty' (B, G, R))"),
     "escape sequences": (f"{sys.executable} -c \"import sys; "
                          "sys.stderr.write(chr(27) + '[2J' + 'cleared'); sys.exit(1)\" "
                          "{out} {scene}", "\\x1b[2Jcleared"),

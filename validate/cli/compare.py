@@ -47,6 +47,12 @@ def _report_lines(result: ImageComparison, code: int, esc: Callable[[object], st
     values = ("PNG code values / max code (idiff's)" if "png code values" in spaces else
               "linear light (PNG sRGB-decoded)" if pngs else "linear light")
     lines.append(f"  values compared: {values}")
+    for role, image in (("reference", result.reference), ("test", result.test)):
+        # which channels were read, and which were not (another layer, alpha): a layered
+        # file's choice is said, not only in --json
+        ignored = (f" (ignored: {', '.join(image.ignored_channels)})"
+                   if image.ignored_channels else "")
+        lines.append(f"  {role} channels: {esc(', '.join(image.colour_channels) + ignored)}")
     rows: list[tuple[str, str]] = [
         ("RMSE", _fmt_value(mt.rmse)),
         (f"PSNR (dB, peak {result.psnr_peak:.6g}: "

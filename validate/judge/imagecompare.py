@@ -124,7 +124,8 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".exr":
-        channels, origin = imageio.read_exr_window(path)
+        types: dict[str, str] = {}
+        channels, origin = imageio.read_exr_window(path, types)
         if all(c in channels for c in "RGB"):
             colour: tuple[str, ...] = ("R", "G", "B")
             linear = np.stack([channels[c] for c in colour], axis=-1)
@@ -139,6 +140,13 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
             linear = np.repeat(channels["Y"][..., None], 3, axis=-1)
         else:
             raise ImageError(str(path), f"EXR has no R, G, B or Y channels (has {sorted(channels)})")
+        integer = [c for c in colour if not types.get(c, "float").startswith("float")]
+        if integer:
+            # UINT samples are codes (ids, counts), not radiance, and float32 holds them
+            # exactly only up to 2^24: two files differing there would compare as equal
+            raise ImageError(str(path), f"EXR channels {', '.join(integer)} are UINT (integer "
+                             "codes, not linear values): only HALF or FLOAT channels are "
+                             "compared")
         interior = None
         if INTERIOR_CHANNEL in channels:
             interior = channels[INTERIOR_CHANNEL] > 0.5
@@ -148,6 +156,12 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
                           interior, origin=origin)
     if suffix == ".png":
         data = _read_png_file(path)
+        problem = imageio.png_transfer_problem(path) if png_values == "linear" else None
+        if problem:
+            # decoded as sRGB, its linear values would not be the ones the file declares
+            raise ImageError(str(path), f"PNG is not sRGB-encoded: {problem}; the suite "
+                             "decodes PNGs as sRGB (convert it to sRGB or EXR, or compare code "
+                             "values with --idiff)")
         scale = 255.0 if data.dtype == np.uint8 else 65535.0
         n = data.shape[2]
         if n >= 3:

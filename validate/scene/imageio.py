@@ -153,6 +153,10 @@ def _flush_c_stdio() -> None:
         pass
 
 
+class _MultiPart(Exception):
+    """Raised inside ``read_exr_window``'s reading block for a multi-part file."""
+
+
 def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None = None
                     ) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
     """``read_exr``'s channels, and the (x, y) of the data window's top-left pixel (the first
@@ -167,6 +171,16 @@ def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None =
                          else "file not found")
     try:
         with OpenEXR.File(str(path), separate_channels=True) as f:
+            if len(f.parts) > 1:
+                # f.channels() is part 0's alone: another tool's multi-part file (a beauty and
+                # its AOVs, one part each; stereo views) would be read as whichever part
+                # happens to come first, without saying so
+                listed = "; ".join(f"{part.name() or '#' + str(part.part_index)!r} "
+                                   f"({', '.join(sorted(part.channels)) or 'no channels'})"
+                                   for part in f.parts)
+                raise _MultiPart(f"multi-part EXR ({len(f.parts)} parts: {listed}): only "
+                                 "single-part files are read; extract the part to compare "
+                                 "(oiiotool FILE --subimage NAME -o part.exr)")
             stored = f.channels()
             # a subsampled channel (x / y sampling > 1: the chroma of a luminance / chroma
             # image, say) holds fewer pixels than the data window; the arrays would not line up
@@ -179,6 +193,8 @@ def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None =
                               for name, ch in stored.items()})
             window_min = f.header()["dataWindow"][0]
             origin = (int(window_min[0]), int(window_min[1]))
+    except _MultiPart as err:
+        raise ImageError(str(path), str(err)) from None
     except Exception as err:  # OpenEXR raises plain RuntimeError/Exception on bad files
         raise ImageError(str(path), f"not a readable EXR file ({err})") from None
     if subsampled:
@@ -300,6 +316,57 @@ def _png_header(path: Path) -> tuple[int, int] | None:
     if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
         return None
     return head[24], head[25]
+
+
+# gAMA values read as sRGB (stored gamma x 100000): 1/2.2 = 45455 (or 45454) is what PNG
+# writers store for sRGB content, 0.45 = 45000 what older ones store for the same. Taken
+# literally each is a pure power law, not sRGB's curve (which is linear below code 10: at code 1
+# sRGB decodes to 60 x what x^2.2 gives); a file that states one of these means "sRGB-like
+# display encoding", and viewers decode it as sRGB, as this suite does. Any other gamma (1.0:
+# linear codes) is refused rather than guessed
+SRGB_LIKE_GAMA = (45000, 45500)
+
+
+def png_transfer_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why the PNG at ``path`` is not sRGB-encoded by its own declaration, or None: its cICP
+    chunk names a transfer other than sRGB's (13), or, without sRGB / cICP / iCCP chunks, its
+    gAMA chunk a gamma far from sRGB's conventional 1/2.2 (stored 45455, or 45454 rounded
+    down; older writers store 0.45, 45000: ``SRGB_LIKE_GAMA``). The PNG specification has a decoder use these; reading such a file as sRGB would
+    give other linear values than the file states (a gAMA 1.0 file holds linear codes). An
+    iCCP profile is not interpreted (an embedded sRGB profile is common). None for a file that
+    is not a PNG or has none of these chunks."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read(1 << 16)  # the colour chunks come before the first IDAT
+    except OSError:
+        return None
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        return None
+    pos, found = 8, {}
+    while pos + 8 <= len(data):
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        tag = data[pos + 4:pos + 8]
+        if tag in (b"IDAT", b"IEND"):
+            break
+        body = data[pos + 8:pos + 8 + length]
+        if tag in (b"gAMA", b"sRGB", b"cICP", b"iCCP"):
+            found[tag] = body
+        pos += 12 + length
+    cicp = found.get(b"cICP")
+    if cicp is not None and len(cicp) >= 2:
+        if cicp[1] != 13:
+            return (f"its cICP chunk declares transfer characteristics {cicp[1]} (ITU-T H.273; "
+                    "sRGB is 13)")
+        return None
+    if b"sRGB" in found or b"iCCP" in found:
+        return None
+    gama = found.get(b"gAMA")
+    if gama is not None and len(gama) == 4:
+        stored = int.from_bytes(gama, "big")
+        if not SRGB_LIKE_GAMA[0] <= stored <= SRGB_LIKE_GAMA[1]:
+            return (f"its gAMA chunk declares gamma {stored / 100000:g} (sRGB's is 1/2.2 = "
+                    "0.45455)")
+    return None
 
 
 def _png16_codes(path: Path, rawmode: object, high: np.ndarray) -> np.ndarray | None:
