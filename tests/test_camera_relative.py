@@ -157,3 +157,49 @@ def test_an_object_nearer_than_the_target_is_what_is_moved_to_the_origin(  # typ
     assert moved.objects[0].position == (0.0, 0.0, 0.0)
     result = run_scene(scene, RunSettings(timing_frames=0))
     assert result.verdict.passed, result.verdict.reasons
+
+
+NARROW_FROM_ORIGIN = """\
+[render]
+width = 64
+height = 64
+[camera]
+position = [0.0, 0.0, 0.0]
+target = [0.0, 0.0, -1000.0]
+fov = 0.005
+near = 990.0
+far = 1010.0
+[[lights]]
+type = "point"
+position = [0.02, 0.03, -999.97]
+intensity = 1e-3
+[materials.m]
+kd = [0.8, 0.7, 0.6]
+[[objects]]
+shape = "sphere"
+material = "m"
+position = [0.0, 0.0, -1000.0]
+radius = 0.01
+"""
+
+
+def test_a_narrow_view_from_the_origin_is_moved_to_what_it_sees(  # type: ignore[no-untyped-def]
+        make_scene, gl_context, mitsuba_variant) -> None:
+    """Found by a probe: a camera AT the origin, fov 0.005 degrees, a 1 cm sphere 1000 m away.
+    The camera being nearer the origin than its target, the scene was left where it was, its
+    vertices rounded to float32 steps of 6e-5 m (0.6 % of the radius): rel_mae 2.6e-3, max_rel 0.11 between
+    the renderers (an exact scene's fail, both renderers off the closed form). What matters is
+    the size of what is seen (8.7 cm here), not the camera's distance: the sphere is moved to
+    the origin, with a step of 1/16 .. 1/32 of that size."""
+    from validate.runner import RunSettings, run_scene
+
+    scene = make_scene(NARROW_FROM_ORIGIN)
+    size = shapes.view_size(scene, 1000.0)
+    assert size == pytest.approx(2000.0 * np.tan(np.radians(0.0025)))
+    np.testing.assert_array_equal(shapes.rebase_offset(scene), [0.0, 0.0, -1000.0])
+    moved = shapes.camera_relative(scene)
+    assert moved.objects[0].position == (0.0, 0.0, 0.0)
+    assert moved.camera.position == (0.0, 0.0, 1000.0)
+    result = run_scene(scene, RunSettings(timing_frames=0))
+    assert result.metrics.rel_mae < 2e-5, result.metrics
+    assert result.verdict.passed, result.verdict.reasons

@@ -276,11 +276,14 @@ def view_point(scene: Scene) -> np.ndarray:
 def rebase_offset(scene: Scene) -> np.ndarray:
     """(3,) float64: the translation ``camera_relative`` removes: what the camera looks at
     (``view_point``: its target, or a nearer object's position) rounded, per axis, to a
-    multiple of the step G = 2^(floor(log2 d) - 4), d the camera's distance to that point (G is
-    d/32 to d/16). A target or a camera nearer the origin than the camera-target distance, as
-    in every shipped scene, gives 0: the scene is left as it is. Otherwise the point ends
-    within G/2 per axis of the origin, and since the offset is a multiple of a power of two at
-    least as large as the coordinates' own float32 steps (for any coordinate below 2^19 d),
+    multiple of the step G = 2^(floor(log2 s) - 4), s the size of the view there
+    (``view_size``: d, the camera's distance to that point, or the view's extent at d where a
+    narrow fov makes it smaller; G is s/32 to s/16). A target or a camera nearer the origin
+    than the camera-target distance, with the view point within ``NARROW_VIEW_RATIO`` s of the
+    origin, as in every shipped scene, gives 0: the scene is left as it is. Otherwise the point
+    ends within G/2 per axis of the origin, and since the offset is a multiple of a power of
+    two at least as large as the coordinates' own float32 steps (for any coordinate below
+    2^19 s),
     subtracting it rounds nothing a float32 coordinate held exactly (x - o is exact for float32
     x and o multiples of ulp(x), with |x - o| <= |x|).
 
@@ -291,18 +294,38 @@ def rebase_offset(scene: Scene) -> np.ndarray:
     there, 6.8e-5 (an exact scene's fail) where an earlier camera-centred offset on a grid of
     128 left the sphere 240 m out; and on a sphere 3 m from the camera whose target was 1000 m
     beyond it, 4e4 m from the origin: rel_mae 1.1e-4 (fail) centred on the target, 1.8e-6 at
-    the origin."""
+    the origin; a 1 mm sphere 1000 m from a camera at the origin with a 0.001 degree fov was left
+    where it was (the camera is nearer the origin than its target), its vertices rounded to
+    6e-5 m, 6 % of its radius: both renderers 2 % from the closed form, rel_mae 1.4e-2 between
+    them (a probe's scene)."""
     camera = np.asarray(scene.camera.position, np.float64)
     target = np.asarray(scene.camera.target, np.float64)
     distance = float(np.linalg.norm(target - camera))
     if not (distance > 0.0 and math.isfinite(distance)):
         return np.zeros(3)
-    if not min(float(np.linalg.norm(target)), float(np.linalg.norm(camera))) > distance:
-        return np.zeros(3)
     seen = view_point(scene)
     near = float(np.linalg.norm(seen - camera))
-    step = 2.0 ** (math.floor(math.log2(near if near > 0.0 else distance)) - 4)
+    size = view_size(scene, near if near > 0.0 else distance)
+    if not (min(float(np.linalg.norm(target)), float(np.linalg.norm(camera))) > distance
+            or float(np.linalg.norm(seen)) > NARROW_VIEW_RATIO * size):
+        return np.zeros(3)
+    step = 2.0 ** (math.floor(math.log2(size)) - 4)
     return np.round(seen / step) * step
+
+
+# A view point farther from the origin than this many times the view's size there is moved
+# even with the camera at the origin: float32 steps there exceed 2^-20 of what is seen.
+NARROW_VIEW_RATIO = 16.0
+
+
+def view_size(scene: Scene, distance: float) -> float:
+    """The size of what the camera sees at ``distance``: the distance itself, or the view's
+    smaller extent there, 2 distance tan(fov / 2) min(1, H / W), where that is smaller (a
+    narrow view: a 0.001 degree camera 1000 m from a 1 mm sphere sees 1.7 cm, and the
+    precision the geometry needs scales with that, not with the distance)."""
+    spread = 2.0 * math.tan(math.radians(scene.camera.fov) / 2.0) * min(
+        1.0, scene.render.height / scene.render.width)
+    return distance * min(1.0, spread)
 
 
 def camera_relative(scene: Scene) -> Scene:
