@@ -402,3 +402,51 @@ def test_a_scene_with_nothing_in_view_says_so(make_scene) -> None:  # type: igno
     # an object in view: no such words
     seen = run_scene(make_scene(PLANE), EXACT)
     assert not any("nothing in view" in r for r in seen.verdict.reasons)
+
+
+DIM = """
+[render]
+width = 48
+height = 48
+ssaa = 2
+[camera]
+position = [0.0, 2.0, 2.5]
+target = [0.0, 0.0, 0.0]
+fov = 50.0
+[[lights]]
+type = "point"
+position = [0.5, 1.5, 0.5]
+intensity = INTENSITY
+[materials.m]
+kd = [0.8, 0.7, 0.6]
+ks = 0.3
+shininess = 20.0
+[[objects]]
+shape = "plane"
+material = "m"
+scale = 3.0
+"""
+
+
+def test_radiance_near_float32_underflow_is_judged_beyond_its_flush_to_zero(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Found by a probe: a point light of 1e-36 W/sr puts the dim corner's radiance below
+    float32's smallest normal number (1.2e-38), where either renderer may flush it to zero
+    (the raster kept 155 subnormal pixels, Mitsuba 1): with the metric's floor tau P itself
+    subnormal, a flushed pixel read a relative error of 80 and an exact scene failed with both
+    renderers within 1e-3 of the float64 closed form. The error is judged beyond
+    FLT_MIN_NORMAL per summed term; a missing 1/pi still fails there."""
+    from rt_shading.user_shaders import load_user_shader
+    from validate.judge import tolerances
+    from validate.renderers import UserShaderRaster
+
+    scene = make_scene(DIM.replace("INTENSITY", "1e-36"))
+    honest = run_scene(scene, EXACT)
+    assert honest.passed, honest.verdict.reasons
+    assert "subnormal values" in honest.amplifiers
+    assert tolerances.underflow_budget(scene) == pytest.approx(4 * 2.0**-126)
+    buggy = run_scene(scene, RunSettings(timing_frames=0, deviations=False, renderer=UserShaderRaster(
+        shader=load_user_shader(REFERENCE_SCENES.parent / "examples/shaders/bugs/missing_inv_pi.frag"))))
+    assert not buggy.passed
+    # radiance far above 1e-38: the budget plays no part
+    bright = run_scene(make_scene(DIM.replace("INTENSITY", "2.0")), EXACT)
+    assert bright.passed and "subnormal values" not in bright.amplifiers

@@ -342,9 +342,10 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
 def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
                      interior: np.ndarray, budget: np.ndarray, result: SceneResult) -> None:
     """Where a metric breaks its bound, judge it beyond the float32 error that the scene's
-    amplifiers may add: a narrow spot ramp (``validate.judge.spot_ramps``) and exact lookups
+    amplifiers may add: a narrow spot ramp (``validate.judge.spot_ramps``), exact lookups
     of a detailed map (``validate.judge.texture_budget``), each pixel's share drawn by the
-    model. rel_mae's fixed bound and the image-space budget assume unamplified round-off. Only
+    model, and, where the radiance lies near float32's smallest normal numbers, their flush to
+    zero (``tolerances.underflow_budget``). rel_mae's fixed bound and the image-space budget assume unamplified round-off. Only
     computed then (it draws the frame a few times more): a scene within its bounds is judged
     as it is."""
     tol = result.tolerance
@@ -357,8 +358,11 @@ def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
                         and result.max_rel_excess <= tol.max_rel))
     if not (mae_over or max_over):
         return
+    underflow = (np.full(reference.shape, compare.underflow_budget(scene))
+                 if compare.underflow_matters(scene, reference, interior) else None)
     drawn = [(name, b) for name, b in (("spot ramps", spot_ramps.ramp_budget(scene)),
-                                        ("map lookups", texture_budget.lookup_budget(scene)))
+                                        ("map lookups", texture_budget.lookup_budget(scene)),
+                                        ("subnormal values", underflow))
              if b is not None]
     if not drawn:
         return
@@ -409,7 +413,7 @@ def _judge_edges(scene: Scene, test: np.ndarray, reference: np.ndarray, masks: A
     """Judge the edge pixels against the coverage-weighted reference: what is left beyond
     their sub-pixel bound (``validate.judge.bounds.edge_budget``) must be within max_rel."""
     budget = (bounds.edge_budget(scene, reference, displacement)
-              + compare.framebuffer_budget(scene, reference))
+              + compare.framebuffer_budget(scene, reference) + compare.underflow_budget(scene))
     result.edges = bounds.check_edges(test, reference, masks.edges, masks.interior, budget)
     tol = result.tolerance
     if tol is None and result.edges.pixels:

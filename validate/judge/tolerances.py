@@ -327,6 +327,31 @@ def float32_budget(scene: Scene, reference: np.ndarray, interior: np.ndarray,
     return displacement_px * grad
 
 
+FLT_MIN_NORMAL = 2.0**-126  # smallest normal float32
+
+
+def underflow_budget(scene: Scene) -> float:
+    """The absolute error float32's underflow can cause at a pixel channel: GLSL (4.60,
+    section 4.7.1) and LLVM's code for Mitsuba may flush a subnormal result to zero, so a value
+    below FLT_MIN_NORMAL may read 0 in one renderer and keep some of its value in the other.
+    The raster's frame and the reference are each a sum of at most one term per light plus
+    the ambient, reflection and background terms, each of which may be flushed: FLT_MIN_NORMAL
+    per term. Negligible wherever the radiance is far above 1e-38 (every shipped scene); where
+    a scene's radiance lies there, the relative metric's floor tau P may itself be subnormal
+    and a flushed pixel reads a relative error of 80 (a probe: a point light of 1e-36 W/sr,
+    both renderers within 1e-3 of the float64 closed form). (A product whose intermediate
+    underflows before a large factor, I kd near 1e-38 times 1 / r^2, is not covered: such
+    scenes sit outside the float32-safe range of docs/numerical-notes.md.)"""
+    return FLT_MIN_NORMAL * (len(scene.lights) + 3)
+
+
+def underflow_matters(scene: Scene, reference: np.ndarray, mask: np.ndarray) -> bool:
+    """Whether ``underflow_budget`` can move a relative error by more than float32's own
+    epsilon: the metric's floor tau P lies within 2^24 of it."""
+    _, peak = m.relative_error(reference, reference, mask)
+    return m.TAU * peak < underflow_budget(scene) * 2.0**24
+
+
 def framebuffer_budget(scene: Scene, reference: np.ndarray) -> np.ndarray | float:
     """The absolute error the raster's colour buffer format adds at each pixel: 0 for f32;
     for f16 one half-float ulp of the value, at most 2^-10 |value| + 2^-24 (subnormals), for
