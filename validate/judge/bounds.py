@@ -41,7 +41,9 @@ EXCLUSION_HINTS = {
         "; most are samples whose first two surfaces lie within the depth budget of each other:"
         " interpenetrating or coplanar surfaces, or a 24-bit depth buffer too coarse at this"
         " distance (its budget grows as distance^2 / camera.near, so a larger camera.near"
-        " shrinks it; docs/meshes.md)"),
+        " shrinks it; docs/meshes.md), or, for an object much smaller than its distance, the"
+        " hit points' own float32 error (16 eps32 x distance: 1e-3 m at 1000 m), which only a"
+        " nearer camera shrinks"),
 }
 
 
