@@ -1100,3 +1100,136 @@ def test_correct_shader_gets_none_of_the_probe_findings(scene: str, tmp_path: Pa
     assert r.status == "pass", r.verdict.reasons
     every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
     assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []
+
+
+# -- a falloff exponent slightly off, uv_scale ignored, two-sided back sides, holes ---------
+FALLOFF = ("point_intensity[i] / r2", "point_intensity[i] * pow(r2, -{e})")
+DIFFUSE_LOOKUP = "kd_eff *= texture(diffuse_map, v_uv * uv_scale).rgb;"
+
+
+@pytest.mark.parametrize(("half_exponent", "scene", "exponent_of_r"), [
+    # I / r^2.05 and I / r^1.9: read as constant_factor before (ratio 0.97 / 1.06 on the plane,
+    # 0.94 / 1.14 on lecture_materials), p = 2 - the shader's exponent
+    ("1.025", "point_plane_red", -0.05), ("0.95", "point_plane_red", 0.1),
+    ("1.025", "point_sphere_falloff", -0.05), ("0.95", "lecture_materials", 0.1),
+    # a spot on a sphere: r varies by 10 % over the lit pixels, still enough for p = 0.05
+    ("1.025", "gold_sphere_spot", -0.05)])
+def test_a_falloff_exponent_slightly_off_is_named_with_its_exponent(
+        half_exponent: str, scene: str, exponent_of_r: float, tmp_path: Path) -> None:
+    source = PHONG.read_text()
+    frag = tmp_path / "port.frag"
+    frag.write_text(source.replace("/ r2", f"* pow(r2, -{half_exponent})"))
+    r = run_with(small_copy(scene, tmp_path), frag)
+    assert r.status == "fail", r.error
+    found = [d["bug"] for d in r.diagnosis]
+    assert found[:1] == ["falloff_exponent"], [d["summary"] for d in r.diagnosis]
+    assert "constant_factor" not in found, [d["summary"] for d in r.diagnosis]
+    first = r.diagnosis[0]
+    assert first["likely_bug"] == BUGS["falloff_exponent"][1]
+    assert first["residual"] <= 0.5 * first["baseline_residual"]
+    # pixel-mean geometry: within 0.003 of the shader's p; the bug keeps the light's intensity
+    assert first["parameters"]["exponent_of_r"] == pytest.approx(exponent_of_r, abs=3e-3)
+    assert first["parameters"]["factor"] == pytest.approx(1.0, abs=5e-3)
+
+
+@pytest.mark.parametrize("scene", ["gold_sphere_spot", "hard_point_light_far"])
+def test_a_falloff_exponent_r_cannot_resolve_is_a_constant_said_to_be_either(
+        scene: str, tmp_path: Path) -> None:
+    # r varies too little over the lit pixels (2.5 to 2.74 m; 9.69 to 9.70 km) for the exponent
+    # 2.02 (2.05 far away) to show: a constant ratio, and the finding says it may be the falloff
+    half = "1.01" if scene == "gold_sphere_spot" else "1.025"
+    frag = tmp_path / "port.frag"
+    frag.write_text(PHONG.read_text().replace("/ r2", f"* pow(r2, -{half})"))
+    r = run_with(small_copy(scene, tmp_path), frag)
+    assert r.status == "fail"
+    found = [d["bug"] for d in r.diagnosis]
+    assert found[:1] == ["constant_factor"] and "falloff_exponent" not in found, \
+        [d["summary"] for d in r.diagnosis]
+    exponent = "2.02" if scene == "gold_sphere_spot" else "2.05"
+    assert f"1 / r^{exponent}" in r.diagnosis[0]["parameters"]["or_falloff"]
+    assert "to tell a constant from a falloff exponent" in r.diagnosis[0]["parameters"]["or_falloff"]
+
+
+@pytest.mark.parametrize(("scene", "new", "lookup"), [
+    # texture(map, v_uv): the map repeats at the wrong rate (no finding before)
+    ("texture_sphere_point_spot", "kd_eff *= texture(diffuse_map, v_uv).rgb;", "ignored"),
+    ("checker_plane_fine", "kd_eff *= texture(diffuse_map, v_uv).rgb;", "ignored"),
+    ("texture_plane_spot_bilinear", "kd_eff *= texture(diffuse_map, v_uv).rgb;", "ignored"),
+    ("texture_plane_spot_bilinear",
+     "kd_eff *= texture(diffuse_map, v_uv * uv_scale * uv_scale).rgb;", "applied twice"),
+])
+def test_uv_scale_ignored_in_the_lookup_is_named(scene: str, new: str, lookup: str,
+                                                 tmp_path: Path) -> None:
+    r = run_port(DIFFUSE_LOOKUP, new, scene, tmp_path)
+    assert r.status == "fail", r.error
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert first.get("bug") == "uv_scale_ignored", [d["summary"] for d in r.diagnosis]
+    assert lookup in first["parameters"]["lookup"]
+    # rt_shading's model re-rendered: the bug's image to round-off
+    assert first["residual"] <= 0.1 * first["baseline_residual"]
+    assert {d["bug"] for d in r.diagnosis} == {"uv_scale_ignored"}, \
+        [d["summary"] for d in r.diagnosis]
+
+
+def test_uv_scale_ignored_in_the_normal_map_lookup_is_named(tmp_path: Path) -> None:
+    r = run_port("texture(normal_map, v_uv * uv_scale)", "texture(normal_map, v_uv)",
+                 "normalmap_brick_sphere", tmp_path)
+    assert r.status == "fail"
+    assert [d["bug"] for d in r.diagnosis][:1] == ["uv_scale_ignored"], \
+        [d["summary"] for d in r.diagnosis]
+
+
+def test_the_models_shade_a_two_sided_back_side_with_the_flipped_normal(tmp_path: Path) -> None:
+    """The diagnosis's geometry turns the normal toward the viewer on two-sided materials, as
+    the model does: the delta models were black on a two-sided back side (pass_model's n.v
+    test), so a bug there was fitted against the wrong model or not at all."""
+    from validate.judge.pixel_geometry import geometry, light_field, pass_model
+
+    scene = load_scene(small_copy("backfaces_two_sided", tmp_path))
+    g = geometry(scene)
+    two = g.ids == 2  # objects[1], the two-sided plane, seen from its back
+    assert two.sum() > 100
+    nv = np.einsum("...i,...i", g.normal, g.view)
+    assert (nv[two & (g.normal_agreement > 0)] > 0).all()
+    r = run_with(small_copy("backfaces_two_sided", tmp_path), PHONG)
+    ref = np.asarray(r.passes["light[0]"].reference.rgb, np.float64)
+    model = pass_model(scene, g, light_field(scene, 0, g), g.normal)
+    inside = two & r.interior & (g.normal_agreement > 0)
+    np.testing.assert_allclose(model[inside], ref[inside], rtol=1e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize(("fragment", "bug"), [
+    ("bugs/missing_inv_pi.frag", "missing_inv_pi"),  # named before too (a constant ratio)
+    ("bugs/missing_cosine.frag", "missing_cosine"),  # constant_factor 1.9 before
+    ("bugs/blinn_for_phong.frag", "phong_blinn_swapped"),  # nothing before
+])
+def test_bugs_on_a_two_sided_back_side_are_named(fragment: str, bug: str,
+                                                 tmp_path: Path) -> None:
+    r = run_with(small_copy("backfaces_two_sided", tmp_path), SHADERS / fragment)
+    assert r.status == "fail"
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert first.get("bug") == bug, [d["summary"] for d in r.diagnosis]
+    assert first["residual"] <= 0.5 * first["baseline_residual"]
+
+
+def test_a_missing_highlight_is_not_also_called_holes(tmp_path: Path) -> None:
+    # a probe: reflect(l, n) on lecture_materials (no highlight in view) got `holes` as a second
+    # finding (4 pixels whose k^2 T / R fell near a whole count, score 0.47): the hole model
+    # must explain the error to within the lost samples' departure from the pixel mean
+    r = run_port(*REFLECT_SIGN, "lecture_materials", tmp_path)
+    assert r.status == "fail"
+    found = [d["bug"] for d in r.diagnosis]
+    assert found[:1] == ["specular_factor"] and "holes" not in found, \
+        [d["summary"] for d in r.diagnosis]
+
+
+@pytest.mark.parametrize("scene", ["point_plane_red", "point_sphere_falloff", "lecture_materials",
+                                   "gold_sphere_spot", "hard_point_light_far",
+                                   "texture_sphere_point_spot", "checker_plane_fine",
+                                   "texture_plane_spot_bilinear", "normalmap_brick_sphere",
+                                   "backfaces_two_sided"])
+def test_correct_shader_gets_none_of_the_new_findings(scene: str, tmp_path: Path) -> None:
+    r = run_with(small_copy(scene, tmp_path), PHONG)
+    assert r.status == "pass", r.verdict.reasons
+    every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
+    assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []

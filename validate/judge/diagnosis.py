@@ -7,10 +7,11 @@ image itself, against a list of models, each the signature of a classic shading 
 | finding | model fitted | the bug it points to |
 |---|---|---|
 | ``missing_inv_pi`` | log(T/R) = c, c = log(pi) | the diffuse term lacks 1/pi |
-| ``constant_factor`` | log(T/R) = c, c != 0 (also in the ambient and reflection passes) | a light or material scaled by exp(c) |
+| ``constant_factor`` | log(T/R) = c, c != 0 (also in the ambient and reflection passes); where r varies too little to resolve an exponent, ``or_falloff`` names the exponent (factor 1) the same ratio gives | a light or material scaled by exp(c) |
 | ``no_falloff`` | log(T/R) = a + p log r, p = 2 | no inverse-square falloff |
 | ``missing_cosine`` | log(T/R) = a + p log(n.l), p = -1 | n.l missing in the diffuse term |
 | ``light_not_normalised`` | log(T/R) = a + p log r, p = 1, a = 0 | l = light - p not normalised |
+| ``falloff_exponent`` | log(T/R) = a + p log r, p free, 0 < abs(p) <= 0.5, a = 0, the ratio varying beyond a constant by over 1e-3 | the falloff 1 / r^(2 - p) (pow(r2, -1.025), r^-1.9) |
 | ``attenuation_polynomial`` | R/T = kc / r^2 + kl / r + kq, kc and (kl, kq) both > 0 | 1 / (kc + kl r + kq r^2) in place of 1 / r^2 |
 | ``missing_clamp`` | the error lies where n.l < 0, fitted by the signed diffuse term and the ungated lobe | max(n.l, 0) missing, or the lobe not zeroed there |
 | ``phong_blinn_swapped`` | T = D + b S(lobe', n') with the other lobe fitting best | Phong and Blinn swapped |
@@ -24,6 +25,7 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``normal_map_green_inverted`` | T = rt_shading's model with the map's green negated | green inverted (normal-map convention) |
 | ``normal_map_not_decoded`` | T = rt_shading's model with the map's rgb as the normal | no * 2 - 1 decode |
 | ``texture_v_flipped`` | T = rt_shading's model with the maps looked up at (u, 1 - v) | the uv convention |
+| ``uv_scale_ignored`` | T = rt_shading's model with the mapped objects' uv_scale 1 (or squared) | texture(map, v_uv): uv_scale not applied (or applied twice) |
 | ``diffuse_map_decoded_twice`` | T = rt_shading's model with pow(texel, 2.2) | a linear map decoded again |
 | ``diffuse_map_not_decoded`` | T = rt_shading's model with the PNG map's sRGB values as albedo | no sRGB decode of the map |
 | ``vertex_normal_not_normalised`` | T = rt_shading's model with the vertex normals not unit | normalised only per pixel |
@@ -39,11 +41,12 @@ image itself, against a list of models, each the signature of a classic shading 
 | ``half_vector_not_normalised`` | T = the model with the Blinn base n.(l + v) | h = l + v |
 | ``view_from_origin`` | T = the model with v = normalize(-p) | the view from the world origin |
 | ``feature_not_implemented`` | T = rt_shading's model with ``two_sided``, the normal map or the bump map switched off | a declared feature not implemented |
-| ``holes`` | T = R j / k^2 on pixels a shared triangle edge crosses (j samples hit), T = R elsewhere | rays slipping between triangles |
+| ``holes`` | T = R j / k^2 on pixels a shared triangle edge crosses (j samples hit), T = R elsewhere, leaving at most 0.2 of the error | rays slipping between triangles |
 | ``non_finite`` | where the test's NaN / Inf pixels lie (n.l <= 0, the lobe's base <= 0, n.(l + v)^n > float32's max) | an unguarded pow, division, normalize, sqrt or acos; pow overflowing |
 
 The images decide: geometry per pixel (world position and interpolated normal, rendered by
-rt_shading's ``position`` / ``normal`` fill programs over the scene's meshes) and the scene's
+rt_shading's ``position`` / ``normal`` fill programs over the scene's meshes, the normal turned
+toward the viewer on two-sided materials as the model turns it) and the scene's
 lights and materials give the models their variables; no shader source is read. A finding
 carries its fitted parameter(s), the residual of its fit and the residual of the no-bug model
 (``baseline_residual``), both as RMS over the pixels fitted (of log(T/R) for the ratio models,
@@ -57,7 +60,8 @@ Where the code lies: this module runs the findings over a scene's failing passes
 (``diagnose``) and picks the pixels they fit (``NORMAL_AGREEMENT_MIN``); ``Finding``, ``BUGS``,
 the thresholds and the fitting helpers are in ``validate.judge.diagnosis_common`` (and
 importable from here); the findings are in ``findings_lighting`` (the light and the diffuse
-term: ``missing_inv_pi``, ``constant_factor``, ``no_falloff``, ``missing_cosine``,
+term: ``missing_inv_pi``, ``constant_factor``, ``no_falloff``, ``falloff_exponent``,
+``missing_cosine``, ``attenuation_polynomial``,
 ``missing_clamp``, ``spot_ramp``, ``spot_angle_units``, ``light_reversed``,
 ``spot_axis_reversed``), ``findings_lobes`` (the specular lobe and the view:
 ``phong_blinn_swapped``, ``wrong_exponent``, ``specular_factor``, ``specular_times_cos``,
@@ -66,7 +70,8 @@ term: ``missing_inv_pi``, ``constant_factor``, ``no_falloff``, ``missing_cosine`
 ``back_facing_not_black``,
 ``silhouette_growth``, ``normal_not_renormalised``, ``normal_not_inverse_transpose``,
 ``normal_map_green_inverted``, ``normal_map_not_decoded``, ``texture_v_flipped``,
-``diffuse_map_decoded_twice``, ``diffuse_map_not_decoded``, ``vertex_normal_not_normalised``,
+``uv_scale_ignored``, ``diffuse_map_decoded_twice``, ``diffuse_map_not_decoded``,
+``vertex_normal_not_normalised``,
 ``feature_not_implemented``, ``cube_map_convention``) and ``findings_output`` (the output
 image: ``srgb_encoded``, ``output_clamped``, ``non_finite``, ``holes``), all in ``validate.judge``.
 """

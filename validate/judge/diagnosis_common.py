@@ -66,6 +66,9 @@ BUGS: dict[str, tuple[str, str]] = {
                              "the direction to the light not normalised (n . (light - p)), "
                              "or the falloff 1 / r in place of 1 / r^2 (the ratio alone does "
                              "not tell them apart)"),
+    "falloff_exponent": ("ratio a power r^p of the distance r to the light, p neither 0, 1 "
+                         "nor 2", "a wrong falloff exponent: 1 / r^(2 - p) in place of the "
+                         "inverse square (pow(r2, -1.025), r^-1.9, a typo in the exponent)"),
     "attenuation_polynomial": ("ratio r^2 / (kc + kl r + kq r^2)",
                                "an engine's attenuation 1 / (kc + kl r + kq r^2) in place of "
                                "the inverse square 1 / r^2"),
@@ -101,6 +104,10 @@ BUGS: dict[str, tuple[str, str]] = {
     "texture_v_flipped": ("texture upside down: the model with the maps looked up at 1 - v "
                           "fits", "the uv convention: v flipped (v = 0 at the image's top "
                           "here)"),
+    "uv_scale_ignored": ("texture repeating at the wrong rate: the model with the maps looked "
+                         "up at v_uv (or v_uv * uv_scale^2) fits", "uv_scale not applied in "
+                         "the map lookups (texture(map, v_uv)), or applied twice (`lookup` "
+                         "says which): look up at v_uv * uv_scale"),
     "diffuse_map_decoded_twice": ("texture too dark and too contrasted: the model with "
                                   "pow(texel, 2.2) fits", "the diffuse map decoded twice: its "
                                   "texels are linear already (or the GPU decoded an sRGB "

@@ -4,7 +4,8 @@ of its inverse transpose (``normal_not_inverse_transpose``) or not renormalised
 (``normal_not_renormalised``), the error growing towards silhouettes (``silhouette_growth``),
 a map read with another convention (``normal_map_green_inverted``: the normal map's green
 negated; ``normal_map_not_decoded``: its texel used without * 2 - 1; ``texture_v_flipped``: the
-maps looked up at 1 - v; ``diffuse_map_decoded_twice``), a declared feature switched off
+maps looked up at 1 - v; ``uv_scale_ignored``: at v_uv, or v_uv * uv_scale^2;
+``diffuse_map_decoded_twice``), a declared feature switched off
 (``feature_not_implemented``: two-sided, the normal map, the bump map), and the environment
 looked up along a permuted mirror direction (``cube_map_convention``).
 
@@ -198,7 +199,37 @@ def _convention_findings(scene: Scene, spec: Any, test: np.ndarray, mask: np.nda
         f = Finding(bug, spec.name, dict(parameters), _rms(t - wrong) / scale,
                     _rms(t - right) / scale, detail)
         out.extend([f] if f.score <= explains else [])
+    # uv_scale ignored (or applied twice) in the lookups: the scene re-rendered with every
+    # mapped object's uv_scale 1 (or squared), the one convention a scene value carries. An
+    # object out of view leaves that model equal to the right one (score 1: not named)
+    scaled = [o for o in scene.objects if scene.material_of(o).has_maps
+              and tuple(o.uv_scale) != (1.0, 1.0)]
+    if not scaled:
+        return out
+    if right is None:
+        right = rt_shading.render(scene, options).rgb[mask]
+    fits = {}
+    for lookup, factor in _UV_SCALE_SLIPS.items():
+        wrong_scene = replace(scene, objects=tuple(
+            replace(o, uv_scale=factor(tuple(o.uv_scale))) if o in scaled else o
+            for o in scene.objects))
+        wrong = rt_shading.render(wrong_scene, options).rgb[mask]
+        fits[lookup] = _rms(t - wrong) / scale
+    lookup = min(fits, key=fits.__getitem__)
+    f = Finding("uv_scale_ignored", spec.name, {
+        "lookup": lookup, "uv_scale": ", ".join(f"{o.key} ({o.uv_scale[0]:g}, {o.uv_scale[1]:g})"
+                                                for o in scaled)},
+        fits[lookup], _rms(t - right) / scale,
+        f"the test matches the model with the maps looked up at {lookup}")
+    out.extend([f] if f.score <= CONVENTION_EXPLAINS else [])
     return out
+
+
+# uv_scale's slips in a lookup -> the uv_scale that gives that lookup at v_uv * uv_scale
+_UV_SCALE_SLIPS = {
+    "v_uv (uv_scale ignored)": lambda s: (1.0, 1.0),
+    "v_uv * uv_scale * uv_scale (applied twice)": lambda s: (s[0] * s[0], s[1] * s[1]),
+}
 
 
 _FEATURES = {  # feature -> (the material field, its value switched off)

@@ -1,6 +1,7 @@
 """The diagnosis's findings about the light and the diffuse term (``validate.judge.diagnosis``
 has the table of findings): log(T/R) fitted as a constant (``missing_inv_pi``,
-``constant_factor``), against log r (``no_falloff``, ``light_not_normalised``), as
+``constant_factor``), against log r (``no_falloff``, ``light_not_normalised``, and with the
+exponent free, ``falloff_exponent``), as
 r^2 / (kc + kl r + kq r^2) (``attenuation_polynomial``) and against log(n.l) (``missing_cosine``);
 the error below the light's horizon (``missing_clamp``); the spot's transition and its ramp
 (``spot_ramp``; ``spot_angle_units``, Mitsuba's ramp with an angle in degrees); the model lit
@@ -25,7 +26,19 @@ from validate.judge.diagnosis_common import (
     _rms,
 )
 from validate.judge.pixel_geometry import Geometry, LightField, pass_model
+from validate.scene.classes import EXACT_MAX_REL
 from validate.scene.model import Scene
+
+# The ratio's variation beyond a constant (RMS of log(T/R) about its mean) below which a
+# fitted falloff exponent is not told from a constant ratio: ten times the largest relative
+# error an exact pass may have (EXACT_MAX_REL, 1e-4). A constant ratio of two float32 images
+# varies by round-off (~1e-7); the ratio of an exponent's pixel means against r at the pixel's
+# mean point errs by the footprint's second-order term (~7e-5 on the probes' 64-pixel scenes)
+EXPONENT_RESOLVED = 10 * EXACT_MAX_REL
+# A falloff exponent within this of the inverse square's is a slip in it (2.05, 1.9, 2.2),
+# the band ``falloff_exponent`` names; halfway to 1 / r (``light_not_normalised``) and to
+# 1 / r^2.5 it is another law, or another error that a power of r resembles
+SLIP_EXPONENT = 0.5
 
 
 def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarray) -> list[Finding]:
@@ -33,11 +46,14 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
     base = _rms(lq)
     c = float(np.mean(lq))
     res = _rms(lq - c)
+    exponent = _falloff_exponent_finding(name, lq, light.r, base, res)
     if abs(math.exp(c) / math.pi - 1.0) < 0.02:
         out.append(Finding("missing_inv_pi", name, {"ratio": math.exp(c), "expected": math.pi},
                            res, base))
-    elif abs(c) > 0.01:
-        out.append(Finding("constant_factor", name, {"ratio": math.exp(c)}, res, base))
+    elif abs(c) > 0.01 and exponent is None:
+        # a ratio varying with r, which the exponent explains, is not a constant one
+        out.append(_constant_finding(name, lq, light.r, c, res, base))
+    out.extend([exponent] if exponent else [])
     unnormalised = False
     if light.r is not None and np.ptp(np.log(light.r)) > 0.05:
         p, a, res_r = _linear_fit(np.log(light.r), lq)
@@ -61,6 +77,52 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
                                                         "factor": math.exp(a)},
                                res_c, _rms(lq[ok])))
     return out
+
+
+def _falloff_exponent_finding(name: str, lq: np.ndarray, r: np.ndarray | None, base: float,
+                              res_constant: float) -> Finding | None:
+    """``falloff_exponent``: log(T/R) = a + p log r with p free, the falloff 1 / r^(2 - p)
+    (a slightly wrong exponent: pow(r2, -1.025), r^-1.9). Named where p is not 0, within
+    ``SLIP_EXPONENT`` of it (the other laws' p are ``no_falloff``'s 2 and
+    ``light_not_normalised``'s 1, or a missing cosine on a plane, where r = h / cos; a power
+    law far from the inverse square is what other errors resemble: a gamma-encoded plane's
+    ratio is r^1.64), at the bug's factor 1 (the light's own intensity: r in metres), where
+    the ratio varies beyond a constant by more than ``EXPONENT_RESOLVED`` (else r varies too
+    little over the pixels to tell an exponent from a constant: ``constant_factor`` says so),
+    and the exponent explains at least half of what the constant ratio leaves (EXPLAINS, as
+    ``attenuation_polynomial``)."""
+    if r is None or res_constant <= EXPONENT_RESOLVED or np.ptp(np.log(r)) <= 0.05:
+        return None
+    p, a, res_r = _linear_fit(np.log(r), lq)
+    if res_r > EXPLAINS * res_constant or abs(p) > SLIP_EXPONENT or abs(a) >= FACTOR_MATCH:
+        return None
+    return Finding("falloff_exponent", name, {
+        "exponent_of_r": p, "falloff": f"1 / r^{2.0 - p:.4g}", "factor": math.exp(a)},
+        res_r, base, f"the test matches the falloff 1 / r^{2.0 - p:.4g} in place of 1 / r^2")
+
+
+def _constant_finding(name: str, lq: np.ndarray, r: np.ndarray | None, c: float, res: float,
+                      base: float) -> Finding:
+    """``constant_factor`` at log ratio ``c`` (residual ``res``). Where the pixels' distances
+    r to the light vary too little to resolve an exponent (``EXPONENT_RESOLVED``), the same
+    ratio is the falloff 1 / r^(2 - p) with p = c / mean(log r) and the light's own intensity
+    (factor 1), within what the constant leaves: the finding says that the image cannot tell
+    them apart (for a slip, p within ``SLIP_EXPONENT``)."""
+    params: dict[str, float | str] = {"ratio": math.exp(c)}
+    detail = ""
+    if r is not None:
+        log_r = np.log(r)
+        mean = float(np.mean(log_r))
+        p = c / mean if abs(mean) > 0 else math.inf
+        unresolved = res <= EXPONENT_RESOLVED or float(np.ptp(log_r)) <= 0.05
+        if (unresolved and abs(p) <= SLIP_EXPONENT
+                and _rms(lq - p * log_r) <= max(EXPONENT_RESOLVED, res / EXPLAINS)):
+            params["or_falloff"] = (f"1 / r^{2.0 - p:.4g} (r varies too little over these "
+                                    f"pixels, {float(np.min(r)):.3g} to {float(np.max(r)):.3g}, "
+                                    "to tell a constant from a falloff exponent)")
+            detail = ("the ratio is constant, or the falloff exponent is off: r varies too "
+                      "little here to tell them apart")
+    return Finding("constant_factor", name, params, res, base, detail)
 
 
 def _constant_ratio_finding(name: str, lq: np.ndarray) -> Finding | None:

@@ -341,10 +341,11 @@ def _view_reversed_finding(scene: Scene, name: str, test: np.ndarray, good: np.n
     mats = [scene.material_of(o) for o in scene.objects if (g.ids[good] == o.index + 1).any()]
     if any(m.has_maps for m in mats):
         return None
-    nv = np.einsum("...i,...i", g.normal, g.view)
+    # g.normal is turned toward the viewer on two-sided materials already (the model's flip);
+    # with v reversed the shader turns it away from the camera
     two = per_object_flag(scene, g.ids, lambda m: m.two_sided)
-    n_right = np.where((two & (nv < 0))[..., None], -g.normal, g.normal)
-    n_wrong = np.where((two & (nv > 0))[..., None], -g.normal, g.normal)
+    n_right = g.normal
+    n_wrong = np.where(two[..., None], -g.normal, g.normal)
     reversed_view = replace(g, view=-g.view)
     if light is not None:
         right = pass_model(scene, g, light, n_right)

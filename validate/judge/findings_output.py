@@ -173,7 +173,13 @@ def _holes_finding(scene: Scene, spec: Any, test: np.ndarray, ref: np.ndarray,
     scale = _rms(t)
     if scale == 0:
         return None
-    return Finding("holes", spec.name, {"hole_pixels": float(holes.sum()),
-                                        "samples_lost": float((k2 - hits)[holes].sum())},
-                   _rms(t - model[good]) / scale, _rms(t - ref[good]) / scale,
-                   "the test is the reference with samples along triangle edges left black")
+    f = Finding("holes", spec.name, {"hole_pixels": float(holes.sum()),
+                                     "samples_lost": float((k2 - hits)[holes].sum())},
+                _rms(t - model[good]) / scale, _rms(t - ref[good]) / scale,
+                "the test is the reference with samples along triangle edges left black")
+    # Holes are all of the error: T = R off the hole pixels, and on each the model errs by the
+    # lost samples' departure from the pixel's mean, at most HOLE_COUNT_SLACK of the share of
+    # the pixel it restores. A score above that leaves error the holes do not explain: a
+    # probe's missing highlight (reflect(l, n) on lecture_materials) came within whole samples
+    # on 4 pixels by chance, scoring 0.47 as a second finding (true holes: 0.0002 to 0.02)
+    return f if f.score <= HOLE_COUNT_SLACK else None

@@ -22,10 +22,13 @@ from validate.scene.model import Scene
 @dataclass
 class Geometry:
     position: np.ndarray  # (H, W, 3) float64 world metres
-    normal: np.ndarray  # (H, W, 3) float64 unit world
+    # (H, W, 3) float64 unit world: the shading normal, the interpolated one turned toward the
+    # viewer on two-sided materials (their back sides shade with -n)
+    normal: np.ndarray
     view: np.ndarray  # (H, W, 3) float64 unit, toward the camera
     ids: np.ndarray  # (H, W) int, 0 background, i + 1 scene.objects[i]
-    normal_raw: np.ndarray  # (H, W, 3) float64 world, the interpolated normal, not renormalised
+    # (H, W, 3) float64 world, the interpolated normal, not renormalised (flipped as ``normal``)
+    normal_raw: np.ndarray
     # (H, W) float64: |mean of the pixel's k x k unit sample normals|, 1 where they agree, well
     # below 1 on a crease (a cube's edge: two faces' normals averaged)
     normal_agreement: np.ndarray | None = None
@@ -46,8 +49,22 @@ def geometry(scene: Scene) -> Geometry:
     v = np.asarray(scene.camera.position, np.float64) - p
     v /= np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-30)
     k = scene.render.ssaa
+    ids = pos.object_ids[k // 2::k, k // 2::k]
     raw = aov("normal_raw").rgb.astype(np.float64)
-    return Geometry(p, nrm, v, pos.object_ids[k // 2::k, k // 2::k], raw, agreement)
+    # ``two_sided`` flips n toward the viewer first (DESIGN.md): every model shades a
+    # two-sided back side with -n, and so must the models fitted here. A pixel within 0.02 of
+    # n.v = 0 may have samples on both sides of the flip, whose flipped normals disagree: it
+    # counts as a crease (``normal_agreement`` 0)
+    nv = np.einsum("...i,...i", nrm, v)
+    two = np.zeros(ids.shape, bool)
+    for obj in scene.objects:
+        if scene.material_of(obj).two_sided:
+            two |= ids == obj.index + 1
+    back = two & (nv < 0)
+    nrm = np.where(back[..., None], -nrm, nrm)
+    raw = np.where(back[..., None], -raw, raw)
+    agreement = np.where(two & (np.abs(nv) < 0.02), 0.0, agreement)
+    return Geometry(p, nrm, v, ids, raw, agreement)
 
 
 def per_object(scene: Scene, ids: np.ndarray, value: Any) -> np.ndarray:
@@ -95,7 +112,9 @@ def light_field(scene: Scene, index: int, g: Geometry) -> LightField:
 def pass_model(scene: Scene, g: Geometry, light: LightField, normal: np.ndarray,
                view_gate: bool = True) -> np.ndarray:
     """(H, W, 3) the model of one delta pass at the pixels' mean points with ``normal``
-    (constant materials; zero where n.v <= 0 (unless not ``view_gate``) or n.l <= 0)."""
+    (constant materials; zero where n.v <= 0 (unless not ``view_gate``) or n.l <= 0).
+    ``normal`` is the shading normal, turned toward the viewer on two-sided materials as
+    ``Geometry.normal`` is (a normal derived from it keeps that side)."""
     out = np.zeros(g.position.shape)
     cos = np.einsum("...i,...i", normal, light.to_light)
     nv = np.einsum("...i,...i", normal, g.view)
