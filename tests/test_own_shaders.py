@@ -1233,3 +1233,17 @@ def test_correct_shader_gets_none_of_the_new_findings(scene: str, tmp_path: Path
     assert r.status == "pass", r.verdict.reasons
     every_pass_fails = SimpleNamespace(rel_mae=0.0, max_rel=0.0)
     assert diagnose(r.scene, r.passes, r.interior, every_pass_fails) == []
+
+
+def test_a_pass_within_its_float32_budgets_is_not_diagnosed(tmp_path: Path) -> None:
+    """Found by a probe: the point light's falloff made I / r^2.05 fails its pass; the spot
+    pass beside it is right, over the raw bounds only within its ramp's float32 budget (as the
+    scene's metrics are judged), and was fitted with a spurious wrong_exponent. Passes are
+    diagnosed only where they fail beyond their budgets."""
+    r = run_port("point_intensity[i] / r2", "point_intensity[i] * pow(r2, -1.025)",
+                 "mixed_lights_sphere_on_plane", tmp_path)
+    assert not r.passed
+    named = {(f["pass"], f["bug"]) for f in r.diagnosis}
+    assert ("light[0]", "falloff_exponent") in named, r.diagnosis
+    spot = [i for i, light in enumerate(r.scene.lights) if light.type == "spot"]
+    assert spot and not any(f["pass"] == f"light[{spot[0]}]" for f in r.diagnosis), r.diagnosis

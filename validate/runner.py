@@ -192,7 +192,8 @@ def run_scene(scene: Scene, settings: RunSettings | None = None,
             from validate.judge.diagnosis import diagnose
 
             result.diagnosis = diagnose(scene, result.passes, result.interior,
-                                        result.tolerance)
+                                        result.tolerance,
+                                        within=_passes_within_budget(scene, result))
     except NotApplicableError as err:
         result.not_applicable = str(err)
     except (UserShaderError, ExternalRendererError):
@@ -372,6 +373,38 @@ def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
     result.rel_mae_excess = compare.mean_excess(test, reference, interior, amplified)
     result.max_rel_excess, _ = compare.excess_error(test, reference, interior,
                                                     budget + amplified)
+
+
+def _passes_within_budget(scene: Scene, result: SceneResult) -> set[str]:
+    """The model passes whose raw metrics break the scene's bounds but whose error beyond
+    their float32 budget, and the scene's amplifiers' (spot ramps, map lookups), does not: as
+    the scene's own metrics are judged. The diagnosis leaves them out: a spot pass within its
+    ramp's budget, beside a failing point-light pass, was fitted with a wrong exponent."""
+    tol = result.tolerance
+    if tol is None or result.interior is None or result.raster is None:
+        return set()
+    over = {name: p for name, p in result.passes.items()
+            if not p.reference.stochastic and not p.metrics.nonfinite
+            and not (p.metrics.rel_mae <= tol.rel_mae and p.metrics.max_rel <= tol.max_rel)}
+    if not over:
+        return set()
+    bits = str(result.raster.meta.get("subpixel_bits", ""))
+    displacement = compare.sample_displacement_px(scene, int(bits) if bits.isdigit() else None)
+    parts = [b for b in (spot_ramps.ramp_budget(scene), texture_budget.lookup_budget(scene))
+             if b is not None]
+    amplified = np.sum(parts, axis=0) if parts else 0.0
+    within = set()
+    for name, p in over.items():
+        mask = pass_mask(p.spec, result.raster, result.interior)
+        ref = p.reference.rgb
+        budget = (compare.float32_budget(scene, ref, mask, displacement)
+                  + compare.framebuffer_budget(scene, ref))
+        beyond_max, _ = compare.excess_error(p.raster_rgb, ref, mask, budget + amplified)
+        beyond_mae = (compare.mean_excess(p.raster_rgb, ref, mask, amplified) if parts
+                      else p.metrics.rel_mae)
+        if beyond_max <= tol.max_rel and beyond_mae <= tol.rel_mae:
+            within.add(name)
+    return within
 
 
 def _flag_sources(scene: Scene, full: Any) -> str:

@@ -149,10 +149,12 @@ NORMAL_AGREEMENT_MIN = 1.0 / (1.0 + 1e-2)
 
 # -- the whole scene --------------------------------------------------------------------------
 def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
-             tolerance: Any = None) -> list[dict[str, Any]]:
+             tolerance: Any = None, within: set[str] | frozenset[str] = frozenset()
+             ) -> list[dict[str, Any]]:
     """Findings for the failing model passes of a scene (``validate.runner.PassResult`` per
-    name), the most likely first (see the module doc)."""
-    failing = [p for p in passes.values() if _fails(p, tolerance)]
+    name), the most likely first (see the module doc). ``within``: passes whose metrics break
+    ``tolerance`` only within their float32 budgets (``validate.runner``): not failing."""
+    failing = [p for name, p in passes.items() if name not in within and _fails(p, tolerance)]
     if not failing or interior is None:
         return []
     g = geometry(scene)
