@@ -497,6 +497,27 @@ def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
                                  "*not applicable*needs 'bump_map'*"])
 
 
+def test_plugin_shader_failure_does_not_point_to_a_report_that_leaves_it_out(
+        pytester: pytest.Pytester, tmp_path: Path) -> None:
+    """Found by a probe: with --rt-report, a shader check's failure said "report: DIR/index.html
+    (written at the end of the session)", but the report holds rt_shading's own checks only
+    (the shader's scene was not in it, and the report read "PASS")."""
+    small_copy("point_plane_red", pytester.path, 32)
+    pytester.makepyfile(f"""
+        def test_model(rt_validate):
+            rt_validate("point_plane_red.toml")
+
+        def test_bug(rt_validate):
+            rt_validate("point_plane_red.toml", shader=r"{SHADERS / 'bugs/missing_inv_pi.frag'}")
+    """)
+    report = tmp_path / "rep"
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--rt-report", str(report))
+    result.assert_outcomes(passed=1, failed=1)
+    text = result.stdout.str()
+    assert f"report: {report / 'index.html'} (written" not in text
+    result.stdout.fnmatch_lines([f"*report: not in {report / 'index.html'} (a shader's check*"])
+
+
 def test_cli_render_with_shader_writes_the_users_frame(tmp_path: Path) -> None:
     from validate.scene import imageio
 

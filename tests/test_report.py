@@ -7,6 +7,7 @@ import json
 import re
 from html.parser import HTMLParser
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -406,3 +407,93 @@ def test_the_overview_names_the_likeliest_bug(tmp_path: Path) -> None:
     html = _html(runfolder.make_run(tmp_path / "run", scenes))
     overview = html.split('id="overview-table"', 1)[1].split("</table>", 1)[0]
     assert "likely: missing 1/pi in the &lt;diffuse&gt; term (light[0]); 1 more" in overview
+
+
+def _overview_rows(html: str) -> dict[str, str]:
+    """Scene name -> its overview row's HTML."""
+    body = html.split('id="overview-table"', 1)[1].split("<tbody>", 1)[1].split("</tbody>", 1)[0]
+    rows = {}
+    for row in body.split("<tr ")[1:]:
+        name = re.search(r'<td class="name" data-value="([^"]*)"', row)
+        assert name is not None
+        rows[name.group(1)] = row
+    return rows
+
+
+def test_the_filter_finds_warn_and_the_verdict_column_sorts_worst_first(tmp_path: Path) -> None:
+    """Found by a probe: the filter "warn" found none of the 12 scenes the overview shows as
+    warn (their search text said only "pass"), and sorting by verdict kept warn, regressed and
+    plain passes in one group (all 1) and too-noisy scenes among the failures (0)."""
+    def same(r: np.ndarray) -> np.ndarray:
+        return (r * np.float32(1 + 2e-7)).astype(np.float32)
+
+    scenes = [runfolder.Synthetic("ok", same, True),
+              runfolder.Synthetic("close", same, True, extra={"verdict": "warn"}),
+              runfolder.Synthetic("bad", lambda r: 2 * r, False),
+              runfolder.Synthetic("noisy", same, False, extra={"status": "too_noisy"}),
+              runfolder.Synthetic("worse", same, True),
+              runfolder.Synthetic("na", same, False, extra={"status": "not_applicable",
+                                                            "not_applicable": "no maps"})]
+    regression = {"found": True, "baseline": "/b.json", "updated": "-", "summary": {},
+                  "scenes": [{"name": "worse", "status": "regressed"}]}
+    html = _html(runfolder.make_run(tmp_path / "run", scenes, {"regression": regression}))
+    rows = _overview_rows(html)
+    search = {n: re.search(r'data-search="([^"]*)"', r).group(1).split() for n, r in rows.items()}
+    assert "warn" in search["close"] and "pass" in search["close"]
+    assert "warn" not in search["ok"]
+    rank = {n: int(re.search(r'<td class="verdict" data-value="(\d+)"', r).group(1))
+            for n, r in rows.items()}
+    assert sorted(rank, key=rank.__getitem__) == ["bad", "worse", "noisy", "close", "ok", "na"]
+    # a passing scene's "why" is not in the failures' colour
+    assert '<td class="why why-ok">' in rows["ok"] and '<td class="why why-warn">' in rows["close"]
+    assert '<td class="why">' in rows["bad"]
+
+
+def test_a_regression_shows_values_that_differ(tmp_path: Path) -> None:
+    """Found by a probe: a regressed max_rel_excess read "25.7 -> 25.7 (margin 7.2e-06)": the
+    two values at 3 digits were the same, the change that broke the margin not shown."""
+    from validate.judge import baselines
+
+    def rec(value: float) -> dict[str, Any]:
+        return {"file": str(tmp_path / "s.toml"), "status": "pass", "exact": False,
+                "metrics": {k: {"value": value, "sd": 0.0, "fp": 7.2e-6, "spread": None,
+                                "margin": 7.2e-6, "use": None} for k in baselines.METRICS}}
+
+    path = tmp_path / "baseline.json"
+    (tmp_path / "s.toml").write_text("")
+    base = baselines.build({"s": rec(25.716439)}, path, {})
+    regression = baselines.compare(base, path, {"s": rec(25.716460)})
+    assert regression["scenes"][0]["status"] == "regressed"
+    scenes = [runfolder.Synthetic("s", lambda r: r, True)]
+    html = _html(runfolder.make_run(tmp_path / "run", scenes, {"regression": regression}))
+    section = html.split('id="regression"', 1)[1].split("</section>", 1)[0]
+    assert "25.7 &rarr; 25.7" not in section and "25.7 → 25.7 " not in section
+    assert "25.7164 → 25.7165 (+2.1e-05, margin 7.2e-06: regressed)" in section
+    assert '<td class="fail">25.7164 ' in section  # the metric that regressed, marked
+
+
+def test_the_raster_time_says_what_it_measured(tmp_path: Path) -> None:
+    """Found by a probe: the pytest plugin's report (no frame timed after warm-up) and a
+    --renderer-cmd run (the command's wall time over its passes, process start included) both
+    read "Raster: median frame ... ms" and were plotted as "raster ms per frame (median)"."""
+    def same(r: np.ndarray) -> np.ndarray:
+        return (r * np.float32(1.001)).astype(np.float32)
+
+    first = {"raster": {"frame_ms": [], "first_frame_ms": 14.4, "compile_ms": 5.5,
+                        "readback_ms": 2.0, "resolution": [48, 32], "ssaa": 1,
+                        "triangles": 2, "gl_renderer": "llvmpipe (synthetic)"}}
+    html = _html(runfolder.make_run(tmp_path / "plugin", [
+        runfolder.Synthetic("p", same, True, raster_ms=14.4, extra=first)]))
+    assert "median frame" not in html
+    assert "Raster: first frame 14.4 ms (no frame timed after warm-up" in html
+    assert "raster ms (the first frame: not timed after warm-up)" in html
+    assert "(first frame)</span>" in _overview_rows(html)["p"]
+    html = _html(runfolder.make_run(tmp_path / "cmd", [
+        runfolder.Synthetic("c", same, True, raster_ms=640.0, extra=first)],
+        {"renderer": {"kind": "command", "command": "python r.py {scene} {out}"}}))
+    assert "median frame" not in html and "Raster: first frame" not in html
+    assert "The renderer under test: 640 ms for its passes (the command's wall time" in html
+    assert "the command&#39;s ms for all passes" in html
+    # a run that timed its frames keeps its wording
+    html = _html(runfolder.make_run(tmp_path / "run", [runfolder.Synthetic("r", same, True)]))
+    assert "Raster: median frame 1 ms" in html and "raster ms per frame (median)" in html

@@ -273,3 +273,41 @@ def test_screenshot_of_the_triage_page(page: Page) -> None:
     page.page.screenshot(path=str(path), full_page=True)
     assert path.stat().st_size > 10_000
     assert_offline_and_clean(page)
+
+
+def test_the_overview_fits_the_window_with_its_why_column(browser: Any, tmp_path: Path) -> None:
+    """Found by a probe: with every reference scene the overview was 1551 px wide in a 1400 px
+    window (a shader run's 1458 px), its "why" column (what failed, the likely bug) out of
+    sight: each cell of two parts ("warn regressed", "0.206 (cached)", a bound-use bar and
+    "47397x") kept them on one line. Rows like those of that run, in the tests' 1400 px window."""
+    why = ("interior: rel_mae 0.948 > 2e-05 (and 1 more); max_rel uses 86% of its bound (over "
+           "80%: little margin); judged 92.3% of covered pixels")
+    common = {"class": "approximation", "cached": True, "reference_render_s": 0.206,
+              "judged_fraction": {"value": 0.923}, "verdict_why": why,
+              "metrics": {"rel_mae": 0.0589, "max_rel": 25.8, "psnr": 39.77, "rmse": 0.1,
+                          "pixels": 100}, "flip": {"mean": 0.0238}}
+    tags = ["texture", "bump-map", "point", "sphere", "phong"]
+    scenes = [
+        runfolder.Synthetic("bumpmap_finite_difference_sphere", lambda r: r, True, tags, 14.0,
+                            0.0, extra={**common, "verdict": "warn",
+                                        "bound_use": {"use": 0.86, "loose": []}}),
+        runfolder.Synthetic("checker_horizon_minification", lambda r: 2 * r, False, tags, 17.5,
+                            0.0, extra={**common, "bound_use": {"use": 47397.0, "loose": []}}),
+        runfolder.Synthetic("normalmap_vertex_tangents_sphere", lambda r: r, True, tags, 5.77,
+                            0.0, extra={**common, "verdict": "warn",
+                                        "bound_use": {"use": 0.61, "loose": ["max_rel"]}}),
+    ]
+    regression = {"found": True, "baseline": "/b.json", "updated": "-", "summary": {},
+                  "scenes": [{"name": "bumpmap_finite_difference_sphere",
+                              "status": "regressed"}]}
+    run = runfolder.make_run(tmp_path / "run", scenes, {"regression": regression})
+    for p in open_report(browser, run):
+        width = p.page.evaluate("() => [document.documentElement.scrollWidth, innerWidth]")
+        assert width[0] <= width[1], width
+        right = p.page.evaluate("() => document.querySelector('#overview-table td.why')"
+                                ".getBoundingClientRect().right")
+        assert right <= width[1]
+        # a snake_case name wraps at its underscores, not inside a word
+        name = p.page.locator("#overview-table td.name a").first
+        assert name.evaluate("a => a.innerHTML") == "checker_<wbr>horizon_<wbr>minification"
+        assert_offline_and_clean(p)

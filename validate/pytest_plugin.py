@@ -151,9 +151,11 @@ def resolve_scene_path(scene_file: str | Path, test_file: Path) -> Path:
 
 
 def failure_message(result: Any, images_folder: Path | None,
-                    report: Path | None = None) -> str:
+                    report: Path | None = None, in_report: bool = True) -> str:
     """What a failed check shows, in at most ``MAX_MESSAGE_LINES`` lines: verdict, metrics
-    against the tolerance, the first reason (and how many more), the images, the report."""
+    against the tolerance, the first reason (and how many more), the images, the report
+    (``in_report`` False: a check of the user's shader, which the report, holding rt_shading's
+    own checks, leaves out: said so, not pointed to)."""
     scene = result.scene
     status = {"fail": "FAILED", "too_noisy": "TOO NOISY TO DECIDE"}.get(result.status,
                                                                          result.status)
@@ -176,8 +178,11 @@ def failure_message(result: Any, images_folder: Path | None,
         lines[-1] += f"; likely: {findings[0]['summary']}"
     if images_folder is not None:
         lines.append(f"  images: {images_folder}")
-    if report is not None:
+    if report is not None and in_report:
         lines.append(f"  report: {report / REPORT_PAGE} (written at the end of the session)")
+    elif report is not None:
+        lines.append(f"  report: not in {report / REPORT_PAGE} (a shader's check: the report "
+                     "holds rt_shading's own checks)")
     return "\n".join(lines[:MAX_MESSAGE_LINES])
 
 
@@ -239,7 +244,8 @@ def rt_validate(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[...,
         folder = base / "scenes" / _folder_name(scene.name)
         results_io.write_scene_images(folder, result)
         if result.status != "pass":
-            pytest.fail(failure_message(result, folder, report_dir(config)), pytrace=False)
+            pytest.fail(failure_message(result, folder, report_dir(config),
+                                        in_report=renderer is None), pytrace=False)
         return result
 
     return check

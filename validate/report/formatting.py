@@ -33,6 +33,26 @@ def _metric(d: dict[str, Any] | None, key: str, digits: int = 3) -> str:
     return _fmt(value, digits)
 
 
+def _change(entry: dict[str, Any] | None) -> str:
+    """A baseline comparison's metric (``{"baseline", "current", "margin", "status"}``,
+    validate.judge.baselines) as ``b -> c (+d, margin m: status)``, the two values with as many
+    digits as it takes to tell them apart: a regression of 2e-5 on 25.7 read "25.7 -> 25.7"."""
+    if not isinstance(entry, dict):
+        return "-"
+    b, c = entry.get("baseline"), entry.get("current")
+    if not (isinstance(b, int | float) and isinstance(c, int | float)):
+        return f"{_fmt(b)} \u2192 {_fmt(c)}"
+    digits = 3
+    while digits < 12 and b != c and f"{b:.{digits}g}" == f"{c:.{digits}g}":
+        digits += 1
+    text = f"{b:.{digits}g} \u2192 {c:.{digits}g} ({c - b:+.2g}"
+    if isinstance(entry.get("margin"), int | float):
+        text += f", margin {entry['margin']:.2g}"
+    if entry.get("status"):
+        text += f": {entry['status']}"
+    return text + ")"
+
+
 def _sortval(d: dict[str, Any] | None, key: str) -> str:
     """A number JavaScript's Number() parses ("" = missing, sorts last)."""
     if not d:

@@ -29,11 +29,12 @@ from typing import Any
 
 import numpy as np
 from jinja2 import Environment, PackageLoader, select_autoescape
+from markupsafe import Markup, escape
 
 from validate.errors import ImageError, ReportError
 from validate.judge import falsecolor
 from validate.report import triage, viewdata
-from validate.report.formatting import _fmt, _metric, _scalar_items, _sortval
+from validate.report.formatting import _change, _fmt, _metric, _scalar_items, _sortval
 from validate.report.sweeps import sweep_views
 from validate.report.workers import in_pool
 from validate.scene import imageio
@@ -253,14 +254,35 @@ def write_view_data(folder: Path, scene: dict[str, Any], view_id: str) -> dict[s
 
 
 # -- sweeps ---------------------------------------------------------------------------------
+def _wbr(text: Any) -> Markup:
+    """``text`` escaped, with a line-break opportunity after each ``_``: a long snake_case
+    name wraps at its words (a word that may break anywhere broke mid-word)."""
+    return Markup(str(escape(str(text))).replace("_", "_<wbr>"))
+
+
+# The overview's verdict column sorts worst first (ascending): what fails the run, then what
+# makes it undecided, then the quality warnings, then the passes; never-judged scenes last.
+VERDICT_RANK = {"fail": 0, "regressed": 1, "too_noisy": 2, "warn": 3, "pass": 4,
+                "not_applicable": 5}
+
+
+def verdict_rank(scene: dict[str, Any], state: str) -> int:
+    """The sort key of a scene's verdict cell (``state``: triage.scene_state)."""
+    if state == "pass" and scene.get("verdict") == "warn":
+        return VERDICT_RANK["warn"]
+    return VERDICT_RANK[state]
+
+
 def _environment() -> Environment:
     env = Environment(loader=PackageLoader("validate.report", "templates"),
                       autoescape=select_autoescape(default=True, default_for_string=True),
                       trim_blocks=True, lstrip_blocks=True)
     env.filters["fmt"] = _fmt
+    env.filters["wbr"] = _wbr
     env.filters["pct"] = lambda v: "-" if v is None else f"{100 * v:.3g}%"
     env.globals["metric"] = _metric
     env.globals["sortval"] = _sortval
+    env.globals["change"] = _change
     return env
 
 
@@ -285,6 +307,27 @@ def tested_name(data: dict[str, Any]) -> str:
     if renderer.get("kind") == "shader" and renderer.get("fragment"):
         return f"shader {Path(str(renderer['fragment'])).name}"
     return "the renderer under test"
+
+
+def timing_kind(data: dict[str, Any], scene: dict[str, Any]) -> str:
+    """What a scene's ``raster_ms`` measured: ``median`` (frames timed after warm-up, as
+    results.json's contract says), ``first`` (no frame timed after the first: the pytest
+    plugin's checks, ``--frames 0``; compile and first-use costs included) or ``command``
+    (a ``--renderer-cmd`` run: the command's wall time over the scene's passes, one process
+    per pass)."""
+    renderer = data.get("renderer")
+    if isinstance(renderer, dict) and renderer.get("kind") == "command":
+        return "command"
+    raster = scene.get("raster")
+    if isinstance(raster, dict) and "frame_ms" in raster and not raster.get("frame_ms"):
+        return "first"
+    return "median"
+
+
+TIMING_AXIS = {"median": "raster ms per frame (median)",
+               "first": "raster ms (the first frame: not timed after warm-up)",
+               "command": "the command's ms for all passes (process start included)",
+               "mixed": "raster ms (median, or the first frame where not timed after warm-up)"}
 
 
 def load_run(folder: Path) -> dict[str, Any]:
@@ -335,6 +378,8 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
         views[i] = v
         if problem:
             problems[i] = problem
+    timings = {i: timing_kind(data, s) for i, s in enumerate(scenes)}
+    kinds = set(timings.values())
     page = {
         "data": data,
         "summary": data.get("summary") or {},
@@ -343,12 +388,15 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
                     "view_problem": problems.get(i, ""),
                     "bars": error_bars(scenes[i]),
                     "state": triage.scene_state(scenes[i], regressed),
+                    "verdict_rank": verdict_rank(scenes[i],
+                                                 triage.scene_state(scenes[i], regressed)),
                     "class": triage.scene_class(scenes[i]),
                     "accept": (triage.accept_command(results_path, str(scenes[i].get("name")),
                                                      files.get(str(scenes[i].get("name"))))
                                if not test_renderer and triage.scene_state(scenes[i], regressed)
                                in ("fail", "regressed") else ""),
                     "tolerance_note": _tolerance_note(scenes[i]),
+                    "timing": timings[i],
                     "extras": _scalar_items(scenes[i], KNOWN_SCENE_KEYS),
                     "pass_extras": {n: _scalar_items(p, KNOWN_PASS_KEYS)
                                     for n, p in (scenes[i].get("passes") or {}).items()
@@ -364,7 +412,8 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
         "results_path": str(results_path),
         "scene_errors": [e for e in data.get("scene_errors") or [] if isinstance(e, dict)],
         "plots": [scatter(scenes, "raster_ms", "rel_mae", "raster time against error",
-                          "raster ms per frame (median)", "rel_mae (interior)"),
+                          TIMING_AXIS[kinds.pop() if len(kinds) == 1 else "mixed"],
+                          "rel_mae (interior)"),
                   scatter(scenes, "reference_render_s", "rel_mae", "reference time against error",
                           "reference s (all passes, as timed when rendered)",
                           "rel_mae (interior)", x_fallback="reference_s")],
