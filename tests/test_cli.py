@@ -367,3 +367,40 @@ def test_run_prints_a_warning_verdict_as_warn(tmp_path: Path, gl_context, mitsub
     assert lines[flat].split()[:2] == ["warn", "flat"], lines
     assert "relaxed bounds" in lines[flat + 1], lines
     assert any(line.split()[:2] == ["pass", "ok"] for line in lines), lines
+
+
+def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path: Path) -> None:
+    """SIGTERM (a cancelled CI job, `timeout`) ended `validate run` at once, as SIGKILL does:
+    exit -15 without a word and its staging folder `.out.HOST-PID.*` left beside --out (until a
+    later run into the same folder). It is now handled as Ctrl-C: the staging folder is removed,
+    exit 143, "terminated" said; the reference cache stays whole."""
+    import signal
+    import time
+
+    from tests.conftest import REFERENCE_SCENES
+
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    scenes = [str(REFERENCE_SCENES / n) for n in (
+        "point_plane_red.toml", "spot_plane_cone.toml", "directional_plane_tilted.toml",
+        "lecture_materials.toml", "sphere_highlight.toml", "cube_point_phong.toml")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "validate", "run", *scenes, "--out", str(out), "--cache-dir",
+         str(cache), "--no-sweeps", "--no-baseline", "--jobs", "1", "--frames", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    deadline = time.monotonic() + 120
+    # signalled once the first scene's files are in the staging folder (rendering under way)
+    while not list(tmp_path.glob(".out.*/scenes/*/*")) and proc.poll() is None:
+        assert time.monotonic() < deadline, "the run never wrote a scene into its staging folder"
+        time.sleep(0.02)
+    if proc.poll() is not None:
+        pytest.skip("the run ended before it could be signalled")
+    proc.send_signal(signal.SIGTERM)
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 143, output
+    assert "terminated" in output
+    assert not list(tmp_path.glob(".out.*")), output  # no staging folder left
+    assert not out.exists()
+    assert main(["refs", "--verify", "--cache-dir", str(cache)]) == 0
+    assert not list(cache.rglob("*.tmp"))

@@ -154,6 +154,11 @@ def test_merged_shards_equal_the_whole_run(runs) -> None:  # type: ignore[no-unt
     # the cache's counts add up over the shards; the provenance names them
     assert merged["cache"]["hits"] == shard1["cache"]["hits"] + shard2["cache"]["hits"]
     assert [s["shard"] for s in merged["provenance"]["shards"]] == ["1/2", "2/2"]
+    # every shard digests every scene and sweep of the run, alike
+    inputs = shard1["shard"]["inputs"]
+    assert inputs == shard2["shard"]["inputs"]
+    assert sorted(inputs["scenes"]) == sorted(e["name"] for e in whole["scenes"])
+    assert list(inputs["sweeps"]) == ["tiny_ssaa"]
     assert (root / "merged" / "index.html").is_file()
     assert "shard" not in merged and "shard" not in whole
 
@@ -278,6 +283,9 @@ def test_merge_counts_the_scene_files_that_did_not_load(tmp_path, capsys) -> Non
     ("shard.baseline", {"path": "scenes/baseline.json", "strict": False}),
     ("renderer", {"kind": "shader", "fragment": "phong.frag", "vertex": None, "features": []}),
     ("provenance", {"settings": {"variant_requested": None, "reference_spp_override": 64}}),
+    # --reference-target native on one machine: its references have another round-off
+    ("provenance", {"settings": {"variant_requested": None, "reference_spp_override": None,
+                                 "reference_target_requested": "native"}}),
 ])
 def test_merge_refuses_shards_run_with_other_settings_in_either_order(
         tmp_path, capsys, key, value) -> None:  # type: ignore[no-untyped-def]
@@ -334,3 +342,87 @@ def test_merge_refuses_to_lose_the_baseline_the_shards_found(tmp_path, capsys, m
     err = capsys.readouterr().err.replace("\n", "")
     assert "scenes/baseline.json" in err and "--baseline" in err, err
     assert not out.exists()
+
+
+def test_a_run_records_the_reference_target_it_asked_for(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """What the merge compares: the target requested, not the one in force (a machine that
+    cannot pin the portable target runs its native one, and is still the same run)."""
+    from validate.reference.mitsuba import targets
+    from validate.report import results
+    from validate.runner import RunSettings
+
+    for name in ("native", "portable"):
+        monkeypatch.setenv(targets.ENV_VAR, name)
+        settings = results.provenance([], RunSettings())["settings"]
+        assert settings["reference_target_requested"] == name
+
+
+def _scene_folder(root: Path) -> Path:
+    """A scene folder with a textured scene and its texture (no rendering)."""
+    root.mkdir(parents=True)
+    shutil.copy(REFERENCE_SCENES / "texture_plane_point_nearest.toml", root)
+    (root / "textures").mkdir()
+    shutil.copy(REFERENCE_SCENES / "textures" / "checker_marked.png", root / "textures")
+    return root / "texture_plane_point_nearest.toml"
+
+
+def test_a_scene_digest_is_its_content_not_its_folder(tmp_path: Path) -> None:
+    from validate.scene.loader import load_scene
+    from validate.shards import scene_digest
+
+    one, two = _scene_folder(tmp_path / "a"), _scene_folder(tmp_path / "b")
+    assert scene_digest(load_scene(one)) == scene_digest(load_scene(two))
+    two.write_text(two.read_text().replace("\n", "\r\n"))  # another checkout's line endings
+    assert scene_digest(load_scene(one)) == scene_digest(load_scene(two))
+    png = two.parent / "textures" / "checker_marked.png"  # the same file name, other pixels
+    from PIL import Image
+
+    image = Image.open(png).convert("RGB")
+    image.putpixel((0, 0), (1, 2, 3))
+    image.save(png)
+    assert scene_digest(load_scene(one)) != scene_digest(load_scene(two))
+    # a change to how it is judged only (not what it renders) is another scene file too
+    three = _scene_folder(tmp_path / "c")
+    text = three.read_text()
+    assert "\n[expect]\n" in text
+    three.write_text(text.replace("\n[expect]\n", "\n[expect]\nrel_mae = 1e-5\n", 1))
+    assert scene_digest(load_scene(three)) != scene_digest(load_scene(one))
+
+
+def test_merge_refuses_shards_that_ran_other_scene_files(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """Shards run on scene folders holding the same names (another checkout: a scene edited in
+    between, or another folder) merged into a run nobody ran; the scene is named, either order."""
+    inputs = {"scenes": {"alpha": "a" * 64, "beta": "b" * 64}, "sweeps": {}}
+    edited = {"scenes": {"alpha": "a" * 64, "beta": "e" * 64}, "sweeps": {}}
+    folders = _synthetic_shards(tmp_path, shard1={"shard.inputs": inputs},
+                                shard2={"shard.inputs": edited})
+    out = tmp_path / "merged"
+    for order in (folders, folders[::-1]):
+        assert _run("merge", *map(str, order), "--out", str(out)) == 2
+        err = capsys.readouterr().err.replace("\n", "")
+        assert f"{order[1] / 'results.json'}: shard.inputs.scenes.beta" in err, err
+        assert "not shards of one run" in err
+    assert not out.exists() and not list(tmp_path.glob(".merged.*"))
+    # the same inputs merge
+    same = _synthetic_shards(tmp_path / "same", shard1={"shard.inputs": inputs},
+                             shard2={"shard.inputs": inputs})
+    assert _run("merge", *map(str, same), "--out", str(out)) == 0
+
+
+def test_merge_names_every_machine_of_the_shards(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Shards on two GL drivers: the merged provenance was the first shard's alone, and the
+    page said every scene (and every time) came from its GL renderer."""
+    other = "llvmpipe (LLVM 15.0.6, 128 bits)"
+    folders = _synthetic_shards(tmp_path)
+    data = _results(folders[1])
+    data["provenance"]["gl"] = {"gl_renderer": other}
+    for e in data["scenes"]:
+        e["raster"]["gl_renderer"] = other
+    (folders[1] / "results.json").write_text(json.dumps(data))
+    out = tmp_path / "merged"
+    assert _run("merge", *map(str, folders), "--out", str(out)) == 0
+    shards = _results(out)["provenance"]["shards"]
+    assert [s["gl"]["gl_renderer"] for s in shards] == ["llvmpipe (synthetic)", other]
+    page = (out / "index.html").read_text()
+    assert f"{other} (1 scene)" in page and "llvmpipe (synthetic) (1 scene)" in page
+    assert "these scenes ran on 2" in page

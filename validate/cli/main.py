@@ -13,6 +13,8 @@ when a cache entry is corrupt. ``merge`` exits as the merged run would have (``r
 2 when its folders are not the shards of one run.
 Exit codes of ``compare`` (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel mismatch,
 4 an input could not be read (or the arguments are invalid).
+Interrupted: 130 (Ctrl-C, SIGINT), 143 (SIGTERM: a CI job cancelled, ``timeout``); either way
+the command's half-written output (a run's or merge's staging folder) is removed first.
 """
 
 from __future__ import annotations
@@ -84,10 +86,35 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is (a KeyboardInterrupt: the staging folder and the cache's
+    temporary files are removed on the way out), but with exit status 143 (128 + 15). Without it
+    SIGTERM ended the process at once, as SIGKILL does, leaving the staging folder to the next
+    run into the same destination."""
+
+
+EXIT_TERMINATED = 143
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+def _handle_sigterm() -> None:
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread() and \
+            signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default: this program's, ``sys.argv[1:]``); the exit
     status."""
     whole_process = argv is None  # the process is this command (commands may tune it)
+    if whole_process:
+        _handle_sigterm()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv[0] if argv else None)
     out = LazyConsole()
@@ -129,36 +156,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValidateError as err:
         out.print(f"[red]error:[/] {esc(err)}")
         return EXIT_ERROR
-    except KeyboardInterrupt:
-        out.print("[red]interrupted[/]")
-        return 130
+    except KeyboardInterrupt as err:
+        return _interrupted_exit(out, err)
     except Exception as err:
         from rt_shading.errors import RtShadingError
 
         if isinstance(err, RtShadingError):
             out.print(f"[red]error:[/] {esc(err)}")
             return EXIT_ERROR
-        if _interrupted(err):
-            out.print("[red]interrupted[/]")
-            return 130
+        cause = _interrupted(err)
+        if cause is not None:
+            return _interrupted_exit(out, cause)
         raise
     finally:
         if remove_handler is not None:
             remove_handler()
 
 
-def _interrupted(err: BaseException) -> bool:
-    """Whether ``err`` comes of a KeyboardInterrupt: Ctrl-C while an extension module runs
+def _interrupted_exit(out: LazyConsole, err: BaseException) -> int:
+    if isinstance(err, Terminated):
+        out.print("[red]terminated[/] (SIGTERM)")
+        return EXIT_TERMINATED
+    out.print("[red]interrupted[/]")
+    return 130
+
+
+def _interrupted(err: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt ``err`` comes of, if any: Ctrl-C while an extension module runs
     Python code (Mitsuba's ``set_variant`` importing its integrators) reaches us as the
     extension's SystemError or RuntimeError with the KeyboardInterrupt as its cause."""
     seen: set[int] = set()
     cause: BaseException | None = err
     while cause is not None and id(cause) not in seen:
         if isinstance(cause, KeyboardInterrupt):
-            return True
+            return cause
         seen.add(id(cause))
         cause = cause.__cause__ or cause.__context__
-    return False
+    return None
 
 
 def _exit_at_once(code: int) -> None:

@@ -43,7 +43,8 @@ def add_parser(sub: Any) -> None:
         epilog="""exit status: the merged run's, as `validate run` without --shard would have
 exited (0 pass, 1 fail or regressed, 2 a scene's error or a scene file that did not load,
 3 too noisy); 2 also when the folders are not the shards of one run (a shard missing or given
-twice, other scene lists, another baseline, renderer, variant or --reference-spp) or --out is
+twice, other scene lists or scene files, another baseline, renderer, variant, --reference-spp
+or --reference-target) or --out is
 or holds one of them; nothing is written then.""")
     p.add_argument("folders", nargs="+", metavar="DIR",
                    help="the shards' run folders (any order)")

@@ -77,15 +77,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     shard_record = None
     whole_run = scenes  # the baseline's default folder is the whole run's, whatever the shard
     if args.shard:
-        from validate.shards import parse_shard
+        from validate.shards import input_digests, parse_shard
 
         shard = parse_shard(args.shard)
         all_scenes = [s.name for s in scenes]
         all_sweeps = [s.name for s in sweep_specs]
+        inputs = input_digests(scenes, sweep_specs)  # every scene's, not only this shard's
         scenes = [scenes[i] for i in shard.select(all_scenes)]
         sweep_specs = [sweep_specs[i] for i in shard.select(all_sweeps)]
         shard_record = {"index": shard.index, "count": shard.count, "scenes": all_scenes,
-                        "sweeps": all_sweeps, "baseline": None, "code": baselines.code_digest()}
+                        "sweeps": all_sweeps, "baseline": None, "code": baselines.code_digest(),
+                        "inputs": inputs}
     settings = RunSettings(variant=args.variant, timing_frames=args.frames,
                            reference_spp=args.reference_spp, renderer=renderer)
     from validate.jobs import RunJobs, default_jobs

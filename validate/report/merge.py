@@ -13,7 +13,8 @@ run folder as ``validate run`` would have written it without ``--shard``:
 - ``regression``: recomputed from the entries' ``baseline_record`` against the baseline the
   shards used (so no scene is "not run" just because another shard ran it);
 - ``cache``: the shards' counts added up; ``provenance``: the first shard's, with ``shards``
-  naming every shard's folder, host, command and creation time;
+  naming every shard's folder, host, platform, command, creation time, GL driver and Mitsuba
+  (reference target);
 - ``summary``: ``validate.report.results.run_summary``, the same function a whole run uses;
 - the report, rendered from the merged folder alone (``validate.report.page``).
 
@@ -91,6 +92,10 @@ CONFIGURATION = (
     (("renderer", "kind"), "renderer under test (--shader, --renderer-cmd)"),
     (("provenance", "settings", "variant_requested"), "Mitsuba variant (--variant)"),
     (("provenance", "settings", "reference_spp_override"), "--reference-spp"),
+    # another target's references have other round-off: its scenes would be "not comparable"
+    # with the baseline in a run that reads as one
+    (("provenance", "settings", "reference_target_requested"),
+     "reference target (--reference-target)"),
 )
 
 
@@ -98,6 +103,30 @@ def _get(data: dict[str, Any], path: Sequence[str]) -> Any:
     for key in path:
         data = data.get(key) if isinstance(data, dict) else None  # type: ignore[assignment]
     return data
+
+
+def _check_inputs(path: Path, shard: dict[str, Any], first_path: Path,
+                  first: dict[str, Any]) -> None:
+    """The shards of one run ran the same scene and sweep files: the same names holding other
+    scenes (another checkout, another scene folder) would merge into a run nobody ran."""
+    mine, theirs = shard.get("inputs"), first.get("inputs")
+    if mine == theirs:
+        return
+    if not (isinstance(mine, dict) and isinstance(theirs, dict)):
+        raise ShardError(f"{path}: {SHARD_KEY}.inputs: {'missing' if mine is None else mine!r}"
+                         f", but {first_path} has "
+                         f"{'none' if theirs is None else 'the digests of its scene files'}: "
+                         "not shards of one run")
+    for key in ("scenes", "sweeps"):
+        a, b = mine.get(key) or {}, theirs.get(key) or {}
+        for name in sorted(set(a) | set(b)):
+            if a.get(name) != b.get(name):
+                raise ShardError(f"{path}: {SHARD_KEY}.inputs.{key}.{name}: the {key[:-1]} "
+                                 f"{name!r} differs from the one {first_path} ran (another "
+                                 f"file, or another version of it or of its assets): not "
+                                 "shards of one run")
+    raise ShardError(f"{path}: {SHARD_KEY}.inputs: differs from {first_path}'s: not shards of "
+                     "one run")
 
 
 def _check_shards(folders: Sequence[Path], runs: Sequence[dict[str, Any]]) -> None:
@@ -111,6 +140,7 @@ def _check_shards(folders: Sequence[Path], runs: Sequence[dict[str, Any]]) -> No
                 raise ShardError(f"{path}: {SHARD_KEY}.{key}: differs from "
                                  f"{folders[0] / 'results.json'}'s: not shards of one run"
                                  + (" (another version of the code)" if key == "code" else ""))
+        _check_inputs(path, shard, folders[0] / "results.json", first)
         for where, what in CONFIGURATION:
             mine, theirs = _get(data, where), _get(runs[0], where)
             if mine != theirs:
@@ -278,7 +308,10 @@ def merge_runs(folders: Sequence[str | os.PathLike[str]], out_dir: str | os.Path
         provenance = dict(runs[0].get("provenance") or {})
         provenance["shards"] = [
             {"folder": str(p), "shard": f"{r[SHARD_KEY]['index']}/{r[SHARD_KEY]['count']}",
-             **{k: (r.get("provenance") or {}).get(k) for k in ("host", "command", "created")}}
+             # each machine's own GL driver and reference target: the first shard's, at the
+             # top, are not every scene's (each scene's entry names its GL renderer too)
+             **{k: (r.get("provenance") or {}).get(k)
+                for k in ("host", "platform", "command", "created", "gl", "mitsuba")}}
             for p, r in sorted(zip(paths, runs, strict=True),
                                key=lambda pr: pr[1][SHARD_KEY]["index"])]
         if command:

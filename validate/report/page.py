@@ -343,6 +343,23 @@ def load_run(folder: Path) -> dict[str, Any]:
     return data
 
 
+def gl_renderers(data: dict[str, Any], scenes: list[dict[str, Any]]) -> list[tuple[str, int]]:
+    """(GL renderer, how many scenes ran on it), most scenes first: one entry for a run on one
+    machine; a merge of shards run on several (``validate merge``) names each, since its
+    provenance is the first shard's. Without per-scene records: the run's provenance."""
+    counts: dict[str, int] = {}
+    for s in scenes:
+        raster = s.get("raster")
+        name = raster.get("gl_renderer") if isinstance(raster, dict) else None
+        if isinstance(name, str) and name:
+            counts[name] = counts.get(name, 0) + 1
+    if not counts:
+        gl = (data.get("provenance") or {}).get("gl")
+        name = gl.get("gl_renderer") if isinstance(gl, dict) else None
+        return [(str(name), 0)] if name else []
+    return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+
+
 def write_report(folder: str | Path, results_path: str | Path | None = None) -> Path:
     """Render ``folder/index.html`` (and its assets and view data) from the folder's files.
 
@@ -406,6 +423,7 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
                                          if isinstance(d, dict)}}
                    for i in order],
         "tested": tested,
+        "gl_renderers": gl_renderers(data, scenes),
         "run_extras": _scalar_items(data, KNOWN_RUN_KEYS),
         "run_verdict": triage.run_verdict(data),
         "verdict_text": triage.VERDICT_TEXT,

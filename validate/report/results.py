@@ -63,8 +63,17 @@ def provenance(results: list[SceneResult], settings: RunSettings) -> dict[str, A
             "timing_frames": settings.timing_frames,
             "warmup_frames": settings.warmup_frames,
             "reference_spp_override": settings.reference_spp,
+            # the LLVM target asked for (--reference-target; the one in force, which a machine
+            # without AVX2 cannot pin, is provenance.mitsuba.reference_target)
+            "reference_target_requested": _requested_target(),
         },
     }
+
+
+def _requested_target() -> str:
+    from validate.reference.mitsuba import targets
+
+    return targets.requested_target()
 
 
 def scene_entry(r: SceneResult, images: dict[str, str],
@@ -277,11 +286,11 @@ class RunFolder:
         remove_abandoned(self.out_dir)
         self.staging = Path(tempfile.mkdtemp(prefix=owned_prefix(self.out_dir.name),
                                              dir=self.out_dir.parent))
-        self.exrs = exrs
-        taken: set[str] = set()
-        self.scene_dirs = [_safe_dirname(name, taken) for name in scene_names]
         self.done = False
-        try:
+        try:  # (an interrupt from here on removes the staging folder)
+            self.exrs = exrs
+            taken: set[str] = set()
+            self.scene_dirs = [_safe_dirname(name, taken) for name in scene_names]
             os.chmod(self.staging, imageio.default_mode(directory=True))
         except BaseException:
             self.discard()
