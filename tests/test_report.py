@@ -497,3 +497,16 @@ def test_the_raster_time_says_what_it_measured(tmp_path: Path) -> None:
     # a run that timed its frames keeps its wording
     html = _html(runfolder.make_run(tmp_path / "run", [runfolder.Synthetic("r", same, True)]))
     assert "Raster: median frame 1 ms" in html and "raster ms per frame (median)" in html
+
+
+def test_speed_plot_points_are_coloured_by_the_three_way_verdict(tmp_path: Path) -> None:
+    # a warn scene passed (exit 0) but is not a plain pass: drawn apart from the passes
+    scenes = [runfolder.Synthetic("warned", lambda r: (r * np.float32(1.001)).astype(np.float32),
+                                  True, [], 1.0, 1.0, extra={"verdict": "warn"}),
+              runfolder.Synthetic("plain", lambda r: (r * np.float32(1.002)).astype(np.float32),
+                                  True, [], 2.0, 2.0, extra={"verdict": "pass"})]
+    data = json.loads((runfolder.make_run(tmp_path / "run", scenes) / "results.json").read_text())
+    plot = report.scatter(data["scenes"], "raster_ms", "rel_mae", "t", "x", "y")
+    assert {p["name"]: p["verdict"] for p in plot.points} == {"warned": "warn", "plain": "pass"}
+    html = _html(tmp_path / "run")
+    assert html.count('class="pt pt-warn"') == 2 and html.count('class="pt pt-pass"') == 2

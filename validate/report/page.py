@@ -113,7 +113,8 @@ def scatter(scenes: list[dict[str, Any]], x_key: str, y_key: str, title: str, x_
             skipped += 1
     if skipped:
         plot.note = (f"{skipped} scene(s) without a positive, finite {x_key} and {y_key} "
-                     "are not shown (an exact match has error 0)")
+                     "are not shown (an exact match has error 0; a scene not applicable to "
+                     "the renderer under test, or that did not render, has neither)")
     if not rows:
         return plot
     x_lo, x_hi = _log_axis([r[0] for r in rows])
@@ -134,6 +135,11 @@ def scatter(scenes: list[dict[str, Any]], x_key: str, y_key: str, title: str, x_
     for x, y, s, index in rows:
         plot.points.append({"x": round(px(x), 2), "y": round(py(y), 2), "name": s["name"],
                             "passed": bool(s.get("passed")), "anchor": f"scene-{index + 1}",
+                            # pass, warn or fail (results.json's three-way verdict; an older
+                            # folder without it: passed or not)
+                            "verdict": (s.get("verdict") if s.get("verdict") in
+                                        ("pass", "warn", "fail") else
+                                        "pass" if s.get("passed") else "fail"),
                             "text": f"{s['name']}: {x_key} {x:.3g}, {y_key} {y:.3g}"})
     return plot
 
