@@ -510,3 +510,13 @@ def test_speed_plot_points_are_coloured_by_the_three_way_verdict(tmp_path: Path)
     assert {p["name"]: p["verdict"] for p in plot.points} == {"warned": "warn", "plain": "pass"}
     html = _html(tmp_path / "run")
     assert html.count('class="pt pt-warn"') == 2 and html.count('class="pt pt-pass"') == 2
+
+
+def test_a_deviation_layer_says_which_pass_it_departs_from() -> None:
+    from validate.report import viewdata
+
+    label = viewdata.layer_label("shadow[2]")
+    assert "light[2] alone" in label and "not the sum" in label
+    assert "ambient term alone" in viewdata.layer_label("ambient_occlusion")
+    assert viewdata.layer_label("reference") == "Mitsuba (sum of passes)"
+    assert viewdata.layer_label("something_new") == "something_new"

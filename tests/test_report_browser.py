@@ -326,7 +326,8 @@ def test_real_run_report_in_the_browser(browser: Any, gl_context: Any, mitsuba_v
     for p in open_report(browser, out):
         viewer = p.viewer("v1")
         assert [o for o in viewer.locator(".ab-b option").all_inner_texts()] == [
-            "Mitsuba (sum of passes)", "rt_shading", "shadow[0]"]
+            "Mitsuba (sum of passes)", "rt_shading",
+            "shadow[0]: Mitsuba, light[0] alone, shadowed (against that pass, not the sum)"]
         before = p.pixel("v1", "raster", 128, 200)
         viewer.locator(".ev").press("End")
         assert p.pixel("v1", "raster", 128, 200) != before

@@ -29,6 +29,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import re
 import zlib
 from pathlib import Path
 from typing import Any
@@ -46,7 +47,22 @@ VIEW_DATA_FILE = "view.js"
 ENCODING = "half+delta+bytes, one deflate+base64 blob"
 ERROR_LOG10_RANGE = falsecolor.ERROR_LOG10_RANGE
 ERROR_LOG10_MAX = 2.0  # the relative-error colour scale never reaches beyond 10^2
-LAYER_LABELS = {"reference": "Mitsuba (sum of passes)", "raster": "rt_shading"}
+LAYER_LABELS = {"reference": "Mitsuba (sum of passes)", "raster": "rt_shading",
+                "ambient_occlusion": "ambient_occlusion: Mitsuba, the ambient term alone, "
+                                     "occluded (against that pass, not the sum)",
+                "parallax": "parallax: Mitsuba, the reflection alone, the environment at its "
+                            "finite distance (against that pass, not the sum)"}
+
+
+def layer_label(name: str) -> str:
+    """The viewer's label of a layer: a deviation (Mitsuba's shadowed / occluded render of one
+    model pass) says which pass it departs from, so that flipping it against the sum of passes
+    is not read as a darkening of the whole image."""
+    shadow = re.fullmatch(r"shadow\[(\d+)\]", name)
+    if shadow:
+        return (f"{name}: Mitsuba, light[{shadow.group(1)}] alone, shadowed (against that "
+                "pass, not the sum)")
+    return LAYER_LABELS.get(name, name)
 HALF_TOP_LOG2 = 15  # the scaled largest magnitude is below 2^15 (half's largest: 65504)
 SCALE_LOG2_LIMIT = 100
 _REGISTER = "(window.RT_VIEW_DATA = window.RT_VIEW_DATA || {})[document.currentScript.dataset.viewId] = "
@@ -137,7 +153,7 @@ def write_view(folder: Path, raster: np.ndarray, interior: np.ndarray,
     for name, rgb in named:
         if rgb.shape[:2] != (h, w) or rgb.ndim != 3:
             continue
-        layers.append(blob.halves(rgb, name=name, label=LAYER_LABELS.get(name, name)))
+        layers.append(blob.halves(rgb, name=name, label=layer_label(name)))
     error_range = ERROR_LOG10_RANGE
     relerr = None
     if reference is not None:
