@@ -497,25 +497,138 @@ def test_plugin_judges_a_shader_diagnoses_a_bug_and_skips_what_it_lacks(
                                  "*not applicable*needs 'bump_map'*"])
 
 
-def test_plugin_shader_failure_does_not_point_to_a_report_that_leaves_it_out(
+def test_plugin_report_holds_a_shader_checks_in_a_report_of_their_own(
         pytester: pytest.Pytester, tmp_path: Path) -> None:
-    """Found by a probe: with --rt-report, a shader check's failure said "report: DIR/index.html
-    (written at the end of the session)", but the report holds rt_shading's own checks only
-    (the shader's scene was not in it, and the report read "PASS")."""
+    """Found by a probe: --rt-report left shader checks out entirely (the report holds
+    rt_shading's own checks), so a shader author got none of their scenes, diagnosis or
+    images, and the page read "Verdict: PASS" beside a failing shader check. Each shader
+    checked gets its report as `validate run --shader` writes it, in DIR/shaders/<name>/; the
+    rt_shading report names them, the failure points to the shader's, and neither the
+    baseline nor --rt-accept sees the shader's checks."""
     small_copy("point_plane_red", pytester.path, 32)
+    bug = SHADERS / "bugs" / "missing_inv_pi.frag"
     pytester.makepyfile(f"""
         def test_model(rt_validate):
             rt_validate("point_plane_red.toml")
 
         def test_bug(rt_validate):
-            rt_validate("point_plane_red.toml", shader=r"{SHADERS / 'bugs/missing_inv_pi.frag'}")
+            rt_validate("point_plane_red.toml", shader=r"{bug}")
     """)
     report = tmp_path / "rep"
-    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--rt-report", str(report))
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--rt-report", str(report),
+                                           "--rt-accept")
     result.assert_outcomes(passed=1, failed=1)
     text = result.stdout.str()
-    assert f"report: {report / 'index.html'} (written" not in text
-    result.stdout.fnmatch_lines([f"*report: not in {report / 'index.html'} (a shader's check*"])
+    mine = report / "shaders" / "missing_inv_pi"
+    result.stdout.fnmatch_lines([f"*report: {mine / 'index.html'} (written at the end*"])
+    assert f"rt_validate: report of 1 scene(s): {report / 'index.html'}" in text
+    assert (f"rt_validate: report of shader missing_inv_pi.frag, 1 scene(s), FAIL: "
+            f"{mine / 'index.html'}") in text
+    # rt_shading's report: its own scene, its verdict, and where the shader's report is
+    data = json.loads((report / "results.json").read_text())
+    assert [s["name"] for s in data["scenes"]] == ["point_plane_red"]
+    assert "renderer" not in data and data["summary"]["verdict"] == "pass"
+    assert data["shader_reports"] == [{
+        "kind": "shader", "fragment": str(bug), "vertex": None,
+        "features": data["shader_reports"][0]["features"], "name": "missing_inv_pi",
+        "report": "shaders/missing_inv_pi/index.html", "verdict": "fail", "scenes": 1,
+        "passed": 0, "failed": 1, "too_noisy": 0, "not_applicable": 0}]
+    page = (report / "index.html").read_text()
+    assert 'href="shaders/missing_inv_pi/index.html">shader missing_inv_pi.frag</a>' in page
+    # the shader's: as validate run --shader writes it (renderer, diagnosis, images, no
+    # baseline comparison)
+    shader = json.loads((mine / "results.json").read_text())
+    assert shader["renderer"]["kind"] == "shader"
+    assert shader["renderer"]["fragment"] == str(bug)
+    assert "regression" not in shader and "shader_reports" not in shader
+    assert shader["summary"]["verdict"] == "fail"
+    (entry,) = shader["scenes"]
+    assert entry["name"] == "point_plane_red" and entry["status"] == "fail"
+    assert entry["diagnosis"][0]["bug"] == "missing_inv_pi"
+    assert (mine / entry["images"]["raster_png"]).is_file()
+    assert (mine / entry["images"]["reference_png"]).is_file()
+    shader_page = (mine / "index.html").read_text()
+    assert "<h1>shader missing_inv_pi.frag against Mitsuba 3</h1>" in shader_page
+    # --rt-accept took rt_shading's scene alone
+    baseline = json.loads((pytester.path / "baseline.json").read_text())
+    assert list(baseline["scenes"]) == ["point_plane_red"]
+    assert "accepted 1 scene(s)" in text
+
+
+def test_plugin_shader_only_session_reports_twice_into_one_folder(
+        pytester: pytest.Pytester, tmp_path: Path) -> None:
+    """A session of shader checks alone leaves DIR/shaders/ only (no rt_shading report): the
+    next session into the same --rt-report replaces it (without -n, under -n 2 each worker's
+    DIR/<worker>), a session with rt_shading checks too, and a shader report of an earlier
+    session does not linger; two shaders of one file name get a folder each."""
+    for name in ("point_plane_red", "bumpmap_brick_sphere"):
+        small_copy(name, pytester.path, 32)
+    other = pytester.path / "other"
+    other.mkdir()
+    shutil.copy(PHONG, other / "phong.frag")
+    pytester.makepyfile(test_a=f"""
+        def test_phong(rt_validate):
+            rt_validate("point_plane_red.toml", shader=r"{PHONG}")
+
+        def test_other_phong(rt_validate):
+            rt_validate("point_plane_red.toml", shader="other/phong.frag")
+
+        def test_lacks(rt_validate):
+            rt_validate("bumpmap_brick_sphere.toml", shader=r"{SHADERS / 'lambert.frag'}")
+    """)
+    report = tmp_path / "rep"
+    common = ["-p", "no:cacheprovider", "--rt-report", str(report)]
+    for _ in range(2):
+        result = pytester.runpytest_subprocess(*common)
+        result.assert_outcomes(passed=2, skipped=1)
+        assert result.ret == pytest.ExitCode.OK, result.stdout.str()
+        assert sorted(p.name for p in report.iterdir()) == ["shaders"]
+        assert sorted(p.name for p in (report / "shaders").iterdir()) == [
+            "lambert", "phong", "phong-2"]
+        lacks = json.loads((report / "shaders" / "lambert" / "results.json").read_text())
+        assert [s["status"] for s in lacks["scenes"]] == ["not_applicable"]
+        assert lacks["summary"]["not_applicable"] == 1
+        firsts = {json.loads((report / "shaders" / n / "results.json").read_text())[
+            "renderer"]["fragment"] for n in ("phong", "phong-2")}
+        assert firsts == {str(PHONG), str(other / "phong.frag")}
+    # under -n 2, twice: each worker's folder, each replaceable the next time
+    for _ in range(2):
+        result = pytester.runpytest_subprocess("-n", "2", *common[:2], "--rt-report",
+                                               str(tmp_path / "xrep"))
+        result.assert_outcomes(passed=2, skipped=1)
+        out = result.stdout.str()
+        assert result.ret == pytest.ExitCode.OK, out
+        written = re.findall(r"rt_validate: report of shader (\S+), \d+ scene\(s\), \S+: "
+                             r"(\S+)", out)
+        assert sorted(w for w, _ in written) == ["lambert.frag", "phong.frag", "phong.frag"]
+        for _, page in written:
+            assert Path(page).is_file()
+            assert Path(page).parent.parent.parent.parent == tmp_path / "xrep"
+        for worker in (tmp_path / "xrep").iterdir():
+            assert sorted(p.name for p in worker.iterdir()) == ["shaders"]
+    # then a session with an rt_shading check too: the folder of shader reports is replaced
+    pytester.makepyfile(test_a=f"""
+        def test_model(rt_validate):
+            rt_validate("point_plane_red.toml")
+
+        def test_phong(rt_validate):
+            rt_validate("point_plane_red.toml", shader=r"{PHONG}")
+    """)
+    result = pytester.runpytest_subprocess(*common)
+    result.assert_outcomes(passed=2)
+    assert result.ret == pytest.ExitCode.OK, result.stdout.str()
+    assert sorted(p.name for p in (report / "shaders").iterdir()) == ["phong"]
+    assert (report / "results.json").is_file()
+    # and a shader-only one after it
+    pytester.makepyfile(test_a=f"""
+        def test_lambert(rt_validate):
+            rt_validate("point_plane_red.toml", shader=r"{SHADERS / 'lambert.frag'}")
+    """)
+    result = pytester.runpytest_subprocess(*common)
+    result.assert_outcomes(passed=1)
+    assert result.ret == pytest.ExitCode.OK, result.stdout.str()
+    assert sorted(p.name for p in report.iterdir()) == ["shaders"]
+    assert sorted(p.name for p in (report / "shaders").iterdir()) == ["lambert"]
 
 
 def test_cli_render_with_shader_writes_the_users_frame(tmp_path: Path) -> None:

@@ -520,3 +520,76 @@ def test_a_deviation_layer_says_which_pass_it_departs_from() -> None:
     assert "ambient term alone" in viewdata.layer_label("ambient_occlusion")
     assert viewdata.layer_label("reference") == "Mitsuba (sum of passes)"
     assert viewdata.layer_label("something_new") == "something_new"
+def test_a_run_naming_shader_reports_links_each_with_its_verdict(tmp_path: Path) -> None:
+    """The pytest plugin's rt_shading report names the reports of the users' shaders checked in
+    the same session (results.json ``shader_reports``): each linked, with its verdict and
+    counts, said apart from this report's own verdict; a malformed entry is left out."""
+    def same(r: np.ndarray) -> np.ndarray:
+        return (r * np.float32(1.001)).astype(np.float32)
+
+    entries = [{"kind": "shader", "fragment": "/x/<mine>.frag", "vertex": "/x/skin.vert",
+                "name": "_mine_+skin", "report": "shaders/_mine_+skin/index.html",
+                "verdict": "fail", "scenes": 2, "passed": 1, "failed": 1, "too_noisy": 0,
+                "not_applicable": 0},
+               {"kind": "shader", "fragment": "/x/lambert.frag", "vertex": None,
+                "name": "lambert", "report": "shaders/lambert/index.html", "verdict": "pass",
+                "scenes": 3, "passed": 2, "failed": 0, "too_noisy": 0, "not_applicable": 1},
+               {"report": 5}, "not a dict"]
+    html = _html(runfolder.make_run(tmp_path / "run", [runfolder.Synthetic("r", same, True)],
+                                    {"shader_reports": entries}))
+    section = html.split('<p id="shader-reports"', 1)[1].split("</p>", 1)[0]
+    assert "This verdict is of rt_shading's own checks" in section.replace("&#39;", "'")
+    assert "2 shaders of your own" in section
+    assert ('<a href="shaders/_mine_+skin/index.html">shader &lt;mine&gt;.frag + skin.vert</a>: '
+            '<strong class="fail">FAIL</strong>, 1 of 2 scenes passed, 1 failed') in section
+    assert ('<a href="shaders/lambert/index.html">shader lambert.frag</a>: <strong class="pass">'
+            'PASS</strong>, 2 of 3 scenes passed, 1 not applicable') in section
+    assert "future_key" not in html and "shader_reports" not in html.split("<main>", 1)[1]
+    # without the key, no such paragraph
+    plain = _html(runfolder.make_run(tmp_path / "plain", [runfolder.Synthetic("r", same, True)]))
+    assert 'id="shader-reports"' not in plain
+
+
+def test_a_folder_of_shader_reports_alone_is_replaceable(tmp_path: Path) -> None:
+    """What the plugin's --rt-report leaves after a session of shader checks alone
+    (DIR/shaders/<name>/, run folders only) is replaced as a run folder; anything else in it,
+    or a shaders/ entry that is not a run folder, keeps it from being replaced."""
+    from validate.errors import ValidateError
+    from validate.report.results import SHADER_REPORTS, check_replaceable, replace_folder
+
+    out = tmp_path / "rep"
+    for name in ("phong", "lambert"):
+        (out / SHADER_REPORTS / name).mkdir(parents=True)
+        (out / SHADER_REPORTS / name / "results.json").write_text("{}")
+    check_replaceable(out)
+
+    def fill(staging: Path) -> None:
+        (staging / SHADER_REPORTS / "new").mkdir(parents=True)
+        (staging / SHADER_REPORTS / "new" / "results.json").write_text("{}")
+
+    replace_folder(out, fill)
+    assert [p.name for p in (out / SHADER_REPORTS).iterdir()] == ["new"]
+    assert [p.name for p in tmp_path.iterdir()] == ["rep"]  # no staging folder left
+
+    for spoil in ("beside", "inside"):
+        bad = tmp_path / spoil
+        (bad / SHADER_REPORTS / "phong").mkdir(parents=True)
+        (bad / SHADER_REPORTS / "phong" / "results.json").write_text("{}")
+        precious = (bad / "thesis.tex") if spoil == "beside" else (
+            bad / SHADER_REPORTS / "notes")
+        precious.mkdir() if spoil == "inside" else precious.write_text("precious")
+        with pytest.raises(ValidateError, match="not a run folder"):
+            check_replaceable(bad)
+        with pytest.raises(ValidateError, match="not a run folder"):
+            replace_folder(bad, lambda staging: None)
+        assert precious.exists()
+
+    def broken(staging: Path) -> None:  # an error while building: nothing changes
+        (staging / "half.txt").write_text("x")
+        raise ReportError("stopped")
+
+    with pytest.raises(ReportError, match="stopped"):
+        replace_folder(out, broken)
+    assert [p.name for p in (out / SHADER_REPORTS).iterdir()] == ["new"]
+    assert not (out / "half.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["beside", "inside", "rep"]

@@ -23,15 +23,25 @@ scene file that does not load fails with its ``file: key: message`` alone.
 ``shader=`` (and ``vertex=``) judge a user's shader per pass, exactly as ``validate run
 --shader``; a failure lists the diagnosis (validate.judge.diagnosis), a scene the shader does
 not declare the features of is skipped (``pytest.skip``: not applicable), and a shader that
-does not compile fails the test with the driver's log (file:line).
+does not compile fails the test with the driver's log (file:line). A shader's checks are
+never compared with a baseline nor accepted into one (``--rt-accept``): the baselines hold
+rt_shading's own metrics.
 
 Options: ``--rt-update-refs`` (re-render the references this session uses, replacing the cache
 entries; nothing else ever rewrites one), ``--rt-variant`` (the Mitsuba variant),
 ``--rt-cache-dir`` (default: $VALIDATE_CACHE_DIR, else the user's cache directory),
 ``--rt-out`` (where images go; default: each test's ``tmp_path``), ``--rt-reference-spp``,
-``--rt-report DIR`` (at the end of the session, the run folder of every scene checked:
-results.json, images and the HTML report ``validate run`` writes, with the comparison against
-the baselines), ``--rt-accept`` (accept the metrics of every scene checked into its baseline;
+``--rt-report DIR`` (at the end of the session: the run folder of every scene checked with
+rt_shading, results.json, images and the HTML report ``validate run`` writes, with the
+comparison against the baselines; and for each user's shader checked (fragment and vertex
+file), its own run folder ``DIR/shaders/<name>/`` as ``validate run --shader`` writes it,
+results.json's ``renderer``, diagnosis and images, no baseline comparison; ``<name>`` is the
+fragment's stem, ``+`` the vertex shader's, ``-2`` ... for another shader of that name. The
+rt_shading report lists them (results.json ``shader_reports``: each one's verdict, counts
+and page), a failing shader check points to its shader's report, and the summary names each
+report written. DIR is replaced whole, built beside it first; a session of shader checks
+alone leaves ``DIR/shaders/`` only, which the next session replaces as a run folder),
+``--rt-accept`` (accept the metrics of every scene checked into its baseline;
 pytest-mpl's ``--mpl-generate-path``), ``--rt-baseline FILE`` (one baseline for every scene).
 
 A scene's baseline is the nearest ``baseline.json`` in its own folder or a folder above it, up
@@ -46,8 +56,9 @@ the counts added up, the scenes of every baseline, each entry naming its file
 (``baseline``), and per file its counts (``baselines``); its accept commands name the file.
 
 Under pytest-xdist every worker opens the same cache (its per-entry
-locks make concurrent workers render each reference once) and writes its own report,
-``DIR/<worker id>``; ``--rt-accept`` is refused there (one writer per baseline: a usage error,
+locks make concurrent workers render each reference once) and writes its own report folder,
+``DIR/<worker id>`` (its shaders' reports in ``DIR/<worker id>/shaders/``: the checks that
+worker ran); ``--rt-accept`` is refused there (one writer per baseline: a usage error,
 pytest's exit status 4, before any test runs).
 
 Energy-violating materials (``validate.scene.energy``) are listed in the terminal summary.
@@ -59,6 +70,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +81,7 @@ _RESULTS = pytest.StashKey[list[Any]]()
 _NOTES = pytest.StashKey[list[str]]()
 _FROM_WORKERS = pytest.StashKey[list[dict[str, Any]]]()  # the xdist controller's: their summaries
 _FAILED = pytest.StashKey[bool]()  # this process failed the session (baseline, regression)
+_SHADERS = pytest.StashKey[dict[tuple[str, str | None], "ShaderChecks"]]()  # users' shaders
 REPORT_PAGE = "index.html"
 MAX_MESSAGE_LINES = 5
 
@@ -99,8 +112,25 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                          "baseline.json in its folder or above, up to the rootdir)")
 
 
+@dataclass
+class ShaderChecks:
+    """The checks of one user's shader (fragment, vertex) in this process: its report's folder
+    name under ``DIR/shaders/`` (fixed at its first check, so that a failure can point to it),
+    its renderer and its results by scene name (the last check of a scene wins)."""
+
+    name: str
+    renderer: Any
+    results: dict[str, Any] = field(default_factory=dict)
+
+    def describe(self) -> str:
+        shader = self.renderer.shader
+        vertex = f" + {Path(shader.vertex_path).name}" if shader.vertex_path else ""
+        return f"shader {Path(shader.fragment_path).name}{vertex}"
+
+
 def pytest_configure(config: pytest.Config) -> None:
     config.stash[_RESULTS] = []
+    config.stash[_SHADERS] = {}
     if config.getoption("rt_accept") and _distributed(config):
         # the workers hold the results and the controller writes nothing: refused here, or
         # the baseline would silently stay as it was (the workers' notes never reach the user)
@@ -144,6 +174,35 @@ def report_dir(config: pytest.Config) -> Path | None:
     return Path(root).resolve() / worker if worker else Path(root).resolve()
 
 
+def shader_report_dir(report: Path, name: str) -> Path:
+    """Where the report of the user's shader named ``name`` goes in the report folder
+    ``report`` (``report_dir``): ``report/shaders/<name>``."""
+    from validate.report.results import SHADER_REPORTS
+
+    return report / SHADER_REPORTS / name
+
+
+def _shader_checks(config: pytest.Config, renderer: Any) -> ShaderChecks:
+    """This process's record of the shader ``renderer`` draws (one per fragment and vertex
+    file), made at its first check with a folder name of its own: the fragment's stem
+    (``+`` the vertex shader's), ``-2`` ... where another shader has that name."""
+    shader = renderer.shader
+    key = (str(Path(shader.fragment_path).resolve()),
+           str(Path(shader.vertex_path).resolve()) if shader.vertex_path else None)
+    checks = config.stash[_SHADERS]
+    if key not in checks:
+        stem = Path(shader.fragment_path).stem
+        if shader.vertex_path:
+            stem += "+" + Path(shader.vertex_path).stem
+        base = re.sub(r"[^A-Za-z0-9_.+-]+", "_", stem).strip("._") or "shader"
+        taken = {c.name.casefold() for c in checks.values()}
+        name, i = base, 2
+        while name.casefold() in taken:  # case-folded: one folder on macOS's and Windows' disks
+            name, i = f"{base}-{i}", i + 1
+        checks[key] = ShaderChecks(name, renderer)
+    return checks[key]
+
+
 def resolve_scene_path(scene_file: str | Path, test_file: Path) -> Path:
     """``scene_file`` as given when absolute, else relative to the test file's folder."""
     path = Path(scene_file)
@@ -151,11 +210,11 @@ def resolve_scene_path(scene_file: str | Path, test_file: Path) -> Path:
 
 
 def failure_message(result: Any, images_folder: Path | None,
-                    report: Path | None = None, in_report: bool = True) -> str:
+                    report: Path | None = None) -> str:
     """What a failed check shows, in at most ``MAX_MESSAGE_LINES`` lines: verdict, metrics
-    against the tolerance, the first reason (and how many more), the images, the report
-    (``in_report`` False: a check of the user's shader, which the report, holding rt_shading's
-    own checks, leaves out: said so, not pointed to)."""
+    against the tolerance, the first reason (and how many more), the images, the report that
+    holds the check (``report``: its folder; a user's shader's check is in that shader's own
+    report, ``shader_report_dir``)."""
     scene = result.scene
     status = {"fail": "FAILED", "too_noisy": "TOO NOISY TO DECIDE"}.get(result.status,
                                                                          result.status)
@@ -178,11 +237,8 @@ def failure_message(result: Any, images_folder: Path | None,
         lines[-1] += f"; likely: {findings[0]['summary']}"
     if images_folder is not None:
         lines.append(f"  images: {images_folder}")
-    if report is not None and in_report:
+    if report is not None:
         lines.append(f"  report: {report / REPORT_PAGE} (written at the end of the session)")
-    elif report is not None:
-        lines.append(f"  report: not in {report / REPORT_PAGE} (a shader's check: the report "
-                     "holds rt_shading's own checks)")
     return "\n".join(lines[:MAX_MESSAGE_LINES])
 
 
@@ -235,17 +291,21 @@ def rt_validate(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[...,
             problem = f"rt_validate: {scene.file}: {err}"
         if problem:
             pytest.fail(problem, pytrace=False)
-        if result.status == "not_applicable":
-            pytest.skip(f"rt_validate: not applicable: {result.not_applicable}")
+        report = report_dir(config)
         if renderer is None:  # the baseline and the report hold rt_shading's own results
             config.stash[_RESULTS].append(result)
+        elif report is not None:  # a user's shader: a report of its own (as `validate run
+            checks = _shader_checks(config, renderer)  # --shader` writes it), no baseline
+            checks.results[scene.name] = result  # not applicable too, as validate run lists it
+            report = shader_report_dir(report, checks.name)  # (the last check of a scene wins)
+        if result.status == "not_applicable":
+            pytest.skip(f"rt_validate: not applicable: {result.not_applicable}")
         root = config.getoption("rt_out")
         base = (Path(root) / _folder_name(request.node.nodeid)) if root else tmp_path
         folder = base / "scenes" / _folder_name(scene.name)
         results_io.write_scene_images(folder, result)
         if result.status != "pass":
-            pytest.fail(failure_message(result, folder, report_dir(config),
-                                        in_report=renderer is None), pytrace=False)
+            pytest.fail(failure_message(result, folder, report), pytrace=False)
         return result
 
     return check
@@ -323,22 +383,19 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
             elif problem is None or baselines.older_format(path):  # an older one is replaced
                 baselines.write(path, baselines.build(records, path, {}, previous))
                 notes.append(f"accepted {len(records)} scene(s) into {path}")
-    if folder is not None and results:
+    shaders = [c for c in config.stash.get(_SHADERS, {}).values() if c.results]
+    if folder is not None and (results or shaders):
         from validate.errors import ValidateError
         from validate.judge import baselines
-        from validate.report import results as results_io
-        from validate.runner import RunSettings
 
-        settings = RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
-                               reference_spp=config.getoption("rt_reference_spp"))
         extra = {"regression": baselines.merge_comparisons(parts)} if parts else {}
         try:
-            results_io.write_run(folder, results, settings, extra)
+            written = _write_reports(config, folder, results, extra, shaders)
         except ValidateError as err:  # a folder it must not replace: said, no traceback
             notes.append(f"error: --rt-report: the report was not written: {err}")
             _fail_session(session)
         else:
-            notes.append(f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
+            notes += written
     if any(summary.get("failed") for summary in config.stash.get(_FROM_WORKERS, [])):
         # the xdist controller: a worker's baseline error or regression fails the session
         if session.exitstatus == pytest.ExitCode.OK:
@@ -346,6 +403,54 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     config.stash[_NOTES] = notes
     if hasattr(config, "workeroutput"):  # an xdist worker's terminal is not shown: tell the
         config.workeroutput["rt_validate"] = _summary(config)  # controller (plain types)
+
+
+def _write_reports(config: pytest.Config, folder: Path, results: list[Any],
+                   extra: dict[str, Any], shaders: list[ShaderChecks]) -> list[str]:
+    """Write this process's report folder, replacing ``folder`` whole (built beside it and
+    swapped in: a failure leaves the previous one as it was): rt_shading's own checks as
+    ``validate run`` writes them (results.json naming the shaders' reports in
+    ``shader_reports``), and each user's shader's checks in ``shaders/<name>/`` as
+    ``validate run --shader`` writes them (results.json's ``renderer``, no baseline). A session
+    of shader checks alone leaves ``shaders/`` only, which the next session replaces as a run
+    folder (``results.shader_reports_only``). Returns the summary's lines, one per report."""
+    from validate.report import results as results_io
+    from validate.runner import RunSettings
+
+    def settings(renderer: Any = None) -> Any:
+        return RunSettings(variant=config.getoption("rt_variant"), timing_frames=0,
+                           reference_spp=config.getoption("rt_reference_spp"),
+                           renderer=renderer)
+
+    lines: list[str] = []
+    index: list[dict[str, Any]] = []
+
+    def write_shaders(into: Path) -> None:
+        for checks in shaders:
+            found = list(checks.results.values())
+            out = shader_report_dir(into, checks.name)
+            results_io.write_run(out, found, settings(checks.renderer),
+                                 {"renderer": checks.renderer.describe()})
+            summary = results_io.run_summary(found, None, [])
+            page = shader_report_dir(folder, checks.name) / REPORT_PAGE
+            index.append({**checks.renderer.describe(), "name": checks.name,
+                          "report": page.relative_to(folder).as_posix(),
+                          **{k: summary.get(k) for k in ("verdict", "scenes", "passed",
+                                                         "failed", "too_noisy",
+                                                         "not_applicable")}})
+            lines.append(f"report of {checks.describe()}, {len(found)} scene(s), "
+                         f"{str(summary.get('verdict', '?')).upper().replace('_', ' ')}: "
+                         f"{page}")
+
+    if results:
+        with results_io.RunFolder(folder, [r.scene.name for r in results]) as run:
+            write_shaders(run.staging)
+            run.finish(results, settings(), {**extra, "shader_reports": index} if index
+                       else extra)
+        lines.insert(0, f"report of {len(results)} scene(s): {folder / REPORT_PAGE}")
+    else:
+        results_io.replace_folder(folder, write_shaders)
+    return lines
 
 
 def _summary(config: pytest.Config) -> dict[str, Any]:

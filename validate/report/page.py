@@ -55,7 +55,7 @@ KNOWN_SCENE_KEYS = frozenset({
     "not_applicable", "diagnosis",
 })
 KNOWN_RUN_KEYS = frozenset({"schema", "summary", "provenance", "scenes", "regression", "cache",
-                            "sweeps", "scene_errors", "renderer"})
+                            "sweeps", "scene_errors", "renderer", "shader_reports"})
 PASS_METRIC_COLUMNS = ("rel_mae", "max_rel", "rmse", "psnr")
 KNOWN_PASS_KEYS = frozenset({"kind", "metrics", "reference_s", "reference_render_s", "cached",
                              "spp", "seed", "stochastic", "noise"})
@@ -366,6 +366,26 @@ def gl_renderers(data: dict[str, Any], scenes: list[dict[str, Any]]) -> list[tup
     return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
 
 
+def shader_reports(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """The reports of users' shaders checked in the same pytest session as this report's
+    scenes (results.json ``shader_reports``, written by the pytest plugin: each in a run
+    folder of its own, ``shaders/<name>/``, relative to this one): label, link, verdict, counts."""
+    out = []
+    for entry in data.get("shader_reports") or []:
+        if not isinstance(entry, dict) or not isinstance(entry.get("report"), str):
+            continue
+        label = f"shader {Path(str(entry.get('fragment') or '?')).name}"
+        if entry.get("vertex"):
+            label += f" + {Path(str(entry['vertex'])).name}"
+        verdict = entry.get("verdict")
+        out.append({"label": label, "href": entry["report"],
+                    "verdict": verdict if verdict in triage.VERDICT_TEXT else "error",
+                    "scenes": entry.get("scenes", "?"), "passed": entry.get("passed", "?"),
+                    "failed": entry.get("failed") or 0, "too_noisy": entry.get("too_noisy") or 0,
+                    "not_applicable": entry.get("not_applicable") or 0})
+    return out
+
+
 def write_report(folder: str | Path, results_path: str | Path | None = None) -> Path:
     """Render ``folder/index.html`` (and its assets and view data) from the folder's files.
 
@@ -432,6 +452,7 @@ def write_report(folder: str | Path, results_path: str | Path | None = None) -> 
         "gl_renderers": gl_renderers(data, scenes),
         "run_extras": _scalar_items(data, KNOWN_RUN_KEYS),
         "run_verdict": triage.run_verdict(data),
+        "shader_reports": shader_reports(data),
         "verdict_text": triage.VERDICT_TEXT,
         "results_path": str(results_path),
         "scene_errors": [e for e in data.get("scene_errors") or [] if isinstance(e, dict)],

@@ -19,7 +19,7 @@ import platform
 import shutil
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,9 +35,12 @@ from validate.scene import imageio
 from validate.scene.energy import energy_warnings
 
 SCHEMA_VERSION = 1
+# the pytest plugin's reports of users' shaders, one run folder each, in its report folder
+SHADER_REPORTS = "shaders"
 
-__all__ = ["SCHEMA_VERSION", "RunFolder", "dumps", "json_safe", "run_summary", "scene_entry",
-           "write_image_set", "write_run", "write_scene_files", "write_scene_images"]
+__all__ = ["SCHEMA_VERSION", "SHADER_REPORTS", "RunFolder", "dumps", "json_safe", "replace_folder",
+           "run_summary", "scene_entry", "shader_reports_only", "write_image_set", "write_run",
+           "write_scene_files", "write_scene_images"]
 
 
 def provenance(results: list[SceneResult], settings: RunSettings) -> dict[str, Any]:
@@ -469,11 +472,56 @@ def check_replaceable(out_dir: str | os.PathLike[str]) -> None:
     if target.is_symlink() or (target.exists() and not target.is_dir()):
         raise ValidateError(f"--out {target}: exists and is not a folder; the run folder "
                             "replaces --out whole: name a folder of its own")
-    if target.is_dir() and not (target / "results.json").is_file() and any(target.iterdir()):
+    if (target.is_dir() and not (target / "results.json").is_file() and any(target.iterdir())
+            and not shader_reports_only(target)):
         raise ValidateError(f"--out {target}: a folder that is not a run folder (no "
                             "results.json) and not empty; the run folder replaces --out whole, "
                             "which would delete its files: name a new or empty folder, or a "
                             "previous run's")
+
+
+def shader_reports_only(folder: Path) -> bool:
+    """Whether ``folder`` holds nothing but ``shaders/`` with run folders in it: what the
+    pytest plugin's ``--rt-report`` leaves after a session that checked users' shaders alone
+    (``DIR/shaders/<name>/``, no rt_shading report of its own). It is replaced as a run folder
+    is: everything in it is a run folder."""
+    try:
+        entries = list(folder.iterdir())
+        if [e.name for e in entries] != [SHADER_REPORTS]:
+            return False
+        reports = entries[0]
+        if reports.is_symlink() or not reports.is_dir():
+            return False
+        return all(e.is_dir() and not e.is_symlink() and (e / "results.json").is_file()
+                   for e in reports.iterdir())
+    except OSError:
+        return False
+
+
+def replace_folder(out_dir: str | os.PathLike[str], fill: Callable[[Path], None]) -> Path:
+    """Build a folder with ``fill(staging)`` in a staging folder beside ``out_dir`` and swap it
+    in (``out_dir`` must be replaceable: ``check_replaceable``); on any error, or an interrupt,
+    the staging folder is removed and ``out_dir`` stays as it was. (``RunFolder`` does this for
+    a run folder; this is for a folder of run folders: the pytest plugin's shader reports.)"""
+    target = Path(out_dir)
+    check_replaceable(target)
+    made_parent = not target.parent.exists()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    remove_abandoned(target)
+    staging = Path(tempfile.mkdtemp(prefix=owned_prefix(target.name), dir=target.parent))
+    try:
+        os.chmod(staging, imageio.default_mode(directory=True))
+        fill(staging)
+        _swap_in(staging, target)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        if made_parent:
+            try:
+                target.parent.rmdir()
+            except OSError:
+                pass
+        raise
+    return target
 
 
 def remove_abandoned(out_dir: Path) -> list[Path]:
