@@ -313,11 +313,14 @@ def test_psnr_peak_and_png_values_are_stated_and_idiff_mode_takes_idiffs_side(
     assert idiff["metrics"]["psnr"] == pytest.approx(20 * np.log10(1 / rms),
                                                      abs=20 * np.log10(np.e) * rel)
     assert idiff["metrics"]["psnr_peak"] == 1.0
+    assert idiff["metrics"]["psnr_peak_source"] == "idiff"  # not "given": no --peak was
     assert idiff["metrics"]["max_abs"]["value"] == pytest.approx(10 / 255, rel=rel)
     assert idiff["metrics"]["mean_abs"] == pytest.approx(10 / 255 / n, rel=rel)
     assert idiff["reference"]["values"] == "png code values"
     run(a, b, "--idiff", "--no-flip")
-    assert "values compared: PNG code values / max code (idiff's)" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "values compared: PNG code values / max code (idiff's)" in said
+    assert "peak 1: --idiff's 1)" in said and "--peak" not in said
 
 
 def test_peak_option_and_idiff_mode_ignore_the_stored_mask(

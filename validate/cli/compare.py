@@ -21,6 +21,8 @@ if TYPE_CHECKING:
     from validate.judge.imagecompare import ImageComparison
 
 COMPARE_EXIT = {"pass": 0, "warn": 1, "fail": 2}
+# where PSNR's peak came from, as the text report says it (ImageComparison.psnr_peak_source)
+_PEAK_SOURCE = {"given": "--peak", "idiff": "--idiff's 1", "reference maximum": "reference max"}
 COMPARE_EXIT_MISMATCH = 3
 COMPARE_EXIT_UNREADABLE = 4
 
@@ -56,7 +58,7 @@ def _report_lines(result: ImageComparison, code: int, esc: Callable[[object], st
     rows: list[tuple[str, str]] = [
         ("RMSE", _fmt_value(mt.rmse)),
         (f"PSNR (dB, peak {result.psnr_peak:.6g}: "
-         f"{'--peak' if result.psnr_peak_source == 'given' else 'reference max'})",
+         f"{_PEAK_SOURCE.get(result.psnr_peak_source, result.psnr_peak_source)})",
          _fmt_value(result.psnr)),
         ("rel_mae", _fmt_value(mt.rel_mae)),
         ("max_rel", _fmt_value(mt.max_rel) + (f" @ {mt.max_rel_pixel} (ref {mt.max_rel_values[0]:.6g}, "
@@ -230,6 +232,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return refuse(COMPARE_EXIT_UNREADABLE, f"cannot read {err}")
     except ComparisonError as err:
         return refuse(COMPARE_EXIT_UNREADABLE, str(err))
+    if args.idiff and args.peak is None:  # the peak is idiff's 1, not one the user gave
+        from dataclasses import replace
+
+        result = replace(result, psnr_peak_source="idiff")
     code = COMPARE_EXIT[result.verdict]
     if args.heatmap:
         try:

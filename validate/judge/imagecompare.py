@@ -293,7 +293,7 @@ class ImageComparison:
     mask: np.ndarray | None = field(default=None, repr=False)
     psnr: float = math.nan  # 20 log10(psnr_peak / rmse) over the whole image
     psnr_peak: float = math.nan
-    psnr_peak_source: str = "reference maximum"  # or "given" (peak=, --peak)
+    psnr_peak_source: str = "reference maximum"  # or "given" (peak=, --peak), "idiff" (the CLI)
 
     def to_dict(self) -> dict[str, Any]:
         mt = self.metrics
