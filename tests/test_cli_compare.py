@@ -634,3 +634,41 @@ def test_the_report_names_the_channels_read_and_those_left_out(
     out = capsys.readouterr().out
     assert "  reference channels: R, G, B\n" in out
     assert "  test channels: R, G, B (ignored: diffuse.B, diffuse.G, diffuse.R)\n" in out
+
+
+def _pfm(path: Path, top_first: np.ndarray, little_endian: bool = True,
+         rows_bottom_up: bool = True) -> Path:
+    h, w = top_first.shape[:2]
+    rows = top_first[::-1] if rows_bottom_up else top_first
+    path.write_bytes(b"PF\n%d %d\n%s\n" % (w, h, b"-1" if little_endian else b"1")
+                     + np.ascontiguousarray(rows, "<f4" if little_endian else ">f4").tobytes())
+    return path
+
+
+def test_pfm_inputs(files: dict[str, Path], tmp_path: Path,
+                    capsys: pytest.CaptureFixture[str]) -> None:
+    # a renderer's PFM against the EXR of the same floats: zero error, exit 0, in both byte
+    # orders; the same PFM written top row first fails; a truncated one is exit 4, named
+    picture = np.linspace(0.0, 2.0, 16 * 16 * 3, dtype=np.float32).reshape(16, 16, 3)
+    exr = tmp_path / "picture.exr"
+    imageio.write_exr(exr, picture)
+    for little in (True, False):
+        pfm = _pfm(tmp_path / f"picture_{little}.pfm", picture, little)
+        assert run(exr, pfm, "--json") == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["test"]["format"] == "pfm" and doc["metrics"]["max_abs"]["value"] == 0
+        assert run(pfm, exr) == 0
+        out = capsys.readouterr().out
+        assert "PASS (exit 0)" in out and "FLIP (HDR)" in out  # a PFM is HDR, as an EXR
+    flipped = _pfm(tmp_path / "flipped.pfm", picture, rows_bottom_up=False)
+    assert run(exr, flipped) == 2
+    truncated = tmp_path / "truncated.pfm"
+    truncated.write_bytes(_pfm(tmp_path / "whole.pfm", picture).read_bytes()[:-20])
+    assert run(exr, truncated) == 4
+    assert (f"{truncated}: PFM pixel data is 3052 bytes, a 16 x 16 RGB PFM holds 3072"
+            in capsys.readouterr().err)
+    top = np.zeros((16, 16, 3), np.float32)
+    top[:8] = 1.0  # a PFM mask's rows are bottom-up too: this selects the top half
+    assert run(files["ref"], files["big"], "--mask", _pfm(tmp_path / "top.pfm", top)) == 2
+    bottom = _pfm(tmp_path / "bottom.pfm", top[::-1])
+    assert run(files["ref"], files["big"], "--mask", bottom) == 0  # the top half differs

@@ -112,12 +112,124 @@ def test_example_ray_caster_passes_through_the_suite(make_scene) -> None:  # typ
     assert set(r.passes) == {"light[0]", "light[1]", "ambient"}
 
 
+def _raycast_wrapper(tmp_path: Path, name: str, body: str) -> str:
+    """A command running the example ray caster with ``--pfm``, after ``body`` (Python, with
+    ``raycast``, ``struct`` and ``np`` imported) patched it."""
+    wrapper = tmp_path / f"{name}.py"
+    wrapper.write_text(f"import struct, sys\nimport numpy as np\n"
+                       f"sys.path.insert(0, {str(RAYCAST_DIR)!r})\nimport raycast\n{body}\n"
+                       "raycast.main(*sys.argv[1:], pfm=True)\n")
+    return f"{sys.executable} {wrapper} {{scene}} {{out}}"
+
+
+PFM_BIG_ENDIAN = "raycast.PFM_BYTE_ORDER = '>'"
+PFM_TOP_ROW_FIRST = (  # a writer that forgot PFM's bottom-up row order
+    "def top_first(path, rgb):\n"
+    "    h, w, _ = rgb.shape\n"
+    "    with open(path, 'wb') as f:\n"
+    "        f.write(b'PF\\n%d %d\\n-1\\n' % (w, h))\n"
+    "        f.write(np.ascontiguousarray(rgb, '<f4').tobytes())\n"
+    "raycast.write_pfm = top_first")
+
+
+@pytest.mark.parametrize("byte_order", ["little-endian", "big-endian"])
+def test_example_ray_caster_writing_pfm_passes_through_the_suite(byte_order: str, make_scene,  # type: ignore[no-untyped-def]
+                                                                  tmp_path: Path) -> None:
+    # a renderer without an EXR library: PFM written with struct alone (examples/external/)
+    command = (f"{sys.executable} {RAYCAST_DIR / 'raycast.py'} --pfm {{scene}} {{out}}"
+               if byte_order == "little-endian"
+               else _raycast_wrapper(tmp_path, "big", PFM_BIG_ENDIAN))
+    scene = make_scene(SCENE)
+    r = run_scene(scene, RunSettings(timing_frames=0, deviations=False,
+                                     renderer=ExternalCommand(command)), DirectReferences())
+    assert r.status == "pass", (r.verdict.reasons, r.error)
+    assert set(r.passes) == {"light[0]", "light[1]", "ambient"}
+
+
+def test_pfm_passes_equal_the_exr_passes_bit_for_bit(make_scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # the rows bottom-up and either byte order read back as the EXR of the same floats
+    scene = make_scene(SCENE)
+    little = f"{sys.executable} {RAYCAST_DIR / 'raycast.py'} --pfm {{scene}} {{out}}"
+    big = _raycast_wrapper(tmp_path, "big", PFM_BIG_ENDIAN)
+    flipped = _raycast_wrapper(tmp_path, "flipped", PFM_TOP_ROW_FIRST)
+    for spec in model_passes(scene):
+        exr = run_pass(RAYCAST, scene, spec)
+        assert exr.std() > 0 and not np.array_equal(exr, exr[::-1])  # rows tell apart
+        for command in (little, big):
+            np.testing.assert_array_equal(run_pass(command, scene, spec), exr)
+        np.testing.assert_array_equal(run_pass(flipped, scene, spec), exr[::-1])
+
+
+def test_a_pfm_written_top_row_first_fails_the_scene(make_scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # PFM's rows go from the bottom up: a writer storing the top row first renders the scene
+    # upside down, which must fail, never pass
+    scene = make_scene(SCENE)
+    command = _raycast_wrapper(tmp_path, "flipped", PFM_TOP_ROW_FIRST)
+    r = run_scene(scene, RunSettings(timing_frames=0, deviations=False,
+                                     renderer=ExternalCommand(command)), DirectReferences())
+    assert r.status == "fail", (r.verdict.reasons, r.error)
+
+
+def _write_pfm(path: Path, magic: bytes, scale: str, rows_bottom_up: np.ndarray) -> None:
+    order = "<f4" if scale.startswith("-") else ">f4"
+    h, w = rows_bottom_up.shape[:2]
+    path.write_bytes(magic + b"\n%d %d\n" % (w, h) + scale.encode() + b"\n"
+                     + np.ascontiguousarray(rows_bottom_up, order).tobytes())
+
+
+@pytest.mark.parametrize(("magic", "scale", "factor"), [(b"Pf", "-1", 1.0), (b"Pf", "1.0", 1.0),
+                                                       (b"PF", "-4", 4.0), (b"Pf", "0.5", 0.5)])
+def test_a_grey_pfm_is_grey_and_its_scale_multiplies(magic: bytes, scale: str, factor: float,
+                                                    make_scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # "Pf" is broadcast to RGB as an EXR's lone Y channel is; |scale| multiplies the values, as
+    # pbrt's and Mitsuba's PFM readers do (docs/scene-json.md)
+    channels = 1 if magic == b"Pf" else 3
+    top_first = np.arange(16 * 24 * channels, dtype=np.float32).reshape(16, 24, channels) / 64
+    source = tmp_path / "image.pfm"
+    _write_pfm(source, magic, scale, top_first[::-1])
+    command = (f"{sys.executable} -c \"import shutil, sys; shutil.copy({str(source)!r}, "
+               "sys.argv[1])\" {out} {scene}")
+    scene = make_scene(SCENE)
+    rgb = run_pass(command, scene, model_passes(scene)[0])
+    np.testing.assert_array_equal(rgb, np.broadcast_to(top_first * np.float32(factor),
+                                                       (16, 24, 3)))
+
+
+def test_non_finite_pfm_values_are_judged_as_an_exrs(make_scene, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    # NaN and Inf are read as they are, and fail the scene with the EXR path's reasons
+    patch = ("def spoil(rgb):\n    rgb = rgb.copy(); rgb[3, 5, 1] = np.nan; rgb[7, 2, 0] = np.inf\n"
+             "    return rgb\n"
+             "write_pfm, write_exr = raycast.write_pfm, raycast.write_exr\n"
+             "raycast.write_pfm = lambda path, rgb: write_pfm(path, spoil(rgb))\n"
+             "raycast.write_exr = lambda path, rgb: write_exr(path, spoil(rgb))\n"
+             "if '--exr' in sys.argv:\n"
+             "    sys.argv.remove('--exr'); raycast.main(*sys.argv[1:]); sys.exit()")
+    pfm = _raycast_wrapper(tmp_path, "spoilt", patch)
+    scene = make_scene(SCENE)
+    spec = model_passes(scene)[0]
+    image = run_pass(pfm, scene, spec)
+    assert np.isnan(image[3, 5, 1]) and np.isposinf(image[7, 2, 0])
+    results = [run_scene(scene, RunSettings(timing_frames=0, deviations=False,
+                                            renderer=ExternalCommand(command)),
+                         DirectReferences())
+               for command in (pfm, pfm.replace(" {scene}", " --exr {scene}"))]
+    assert [r.status for r in results] == ["fail", "fail"]
+    assert results[0].verdict.reasons == results[1].verdict.reasons
+    assert any("non-finite" in reason for reason in results[0].verdict.reasons)
+
+
 def test_example_ray_caster_says_not_applicable_for_a_sphere(make_scene) -> None:  # type: ignore[no-untyped-def]
     scene = make_scene(SCENE.replace('shape = "plane"', 'shape = "sphere"'))
     r = run_scene(scene, RunSettings(timing_frames=0, deviations=False,
                                      renderer=ExternalCommand(RAYCAST)), DirectReferences())
     assert r.status == "not_applicable"
     assert "triangles (at most 64)" in r.not_applicable
+
+
+def _pfm_writer(content: str) -> str:
+    """A command writing the bytes of the Python expression ``content`` to {out}."""
+    return (f"{sys.executable} -c \"import sys; open(sys.argv[1], 'wb').write({content})\" "
+            "{out} {scene}")
 
 
 BAD_COMMANDS = {  # what the command does -> what the error must say
@@ -153,6 +265,26 @@ BAD_COMMANDS = {  # what the command does -> what the error must say
                    "OpenEXR.Part({}, {c: z for c in 'RGB'}, 'beauty')]).write(sys.argv[1])\" "
                    "{out} {scene}",  # read as its first part, the AOV, without a word
                    "multi-part EXR (2 parts: 'aov' (B, G, R); 'beauty' (B, G, R))"),
+    # PFM: the same errors, each naming the scene, the pass and the command
+    "pfm truncated header": (_pfm_writer("b'PF' + chr(10).encode() + b'24 16'"),
+                             "wrote an unreadable PFM to {out}: truncated PFM header: the file "
+                             "ends within it, after 'PF 24 16'"),
+    "pfm bad scale": (_pfm_writer("b'PF 24 16 0 ' + bytes(24 * 16 * 12)"),
+                      "wrote an unreadable PFM to {out}: malformed PFM header: scale '0' is not "
+                      "a finite non-zero number"),
+    "pfm bad width": (_pfm_writer("b'PF 24.0 16 -1 ' + bytes(24 * 16 * 12)"),
+                      "malformed PFM header: width '24.0' is not a positive integer"),
+    "pfm bad magic": (_pfm_writer("b'PF4 24 16 -1 ' + bytes(24 * 16 * 16)"),
+                      "malformed PFM header: magic 'PF4' is not 'PF' or 'Pf' followed by "
+                      "whitespace"),
+    "pfm short data": (_pfm_writer("b'PF 24 16 -1 ' + bytes(24 * 15 * 12)"),
+                       "PFM pixel data is 4320 bytes, a 24 x 16 RGB PFM holds 4608 (24 x 16 x 3 "
+                       "float32): truncated"),
+    "pfm long data": (_pfm_writer("b'Pf 24 16 -1 ' + bytes(24 * 16 * 12)"),  # RGB data, grey header
+                      "PFM pixel data is 4608 bytes, a 24 x 16 grey PFM holds 1536 (24 x 16 x 1 "
+                      "float32): trailing data after the pixels"),
+    "pfm wrong size": (_pfm_writer("b'PF 16 24 -1 ' + bytes(24 * 16 * 12)"),  # width, height swapped
+                       "wrote an image of shape (24, 16, 3), the film is (16, 24, 3)"),
     "escape sequences": (f"{sys.executable} -c \"import sys; "
                          "sys.stderr.write(chr(27) + '[2J' + 'cleared'); sys.exit(1)\" "
                          "{out} {scene}", "\\x1b[2Jcleared"),

@@ -408,3 +408,120 @@ def test_heatmap_has_image_and_legend(pair: tuple[ic.InputImage, ic.InputImage],
             got = top[y * factor + factor // 2, x0 + x * factor + factor // 2]
             assert tuple(got) == tuple(expected[y, x]), (kind, x, y)
     assert img.shape[0] > 2 * factor + 60  # the legend
+
+
+# -- PFM (Portable Float Map): what renderers without an EXR library write ------------------
+def _pfm(path: Path, top_first: np.ndarray, scale: str = "-1", magic: bytes | None = None,
+         rows_bottom_up: bool = True) -> Path:
+    """A PFM written by hand: the rows from the bottom up (unless told otherwise), float32 in
+    the byte order of ``scale``'s sign."""
+    grey = top_first.ndim == 2
+    h, w = top_first.shape[:2]
+    rows = top_first[::-1] if rows_bottom_up else top_first
+    order = "<f4" if scale.startswith("-") else ">f4"
+    path.write_bytes((magic or (b"Pf" if grey else b"PF")) + b"\n%d %d\n" % (w, h)
+                     + scale.encode() + b"\n" + np.ascontiguousarray(rows, order).tobytes())
+    return path
+
+
+# a picture whose rows and columns all differ, and values float32 stores exactly
+PICTURE = (np.arange(5 * 7 * 3, dtype=np.float32).reshape(5, 7, 3) - 20) / 16
+
+
+@pytest.mark.parametrize("scale", ["-1", "1", "-1.0", "1e0"])
+def test_a_pfm_and_an_exr_of_the_same_floats_are_identical(tmp_path: Path, scale: str) -> None:
+    # both byte orders, rows bottom-up: the same pixels as the EXR, bit for bit
+    exr = ic.load_image(_exr(tmp_path / "a.exr", PICTURE))
+    pfm = ic.load_image(_pfm(tmp_path / "a.pfm", PICTURE, scale))
+    assert pfm.format == "pfm" and pfm.hdr and pfm.colour_channels == ("R", "G", "B")
+    assert pfm.origin == (0, 0) and pfm.interior is None
+    np.testing.assert_array_equal(pfm.linear, exr.linear)
+    np.testing.assert_array_equal(pfm.display_srgb, exr.display_srgb)
+    for ref, test in ((exr, pfm), (pfm, exr)):
+        r = ic.compare_images(ref, test, with_flip=False)
+        assert r.verdict == "pass" and r.metrics.rmse == 0 and r.max_abs is not None
+        assert r.max_abs.value == 0 and r.metrics.max_rel == 0
+
+
+def test_a_pfm_written_top_row_first_is_caught(tmp_path: Path) -> None:
+    exr = ic.load_image(_exr(tmp_path / "a.exr", PICTURE))
+    flipped = ic.load_image(_pfm(tmp_path / "f.pfm", PICTURE, rows_bottom_up=False))
+    np.testing.assert_array_equal(flipped.linear, PICTURE[::-1])
+    r = ic.compare_images(exr, flipped, with_flip=False)
+    assert r.verdict == "fail" and r.max_abs is not None and r.max_abs.value > 1
+
+
+def test_a_grey_pfm_compares_as_an_exrs_lone_y(tmp_path: Path) -> None:
+    grey = PICTURE[..., 1]
+    imageio.write_exr_channels(tmp_path / "y.exr", {"Y": grey})
+    exr = ic.load_image(tmp_path / "y.exr")
+    pfm = ic.load_image(_pfm(tmp_path / "y.pfm", grey))
+    assert pfm.colour_channels == exr.colour_channels == ("Y",)
+    np.testing.assert_array_equal(pfm.linear, exr.linear)
+    assert ic.compare_images(exr, pfm, with_flip=False).verdict == "pass"
+
+
+def test_a_pfm_scale_multiplies_the_values(tmp_path: Path) -> None:
+    # |scale| other than 1: an exposure, applied as pbrt's and Mitsuba's readers apply it
+    # (docs/compare.md); its sign stays the byte order
+    for scale in ("-4", "0.25"):
+        pfm = ic.load_image(_pfm(tmp_path / "s.pfm", PICTURE, scale))
+        np.testing.assert_array_equal(pfm.linear, PICTURE * np.float32(abs(float(scale))))
+
+
+def test_non_finite_pfm_values_fail_as_an_exrs(tmp_path: Path) -> None:
+    bad = PICTURE.copy()
+    bad[0, 1, 2] = np.nan
+    bad[4, 0, 0] = -np.inf
+    ref = ic.load_image(_exr(tmp_path / "ref.exr", PICTURE))
+    results = [ic.compare_images(ref, ic.load_image(path), with_flip=False,
+                                 thresholds=ic.Thresholds(fail=100, warn=100))
+               for path in (_pfm(tmp_path / "bad.pfm", bad), _exr(tmp_path / "bad.exr", bad))]
+    assert [r.verdict for r in results] == ["fail", "fail"]
+    assert results[0].metrics.nonfinite_test == results[1].metrics.nonfinite_test == 2
+    assert results[0].reasons == results[1].reasons
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    (b"PF\n7 5", "truncated PFM header: the file ends within it, after 'PF 7 5'"),
+    (b"PF\n7 5\n-1\n" + bytes(7 * 4 * 12), "PFM pixel data is 336 bytes, a 7 x 5 RGB PFM holds "
+     "420 (7 x 5 x 3 float32): truncated"),
+    (b"PF\n7 5\n-1\n" + bytes(7 * 5 * 12 + 4), "PFM pixel data is 424 bytes, a 7 x 5 RGB PFM "
+     "holds 420 (7 x 5 x 3 float32): trailing data"),
+    (b"PF\n7 -5\n-1\n" + bytes(420), "malformed PFM header: height '-5' is not a positive integer"),
+    (b"PF\n7 5\ninf\n" + bytes(420), "malformed PFM header: scale 'inf' is not a finite non-zero"),
+    (b"PF\n7 5\n-0.0\n" + bytes(420), "malformed PFM header: scale '-0.0' is not a finite"),
+    (b"P6\n7 5\n255\n" + bytes(105), "not a PFM file (it starts with 'P6\\n7 5\\n2'"),
+    (b"", "not a PFM file"),
+])
+def test_malformed_pfms_are_refused_naming_the_file(tmp_path: Path, content: bytes,
+                                                   message: str) -> None:
+    path = tmp_path / "bad.pfm"
+    path.write_bytes(content)
+    with pytest.raises(ImageError) as err:
+        ic.load_image(path)
+    assert str(err.value).startswith(f"{path}: ") and message in str(err.value)
+
+
+def test_a_pfm_named_exr_is_refused_saying_so(tmp_path: Path) -> None:
+    path = _pfm(tmp_path / "named.exr", PICTURE)
+    with pytest.raises(ImageError, match=r"named\.exr: not an EXR file \(it is a PFM named "
+                                         r"\.exr\): name it \.pfm"):
+        ic.load_image(path)
+
+
+def test_a_pfm_mask(tmp_path: Path) -> None:
+    mask = np.zeros((5, 7), np.float32)
+    mask[0, :3] = 1.0  # the top row's left three pixels: bottom-up rows read back at the top
+    for path in (_pfm(tmp_path / "m.pfm", mask), _pfm(tmp_path / "m3.pfm",
+                                                      np.repeat(mask[..., None], 3, -1))):
+        np.testing.assert_array_equal(ic.load_mask(path, (7, 5)), mask > 0.5)
+
+
+def test_a_pfm_header_ending_in_crlf_is_refused_saying_why(tmp_path: Path) -> None:
+    # one whitespace byte ends the header: after '\r' the '\n' would be read as pixel data
+    path = tmp_path / "crlf.pfm"
+    path.write_bytes(b"PF\r\n7 5\r\n-1\r\n" + np.ascontiguousarray(PICTURE[::-1], "<f4").tobytes())
+    with pytest.raises(ImageError, match=r"the header ends in '\\r\\n', and one whitespace byte "
+                                         r"ends a PFM header"):
+        ic.load_image(path)

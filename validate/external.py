@@ -2,11 +2,12 @@
 
 ``run_pass`` writes the pass document (``validate.scene.documents``, docs/scene-json.md) to a
 temporary ``pass.json``, substitutes ``{scene}`` and ``{out}`` in the command (split like a
-shell line, run without a shell), and reads the linear EXR the program writes to ``{out}``.
+shell line, run without a shell), and reads the linear EXR, or PFM (told apart by its magic
+bytes, whatever the name), the program writes to ``{out}``.
 Exit status 3 means "this renderer does not support the scene" (its last line on stderr says
 why): the scene is then not applicable. Anything else that goes wrong (the program is missing,
 crashes, exits non-zero, runs past the timeout, writes nothing, writes something that is not an
-EXR of the film's size) is an ``ExternalRendererError`` naming the pass and the command.
+EXR or PFM of the film's size) is an ``ExternalRendererError`` naming the pass and the command.
 """
 
 from __future__ import annotations
@@ -134,27 +135,53 @@ def run_pass(command: str, scene: Scene, spec: PassSpec, timeout_s: float = 120.
                                         f"{_tail(proc.stderr) or '(empty)'}")
         if not out.is_file() or out.stat().st_size == 0:
             raise ExternalRendererError(f"{where}: exited 0 but wrote nothing to {{out}}")
-        types: dict[str, str] = {}
-        try:
-            channels, origin = imageio.read_exr_window(out, types)
-            rgb = imageio.rgb_of_channels(channels, out)
-        except (ImageError, OSError, ValueError) as err:
-            # the file is the suite's temporary {out}, gone when this is read: not its path
-            why = str(err.message if isinstance(err, ImageError) else err).replace(str(out),
-                                                                                "{out}")
-            raise ExternalRendererError(f"{where}: wrote an unreadable image to {{out}} "
-                                        f"(not a linear RGB EXR): {why}") from None
-        integer = sorted(name for name, kind in types.items()
-                         if name in ("R", "G", "B", "Y") and not kind.startswith("float"))
-        if integer:  # UINT channels are codes, not radiance (docs/scene-json.md)
-            raise ExternalRendererError(f"{where}: wrote integer (UINT) channels "
-                                        f"{', '.join(integer)}: the suite reads linear radiance "
-                                        "as HALF or FLOAT")
-        if origin != (0, 0):  # film pixel (0, 0) is the top-left: never a shifted window
-            raise ExternalRendererError(f"{where}: wrote an EXR whose data window starts at "
-                                        f"pixel {origin}, not at (0, 0) (the film's top-left)")
+        if imageio.is_pfm(out):  # by its magic bytes: {out}'s name says .exr whatever it holds
+            rgb = _read_pfm_out(out, where)
+        else:
+            rgb = _read_exr_out(out, where)
     want = (scene.render.height, scene.render.width, 3)
     if rgb.shape != want:
         raise ExternalRendererError(f"{where}: wrote an image of shape {rgb.shape}, the film "
                                     f"is {want} (height, width, RGB)")
     return np.asarray(rgb, np.float32)
+
+
+def _read_pfm_out(out: Path, where: str) -> np.ndarray:
+    """The (H, W, 3) radiance of a PFM the command wrote to ``out``: a grey ``Pf`` is broadcast
+    to RGB as an EXR's lone Y channel is; ``abs(scale)`` multiplies the values
+    (``imageio.read_pfm``); NaN and Inf are kept, for the verdict to fail as an EXR's."""
+    try:
+        pfm = imageio.read_pfm(out)
+    except (ImageError, OSError) as err:
+        # the file is the suite's temporary {out}, gone when this is read: not its path
+        why = str(err.message if isinstance(err, ImageError) else err).replace(str(out),
+                                                                            "{out}")
+        raise ExternalRendererError(f"{where}: wrote an unreadable PFM to {{out}}: {why}"
+                                    ) from None
+    if pfm.pixels.shape[2] == 1:
+        return np.repeat(pfm.pixels, 3, axis=-1)
+    return pfm.pixels
+
+
+def _read_exr_out(out: Path, where: str) -> np.ndarray:
+    """The (H, W, 3) radiance of the EXR the command wrote to ``out`` (docs/scene-json.md)."""
+    types: dict[str, str] = {}
+    try:
+        channels, origin = imageio.read_exr_window(out, types)
+        rgb = imageio.rgb_of_channels(channels, out)
+    except (ImageError, OSError, ValueError) as err:
+        # the file is the suite's temporary {out}, gone when this is read: not its path
+        why = str(err.message if isinstance(err, ImageError) else err).replace(str(out),
+                                                                            "{out}")
+        raise ExternalRendererError(f"{where}: wrote an unreadable image to {{out}} "
+                                    f"(neither a linear RGB EXR nor a PFM): {why}") from None
+    integer = sorted(name for name, kind in types.items()
+                     if name in ("R", "G", "B", "Y") and not kind.startswith("float"))
+    if integer:  # UINT channels are codes, not radiance (docs/scene-json.md)
+        raise ExternalRendererError(f"{where}: wrote integer (UINT) channels "
+                                    f"{', '.join(integer)}: the suite reads linear radiance "
+                                    "as HALF or FLOAT")
+    if origin != (0, 0):  # film pixel (0, 0) is the top-left: never a shifted window
+        raise ExternalRendererError(f"{where}: wrote an EXR whose data window starts at "
+                                    f"pixel {origin}, not at (0, 0) (the film's top-left)")
+    return rgb

@@ -2,11 +2,14 @@
 """A small numpy ray caster: an external renderer for ``validate run --renderer-cmd``.
 
     validate run SCENES --renderer-cmd 'python examples/external/raycast.py {scene} {out}'
+    validate run SCENES --renderer-cmd 'python examples/external/raycast.py --pfm {scene} {out}'
 
 It reads one pass document (docs/scene-json.md, schema ``rt_validate.pass`` version 1), casts
 the k x k camera rays of every pixel against the objects' triangles (world space, float64),
 shades the hit points with the lecture's model (DESIGN.md) and writes the box-averaged linear
-RGB to ``{out}`` as an EXR. It knows nothing of the suite: numpy and OpenEXR only.
+RGB to ``{out}`` as an EXR, or with ``--pfm`` as a PFM written with ``struct`` alone, as a
+renderer without an EXR library would (``write_pfm``). It knows nothing of the suite: numpy
+and OpenEXR only.
 
 Supported: meshes of up to MAX_TRIANGLES triangles (planes, cubes), point / spot /
 directional / ambient passes, Phong and Blinn-Phong, two-sided materials. Anything else (a
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import sys
 
 import numpy as np
@@ -25,6 +29,7 @@ import numpy as np
 MAX_TRIANGLES = 64
 EDGE_EPS = 1e-9  # barycentric slack at triangle edges: far above float64 round-off (~1e-16)
 NOT_SUPPORTED = 3
+PFM_BYTE_ORDER = "<"  # struct's: "<" little-endian (scale -1, as pbrt and Mitsuba write), ">" big
 
 
 def unsupported(why: str) -> None:
@@ -161,7 +166,20 @@ def write_exr(path: str, rgb: np.ndarray) -> None:
         f.write(path)
 
 
-def main(scene_json: str, out: str) -> None:
+def write_pfm(path: str, rgb: np.ndarray) -> None:
+    """A PFM with nothing but ``struct``: the header "PF", width height, and the scale, whose
+    sign is the byte order (-1 little-endian, 1 big-endian; its magnitude 1: no exposure),
+    each on a line; then float32 R, G, B per pixel, the rows from the BOTTOM of the image up."""
+    h, w, _ = rgb.shape
+    rows = rgb.astype(np.float32).tolist()
+    scale = -1.0 if PFM_BYTE_ORDER == "<" else 1.0
+    with open(path, "wb") as f:
+        f.write(b"PF\n%d %d\n%g\n" % (w, h, scale))
+        for row in reversed(rows):  # bottom row first
+            f.write(struct.pack(f"{PFM_BYTE_ORDER}{3 * w}f", *(c for px in row for c in px)))
+
+
+def main(scene_json: str, out: str, pfm: bool = False) -> None:
     with open(scene_json) as f:
         doc = json.load(f)
     if doc.get("schema") != "rt_validate.pass" or doc.get("version") != 1:
@@ -177,10 +195,12 @@ def main(scene_json: str, out: str) -> None:
     _, obj, p, n = intersect(origin, dirs, doc)
     radiance = shade(doc, origin, obj, p, n)
     k, h, w = doc["film"]["ssaa"], doc["film"]["height"], doc["film"]["width"]
-    write_exr(out, radiance.reshape(h, k, w, k, 3).mean(axis=(1, 3)))
+    (write_pfm if pfm else write_exr)(out, radiance.reshape(h, k, w, k, 3).mean(axis=(1, 3)))
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
-        sys.exit("usage: raycast.py PASS.json OUT.exr")
-    main(sys.argv[1], sys.argv[2])
+    args = sys.argv[1:]
+    pfm = args[:1] == ["--pfm"]
+    if len(args) - pfm != 2:
+        sys.exit("usage: raycast.py [--pfm] PASS.json OUT")
+    main(args[pfm], args[pfm + 1], pfm=pfm)

@@ -1,4 +1,5 @@
-"""``validate compare``: two images (EXR or PNG) -> metrics, idiff-like thresholds, exit codes.
+"""``validate compare``: two images (EXR, PFM or PNG) -> metrics, idiff-like thresholds, exit
+codes.
 
 Exit codes (idiff's): 0 pass, 1 warn, 2 fail, 3 size or channel mismatch, 4 an input could not be
 read (or the arguments are invalid).
@@ -297,16 +298,16 @@ def add_parser(sub: Any) -> None:
     from validate.judge.imagecompare import DEFAULT_THRESHOLD
 
     p = sub.add_parser(
-        "compare", help="compare two images (EXR or PNG): metrics, idiff-like thresholds",
-        description="Compare TEST against REFERENCE (EXR linear or PNG sRGB, any combination): "
+        "compare", help="compare two images (EXR, PFM or PNG): metrics, idiff-like thresholds",
+        description="Compare TEST against REFERENCE (EXR or PFM linear, or PNG sRGB, any combination): "
                     "RMSE, PSNR, rel_mae, max_rel, relMSE, max abs error, mean luminance "
-                    "difference, SSIM; with --flip also FLIP (LDR; HDR when an input is EXR). "
+                    "difference, SSIM; with --flip also FLIP (LDR; HDR when an input is EXR or PFM). "
                     "A pixel fails "
                     "when a channel is over --fail absolutely AND over --fail-relative "
                     "relatively (DESIGN.md's relative error). Exit status: 0 pass, 1 warn, "
                     "2 fail, 3 size or channel mismatch, 4 unreadable input or bad arguments.")
-    p.add_argument("reference", metavar="REFERENCE", help="the reference image (.exr or .png)")
-    p.add_argument("test", metavar="TEST", help="the image under test (.exr or .png)")
+    p.add_argument("reference", metavar="REFERENCE", help="the reference image (.exr, .pfm or .png)")
+    p.add_argument("test", metavar="TEST", help="the image under test (.exr, .pfm or .png)")
     g = p.add_argument_group("thresholds (idiff semantics; over the mask)")
     g.add_argument("--fail", type=_nonneg_float, default=DEFAULT_THRESHOLD, metavar="A",
                    help=f"absolute difference a failing channel exceeds (default {DEFAULT_THRESHOLD:g})")
@@ -329,8 +330,8 @@ def add_parser(sub: Any) -> None:
     g = p.add_argument_group("mask")
     m = g.add_mutually_exclusive_group()
     m.add_argument("--mask", metavar="IMAGE",
-                   help="compare only where this image is set (PNG first channel > 50%%, or EXR "
-                        "channel interior/Y/R/A > 0.5); default: the 'interior' channel stored "
+                   help="compare only where this image is set (PNG first channel > 50%%, EXR "
+                        "channel interior/Y/R/A or PFM first channel > 0.5); default: the 'interior' channel stored "
                         "in EXRs from validate render/run, else every pixel")
     m.add_argument("--no-mask", action="store_true",
                    help="ignore stored interior masks and compare every pixel")
@@ -355,7 +356,7 @@ def add_parser(sub: Any) -> None:
     f = g.add_mutually_exclusive_group()
     f.add_argument("--flip", action="store_true",
                    help="also compute FLIP: LDR-FLIP of the display encodings and, when an input "
-                        "is EXR, HDR-FLIP (not by default: no threshold reads it, and it costs "
+                        "is EXR or PFM, HDR-FLIP (not by default: no threshold reads it, and it costs "
                         "more than the other metrics together; --heatmap-metric flip implies it)")
     f.add_argument("--no-flip", action="store_true",
                    help="skip FLIP (LDR and HDR), even for --heatmap-metric flip (the default "

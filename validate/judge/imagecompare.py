@@ -1,8 +1,8 @@
 """Comparing two image files: the library behind ``validate compare REFERENCE TEST``.
 
-Inputs are EXR (linear, float) or PNG (8/16-bit sRGB), in any combination; the first image is
-the reference. Each is read into ``InputImage``: linear RGB for the numeric metrics and the
-sRGB display encoding (what a viewer shows at exposure 0) for SSIM and LDR-FLIP. A PNG's
+Inputs are EXR (linear, float), PFM (linear float32) or PNG (8/16-bit sRGB), in any
+combination; the first image is the reference. Each is read into ``InputImage``: linear RGB
+for the numeric metrics and the sRGB display encoding (what a viewer shows at exposure 0) for SSIM and LDR-FLIP. A PNG's
 display values are its code values / max code exactly, so a PNG and an EXR of the same picture
 give the same display-space metrics.
 
@@ -14,7 +14,7 @@ Metrics (``ImageComparison``), over the mask unless said otherwise:
 - ``mean_luminance_diff_pct``: 100 (mean Y_test - mean Y_ref) / mean Y_ref, Y from linear
   RGB with Rec. 709 weights (signed: negative = the test is darker);
 - ``ssim`` and ``flip_ldr`` on the display encoding; ``flip_hdr`` on linear data when either
-  input is an EXR (``validate.judge.perceptual`` documents both and their guards).
+  input is an EXR or PFM (``validate.judge.perceptual`` documents both and their guards).
 
 Thresholds follow OpenImageIO's ``idiff``: a pixel counts as a failure when some channel
 differs by more than ``fail`` absolutely AND by more than ``fail_relative`` relatively, where
@@ -54,7 +54,7 @@ DEFAULT_THRESHOLD = 1e-6  # idiff's default fail / warn threshold
 INTERIOR_CHANNEL = "interior"
 
 Verdict = Literal["pass", "warn", "fail"]
-ImageFormat = Literal["exr", "png"]
+ImageFormat = Literal["exr", "pfm", "png"]
 PngValues = Literal["linear", "code"]  # a PNG's numeric values: sRGB-decoded, or code / max
 
 
@@ -85,7 +85,7 @@ class InputImage:
 
     @property
     def hdr(self) -> bool:
-        return self.format == "exr"
+        return self.format in ("exr", "pfm")
 
     @property
     def size(self) -> tuple[int, int]:
@@ -118,12 +118,17 @@ def _read_png_file(path: Path) -> np.ndarray:
 
 
 def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage:
-    """Read an EXR or PNG for comparison; ``ImageError`` if it cannot be read. A PNG's numeric
-    values are linear light (``png_values="linear"``) or its code values / max code
-    (``"code"``, idiff's)."""
+    """Read an EXR, PFM or PNG for comparison; ``ImageError`` if it cannot be read. A PNG's
+    numeric values are linear light (``png_values="linear"``) or its code values / max code
+    (``"code"``, idiff's). A PFM (``imageio.read_pfm``: rows bottom-up, either byte order,
+    values times abs(scale)) is linear like an EXR; a grey ``Pf`` is compared as grey, as an
+    EXR's lone ``Y``."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".exr":
+        if imageio.is_pfm(path):  # as a PNG named so that is another format, refused
+            raise ImageError(str(path), "not an EXR file (it is a PFM named .exr): name it "
+                                        ".pfm to compare it as a PFM")
         types: dict[str, str] = {}
         channels, origin = imageio.read_exr_window(path, types)
         if all(c in channels for c in "RGB"):
@@ -154,6 +159,12 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
         linear = np.ascontiguousarray(linear, dtype=np.float32)
         return InputImage(str(path), "exr", linear, imageio.linear_to_srgb(linear), colour, ignored,
                           interior, origin=origin)
+    if suffix == ".pfm":
+        pfm = imageio.read_pfm(path)
+        linear = pfm.pixels if pfm.pixels.shape[2] == 3 else np.repeat(pfm.pixels, 3, axis=-1)
+        linear = np.ascontiguousarray(linear, dtype=np.float32)
+        return InputImage(str(path), "pfm", linear, imageio.linear_to_srgb(linear),
+                          pfm.channels)
     if suffix == ".png":
         data = _read_png_file(path)
         problem = imageio.png_transfer_problem(path) if png_values == "linear" else None
@@ -177,14 +188,15 @@ def load_image(path: str | Path, png_values: PngValues = "linear") -> InputImage
                               values="png code values")
         return InputImage(str(path), "png", imageio.srgb_to_linear(encoded),
                           encoded.astype(np.float32), colour, ignored)
-    raise ImageError(str(path), f"unsupported image type {suffix!r} (use .exr or .png)")
+    raise ImageError(str(path), f"unsupported image type {suffix!r} (use .exr, .pfm or .png)")
 
 
 def load_mask(path: str | Path, size: tuple[int, int],
               origin: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """(H, W) bool mask from an image: EXR channel ``interior`` (else Y, R or A) > 0.5, or a
-    PNG's first channel above half its range. ``size`` is the images' (width, height),
-    ``origin`` their first stored pixel (``InputImage.origin``)."""
+    """(H, W) bool mask from an image: EXR channel ``interior`` (else Y, R or A) > 0.5, a PFM's
+    first channel (R or Y) > 0.5, or a PNG's first channel above half its range. ``size`` is
+    the images' (width, height), ``origin`` their first stored pixel
+    (``InputImage.origin``)."""
     path = Path(path)
     suffix = path.suffix.lower()
     mask_origin = (0, 0)
@@ -197,12 +209,15 @@ def load_mask(path: str | Path, size: tuple[int, int],
         else:
             raise ImageError(str(path), f"mask EXR has none of the channels interior, Y, R, A "
                                         f"(has {sorted(channels)})")
+    elif suffix == ".pfm":
+        mask = imageio.read_pfm(path).pixels[..., 0] > 0.5
     elif suffix == ".png":
         data = _read_png_file(path)
         half = 127.5 if data.dtype == np.uint8 else 32767.5
         mask = data[..., 0] > half
     else:
-        raise ImageError(str(path), f"unsupported mask image type {suffix!r} (use .exr or .png)")
+        raise ImageError(str(path), f"unsupported mask image type {suffix!r} (use .exr, .pfm or "
+                                    ".png)")
     if (mask.shape[1], mask.shape[0]) != tuple(size):
         raise ImageMismatchError(f"mask {path} is {mask.shape[1]}x{mask.shape[0]}, the images are "
                                  f"{size[0]}x{size[1]}")

@@ -1,4 +1,5 @@
-"""Image files: EXR (linear float32, OpenEXR) and PNG (8-bit sRGB, Pillow), and sRGB transfer.
+"""Image files: EXR (linear float32, OpenEXR), PNG (8-bit sRGB, Pillow), PFM (read only: the
+float map a renderer without an EXR library writes) and sRGB transfer.
 
 Arrays are ``(H, W, C)`` with row 0 the top of the image. Writes are atomic: the data goes to a
 temporary file in the destination folder, which is then renamed over the target, so a killed
@@ -8,11 +9,14 @@ process never leaves a half-written image.
 from __future__ import annotations
 
 import io
+import math
 import os
+import re
 import sys
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager, redirect_stdout
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -265,6 +269,117 @@ def write_exr_channels(path: str | os.PathLike[str], channels: dict[str, np.ndar
 
 
 # -- PNG -------------------------------------------------------------------------------------
+# -- PFM (Portable Float Map), read only --------------------------------------------------
+PFM_MAGICS = {b"PF": ("R", "G", "B"), b"Pf": ("Y",)}
+_PFM_WHITESPACE = b" \t\n\v\f\r"
+_PFM_TOKEN_MAX = 64  # a header token longer than this is not a number: not a PFM header
+_PFM_INTEGER = re.compile(rb"[0-9]+")
+_PFM_FLOAT = re.compile(rb"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
+
+
+def _shown(raw: bytes) -> str:
+    """Header bytes quoted for a message, control and non-ASCII bytes as escapes."""
+    return repr(raw.decode("latin-1"))
+
+
+def is_pfm(path: str | os.PathLike[str]) -> bool:
+    """Whether the file starts with a PFM magic, ``PF`` (RGB) or ``Pf`` (grey), whatever its
+    name. (An EXR starts with 0x76 0x2f 0x31 0x01, a PNG with 0x89 P N G.)"""
+    try:
+        with open(path, "rb") as f:
+            return f.read(2) in PFM_MAGICS
+    except OSError:
+        return False
+
+
+@dataclass(frozen=True)
+class PfmImage:
+    """A PFM file decoded: ``pixels`` (H, W, C) float32 with row 0 the TOP of the image (the
+    file stores the bottom row first), native byte order, multiplied by ``abs(scale)``;
+    ``channels`` ("R", "G", "B") for ``PF`` or ("Y",) for ``Pf``; ``scale`` as written (its sign
+    is the byte order: negative little-endian, positive big-endian)."""
+
+    pixels: np.ndarray
+    channels: tuple[str, ...]
+    scale: float
+
+
+def read_pfm(path: str | os.PathLike[str]) -> PfmImage:
+    """Read a PFM: ``PF`` or ``Pf``, whitespace, width, whitespace, height, whitespace, scale,
+    ONE whitespace byte (usually a newline), then width x height x C float32 values, rows from
+    the bottom of the image up, each row left to right (RGB interleaved), in the byte order the
+    scale's sign gives. ``abs(scale)`` multiplies the values, as pbrt's and Mitsuba's readers
+    do (1 for most writers: the float64 product is rounded to float32, exact when it is 1).
+    Refused with ``ImageError``: another magic, a header that is truncated or malformed (not
+    decimal digits, width or height 0, a scale that is 0 or not a finite decimal number), and
+    pixel data that is shorter or longer than the header's size asks for. NaN and Inf values
+    are kept as they are (the caller's judgement fails them)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ImageError(str(path), "is a directory, not an image file" if path.is_dir()
+                         else "file not found")
+    data = path.read_bytes()
+    channels = PFM_MAGICS.get(data[:2])
+    if channels is None:
+        raise ImageError(str(path), f"not a PFM file (it starts with {_shown(data[:8])}; a PFM "
+                                    "starts with 'PF' (RGB) or 'Pf' (grey))")
+    pos = 2
+    if pos < len(data) and data[pos] not in _PFM_WHITESPACE:
+        magic = data[:2] + data[2:16].split(None, 1)[0]  # the first word
+        raise ImageError(str(path), f"malformed PFM header: magic {_shown(magic)} is not 'PF' "
+                                    "or 'Pf' followed by whitespace")
+    tokens: list[bytes] = []
+    for what in ("width", "height", "scale"):
+        while pos < len(data) and data[pos] in _PFM_WHITESPACE:
+            pos += 1
+        start = pos
+        while (pos < len(data) and data[pos] not in _PFM_WHITESPACE
+               and pos - start <= _PFM_TOKEN_MAX):
+            pos += 1
+        token = data[start:pos]
+        if pos >= len(data):
+            # the header ends before its last token's whitespace: no pixel data can follow
+            read = b" ".join([data[:2], *tokens, *([token] if token else [])])
+            raise ImageError(str(path), f"truncated PFM header: the file ends within it, after "
+                                        f"{_shown(read)} (a PFM header is 'PF' or 'Pf', width, "
+                                        "height and scale, each followed by whitespace; then "
+                                        "the pixel data)")
+        if pos - start > _PFM_TOKEN_MAX:
+            raise ImageError(str(path), f"malformed PFM header: the {what} is not a number "
+                                        f"(starts {_shown(token[:16])})")
+        tokens.append(token)
+    pos += 1  # the one whitespace byte that ends the header
+    width_s, height_s, scale_s = tokens
+    for what, token in (("width", width_s), ("height", height_s)):
+        if not _PFM_INTEGER.fullmatch(token) or int(token) == 0:
+            raise ImageError(str(path), f"malformed PFM header: {what} {_shown(token)} is not a "
+                                        "positive integer")
+    scale = float(scale_s) if _PFM_FLOAT.fullmatch(scale_s) else math.nan
+    if not math.isfinite(scale) or scale == 0:
+        raise ImageError(str(path), f"malformed PFM header: scale {_shown(scale_s)} is not a "
+                                    "finite non-zero number (its sign gives the byte order: "
+                                    "negative little-endian, positive big-endian)")
+    width, height = int(width_s), int(height_s)
+    need = width * height * len(channels) * 4
+    have = len(data) - pos
+    if have != need:
+        kind = "RGB" if len(channels) == 3 else "grey"
+        how = ("truncated" if have < need else "trailing data after the pixels (a wrong "
+               "width or height?)")
+        if have == need + 1 and data[pos - 1:pos + 1] == b"\r\n":
+            how = ("the header ends in '\\r\\n', and one whitespace byte ends a PFM header "
+                   "(write '\\n', or open the file in binary mode)")
+        raise ImageError(str(path), f"PFM pixel data is {have} bytes, a {width} x {height} "
+                                    f"{kind} PFM holds {need} ({width} x {height} x "
+                                    f"{len(channels)} float32): {how}")
+    stored = np.frombuffer(data, "<f4" if scale < 0 else ">f4", count=need // 4, offset=pos)
+    pixels = stored.reshape(height, width, len(channels))[::-1].astype(np.float32)
+    if abs(scale) != 1.0:
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is an Inf: judged
+            pixels = (pixels.astype(np.float64) * abs(scale)).astype(np.float32)
+    return PfmImage(np.ascontiguousarray(pixels), channels, scale)
+
+
 def read_png(path: str | os.PathLike[str]) -> np.ndarray:
     """An 8/16-bit PNG as an ``(H, W, C)`` array (uint8 or uint16), C in 1..4."""
     from PIL import Image, UnidentifiedImageError
