@@ -542,3 +542,31 @@ def test_cache_dir_holds_the_variant_probe_record(tmp_path, monkeypatch) -> None
     references_for(argparse.Namespace(cache_dir=str(tmp_path / "c"), variant=None))
     assert variants._probe_cache_file() == tmp_path / "c" / "variant-probe.json"
     assert variants.record_folder() == tmp_path / "c"
+
+
+def test_the_regression_margin_is_three_spreads_and_is_applied_once() -> None:
+    """margin = max(SPREAD_FACTOR * spread, fp), SPREAD_FACTOR = 3 (baselines' docstring); a
+    metric regressed when current - baseline exceeds Z sqrt(sd_b^2 + sd_c^2) + margin."""
+    def rec(value: float) -> dict:
+        return {"metrics": {"m": {"value": value, "sd": 0.0, "fp": 1e-6, "spread": None,
+                                  "margin": 1e-6}}}
+    here = rec(1.0e-3)
+    spread = baselines.with_spread(here, [rec(1.2e-3), rec(0.9e-3)])["metrics"]["m"]
+    assert spread["spread"] == pytest.approx(2e-4, rel=1e-9)
+    assert spread["margin"] == pytest.approx(3 * 2e-4, rel=1e-9)
+    base = {"value": 1.0e-3, "sd": 0.0, "margin": 1e-4}
+    for current, status in ((1.15e-3, "regressed"), (1.05e-3, "unchanged"), (0.85e-3, "improved")):
+        got = baselines._metric_change(base, {"value": current, "sd": 0.0, "margin": 1e-4})
+        assert got["status"] == status and got["margin"] == pytest.approx(1e-4), (current, got)
+    # a metric that became NaN (or was not measured) regressed
+    assert baselines._metric_change(base, {"value": float("nan"), "sd": 0.0})["status"] == "regressed"
+    assert baselines._metric_change(base, {"value": None, "sd": 0.0})["status"] == "regressed"
+
+
+def test_a_scene_turning_too_noisy_regressed(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A verdict that got worse (pass -> too_noisy) is a regression, metrics unchanged."""
+    (tmp_path / "a.toml").write_text("")
+    path = tmp_path / "baseline.json"
+    base = baselines.build({"s": _rec(str(tmp_path / "a.toml"), 1e-3)}, path, {})
+    now = {"s": _rec(str(tmp_path / "a.toml"), 1e-3, status="too_noisy")}
+    assert baselines.compare(base, path, now)["scenes"][0]["status"] == "regressed"

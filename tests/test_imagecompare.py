@@ -86,6 +86,8 @@ def test_identical_images_pass_with_zero_error(pair: tuple[ic.InputImage, ic.Inp
     (ic.Thresholds(fail=0.1, fail_percent=25), "warn", 1),
     (ic.Thresholds(fail=0.1, fail_percent=24.9), "fail", 1),
     (ic.Thresholds(fail=0.1, allow_failures=1), "warn", 1),
+    # idiff: a failure differs by MORE than the threshold; (0, 0) is off by exactly 0.125
+    (ic.Thresholds(fail=0.125), "warn", 0),
     (ic.Thresholds(fail=0.2, warn=0.2), "pass", 0),
     (ic.Thresholds(fail=0.2, warn=0.2, hard_warn=0.1), "warn", 0),
     (ic.Thresholds(fail=0.2, warn=0.2, hard_fail=0.1), "fail", 0),
@@ -525,3 +527,13 @@ def test_a_pfm_header_ending_in_crlf_is_refused_saying_why(tmp_path: Path) -> No
     with pytest.raises(ImageError, match=r"the header ends in '\\r\\n', and one whitespace byte "
                                          r"ends a PFM header"):
         ic.load_image(path)
+def test_psnr_peak_is_the_whole_references_maximum_under_a_mask(
+        pair: tuple[ic.InputImage, ic.InputImage]) -> None:
+    """PSNR is a whole-image metric (DESIGN.md): its peak is the reference's maximum (1.0, at
+    the pixel the mask leaves out), not the mask's (0.5)."""
+    ref, test = pair
+    mask = np.array([[False, True], [True, True]])
+    r = ic.compare_images(ref, test, mask=mask, with_flip=False, with_ssim=False)
+    rmse = math.sqrt((0.125**2 + 0.0625**2 + 0.03125**2 + 2.0**-18) / 12)
+    assert r.psnr_peak == 1.0
+    assert r.psnr == pytest.approx(20 * math.log10(1.0 / rmse), rel=1e-12)

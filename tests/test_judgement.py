@@ -4,6 +4,7 @@ sub-pixel bound, the loader's rules on stated bounds, bound use and the three ve
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -443,10 +444,154 @@ def test_radiance_near_float32_underflow_is_judged_beyond_its_flush_to_zero(make
     honest = run_scene(scene, EXACT)
     assert honest.passed, honest.verdict.reasons
     assert "subnormal values" in honest.amplifiers
-    assert tolerances.underflow_budget(scene) == pytest.approx(4 * 2.0**-126)
+    assert tolerances.underflow_budget(scene) == 4 * 2.0**-126  # (approx: abs 1e-12 took any)
     buggy = run_scene(scene, RunSettings(timing_frames=0, deviations=False, renderer=UserShaderRaster(
         shader=load_user_shader(REFERENCE_SCENES.parent / "examples/shaders/bugs/missing_inv_pi.frag"))))
     assert not buggy.passed
     # radiance far above 1e-38: the budget plays no part
     bright = run_scene(make_scene(DIM.replace("INTENSITY", "2.0")), EXACT)
     assert bright.passed and "subnormal values" not in bright.amplifiers
+
+
+# -- mutation-tested closed forms: floors, looseness, the approximation's warning, edges, masks --
+def test_the_judged_floors_are_the_documented_ones() -> None:
+    """docs/scene-format.md: 0.9 for exact scenes, 0.8 for approximations; at the floor passes."""
+    exact = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
+    approx = load_scene(REFERENCE_SCENES / "env_mirror_sphere.toml")
+    assert (scene_class(exact), scene_class(approx)) == ("exact", "approximation")
+    for scene, floor in ((exact, 90), (approx, 80)):
+        at = bounds.judged_fraction(scene, {"covered": 1000, "interior": 10 * floor - 5,
+                                            "judged_edges": 5})
+        below = bounds.judged_fraction(scene, {"covered": 1000, "interior": 10 * floor - 6,
+                                               "judged_edges": 5})
+        assert at.ok and not below.ok, (scene.name, at, below)
+
+
+def test_a_stated_bound_is_loose_beyond_twice_the_error(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """LOOSE = 2: a stated bound more than 2x the judged error is reported loose."""
+    approx = load_scene(REFERENCE_SCENES / "env_mirror_sphere.toml")
+    stated = Tolerance(0.01, 3.4, "scene", "scene")
+    # rel_mae at 40 % of its bound (2.5x): loose; at 60 % (1.67x): not
+    assert approx.expect.rel_mae is not None
+    for share, loose in ((0.4, True), (0.6, False)):
+        metrics = _metrics(share * stated.rel_mae, 0.9 * stated.max_rel)
+        use = bounds.bound_use(approx, stated, metrics, None)
+        assert use is not None
+        assert any(s.startswith("rel_mae") for s in use.loose) is loose, (share, use.loose)
+
+
+def test_an_approximation_just_over_the_exact_tier_is_a_warning() -> None:
+    """An approximation passing its stated bounds but over the exact scenes' rel_mae of 2e-5
+    (here 1.5x it) passes only under its relaxed bounds: a warning."""
+    approx = load_scene(REFERENCE_SCENES / "env_mirror_sphere.toml")
+    stated = Tolerance(0.01, 3.4, "scene", "scene")
+    metrics = _metrics(3e-5, 1e-6)
+    use = bounds.bound_use(approx, stated, metrics, None)
+    j = bounds.scene_verdict(approx, Verdict(), use, metrics, None, None)
+    assert j.verdict == "warn" and "relaxed bounds" in j.why and "rel_mae 3e-05 > 2e-05" in j.why, j
+    inside = _metrics(1.5e-5, 1e-6)
+    use = bounds.bound_use(approx, stated, inside, None)
+    assert bounds.scene_verdict(approx, Verdict(), use, inside, None, None).verdict == "pass"
+
+
+def test_the_edge_excess_is_the_error_beyond_the_gradient_budget() -> None:
+    """edge_budget = displacement x the full image gradient (the larger one-sided difference
+    along each axis, combined in quadrature); check_edges reports (|t - r| - budget) / max(|r|,
+    tau P), P over the edges and the interior."""
+    scene = load_scene(REFERENCE_SCENES / "point_plane_red.toml")
+    ref, edges, interior = _edge_images()
+    d = 1e-3
+    budget = bounds.edge_budget(scene, ref, d)
+    # (1, 3): 0.5 between 0 above and 1 below, 0.5 on both sides: gradient 0.5
+    assert budget[1, 3, 0] == pytest.approx(0.5 * d, rel=1e-12)
+    # the corner (1, 1): 0.5 against 0 across both axes: sqrt(0.5^2 + 0.5^2)
+    assert budget[1, 1, 0] == pytest.approx(math.sqrt(0.5) * d, rel=1e-12)
+    test = ref.copy()
+    test[1, 3] += 1.5 * d  # three times its budget
+    check = bounds.check_edges(test, ref, edges, interior, budget)
+    assert check.pixel == (3, 1)
+    assert check.max_rel_excess == pytest.approx((1.5 * d - 0.5 * d) / 0.5, rel=1e-9)
+    # P comes from the edges too: an edge pixel of 10 sets the floor tau P = 1e-2
+    ref2 = np.zeros((8, 8, 3))
+    ref2[interior] = 1.0
+    ref2[1, 1] = 10.0
+    test2 = ref2.copy()
+    test2[1, 5] = 5e-3  # beside a reference of 0
+    check = bounds.check_edges(test2, ref2, edges, interior, np.zeros_like(ref2))
+    assert check.pixel == (5, 1) and check.max_rel_excess == pytest.approx(0.5, rel=1e-12)
+
+
+class _Raster:
+    """The parts of a RasterImage the masks read, at ssaa 1 unless object_ids is larger."""
+
+    def __init__(self, background, interior, object_ids):  # type: ignore[no-untyped-def]
+        self.background = np.asarray(background, bool)
+        self.interior = np.asarray(interior, bool)
+        self.object_ids = np.asarray(object_ids, np.int32)
+
+
+def _eroded(mask: np.ndarray, outside: bool) -> np.ndarray:
+    """The pixels of ``mask`` whose 8 neighbours are in it (outside the image: ``outside``),
+    pixel by pixel."""
+    h, w = mask.shape
+    out = np.zeros_like(mask)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = mask[y, x] and all(
+                (mask[y + dy, x + dx] if 0 <= y + dy < h and 0 <= x + dx < w else outside)
+                for dy in (-1, 0, 1) for dx in (-1, 0, 1))
+    return out
+
+
+def test_the_masks_erode_by_exactly_one_pixel_with_8_neighbours() -> None:
+    from validate.judge.masks import background_mask, erode, interior_core
+
+    # one object pixel at (3, 3) of a 7 x 7 background: its 3 x 3 block leaves the background
+    background = np.ones((7, 7), bool)
+    background[3, 3] = False
+    raster = _Raster(background, ~background, (~background).astype(np.int32))
+    got = background_mask(raster)
+    want = np.ones((7, 7), bool)
+    want[2:5, 2:5] = False  # the diagonal neighbours too; the image border stays
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got, _eroded(background, True))
+    # erode: outside the image is outside the mask
+    np.testing.assert_array_equal(erode(np.ones((4, 5), bool)), _eroded(np.ones((4, 5), bool), False))
+    assert erode(np.ones((4, 5), bool)).sum() == 2 * 3
+    # interior_core: interior everywhere but (3, 3); objects 1 (columns 0-2) and 2 (3-6)
+    interior = np.ones((7, 7), bool)
+    interior[3, 3] = False
+    ids = np.where(np.arange(7)[None, :] < 3, 1, 2).repeat(7, axis=0)
+    core = interior_core(_Raster(np.zeros((7, 7), bool), interior, ids))
+    want = _eroded(interior, True)
+    want[:, 2:4] = False  # a neighbour on the other object
+    np.testing.assert_array_equal(core, want)
+    assert core[0, 0] and core[6, 6] and not core[2, 4] and not core[4, 2]
+
+
+def test_coverage_disagreement_by_side_or_by_one_sample_leaves_a_pixel_unjudged() -> None:
+    """A pixel is interior only where every one of its k x k samples sees the same object on
+    the same side in both renderers."""
+    from types import SimpleNamespace
+
+    from validate.judge.masks import coverage_masks
+
+    k, h, w = 2, 3, 3
+    scene = SimpleNamespace(render=SimpleNamespace(ssaa=k, height=h, width=w))
+    raster = SimpleNamespace(
+        object_ids=np.ones((k * h, k * w), np.int32), back_side=np.zeros((k * h, k * w), bool),
+        interior=np.ones((h, w), bool), background=np.zeros((h, w), bool),
+        discontinuity=np.zeros((h, w), bool))
+    cov = np.zeros((k * h, k * w, 3), np.float32)
+    cov[..., 0] = 1.0
+    cov[0, 0, 1] = 1.0  # pixel (0, 0): one sample on the back side in Mitsuba
+    cov[2, 3, 0] = 2.0  # pixel (1, 1): one of its four samples on another object
+    references = SimpleNamespace(get=lambda scene, spec: (SimpleNamespace(rgb=cov), True))
+    counts: dict[str, int] = {}
+    masks = coverage_masks(scene, raster, references, counts)  # type: ignore[arg-type]
+    want = np.ones((h, w), bool)
+    want[0, 0] = want[1, 1] = False
+    np.testing.assert_array_equal(masks.interior, want)
+    assert not masks.edges[0, 0] and not masks.edges[1, 1]
+    assert masks.disagreeing[1, 1] == 0.25 and masks.disagreeing[0, 0] == 0.25
+    assert counts["coverage_disagreement"] == 2

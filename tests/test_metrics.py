@@ -160,3 +160,110 @@ def test_no_finite_pair_is_undefined_not_no_error() -> None:
     # an empty mask compares nothing too, and says so by pixels == 0 (its errors stay 0)
     empty = m.compute(test, test, np.zeros((4, 4), bool))
     assert empty.pixels == 0 and empty.rel_mae == 0.0 and empty.max_rel == 0.0
+
+
+# -- mutation-tested closed forms (each pins a documented number the suite judges by) ------
+def test_nonfinite_values_outside_the_mask_are_counted_too() -> None:
+    # DESIGN.md: a non-finite value fails the scene wherever it is, mask or not
+    ref = _img([1.0, 1.0, 1.0])
+    test = _img([1.0, np.nan, 1.0])
+    mask = np.array([[True, False, True]])
+    metrics = m.compute(test, ref, mask)
+    assert (metrics.nonfinite_test, metrics.nonfinite_reference) == (3, 0)
+    assert metrics.rel_mae == 0.0  # the masked pixels agree: only the count can fail it
+    verdict = compare.Verdict()
+    compare.check_metrics("interior", metrics, compare.Tolerance(1.0, 1.0, "t", "scene"), verdict)
+    assert not verdict.passed and "non-finite" in verdict.reasons[0]
+    ref_bad = _img([1.0, np.inf, 1.0])
+    assert m.compute(ref, ref_bad, mask).nonfinite_reference == 3
+
+
+def test_psnr_peak_is_the_whole_references_maximum_not_the_masks() -> None:
+    # rmse and psnr are whole-image metrics (DESIGN.md); P (the relative floor) is the mask's
+    ref = _img([1.0, 4.0])
+    test = _img([1.0, 3.0])
+    metrics = m.compute(test, ref, np.array([[True, False]]))
+    assert metrics.peak == 1.0
+    rmse = math.sqrt((0.0 + 1.0) / 2)  # each channel: errors 0 and 1 over 2 pixels
+    assert metrics.rmse == pytest.approx(rmse, rel=1e-12)
+    assert metrics.psnr == pytest.approx(20 * math.log10(4.0 / rmse), rel=1e-12)
+
+
+EXACT_SCENE = """
+[render]
+width = 16
+height = 12
+framebuffer = "FB"
+[camera]
+position = [0.0, 2.0, 2.0]
+target = [0.0, 0.0, 0.0]
+[[lights]]
+type = "point"
+position = [0.3, 1.0, 0.4]
+intensity = 2.0
+[materials.m]
+kd = [0.6, 0.4, 0.2]
+ks = 0.3
+shininess = SHININESS
+[[objects]]
+shape = "plane"
+material = "m"
+"""
+
+
+@pytest.mark.parametrize("shininess, framebuffer, rel_mae, max_rel", [
+    (50.0, "f32", 2e-5, 1e-4),  # max(1, 0.5) = 1
+    (100.0, "f32", 2e-5, 1e-4),
+    (400.0, "f32", 2e-5, 4e-4),  # max(1, 4) = 4
+    (50.0, "f16", 2e-5 + 2.0**-10, 1e-4),  # + one half-float ulp on rel_mae
+])
+def test_exact_bounds_are_the_documented_ones(make_scene, shininess, framebuffer, rel_mae,  # type: ignore[no-untyped-def]
+                                              max_rel) -> None:
+    """docs/scene-format.md: an exact scene's bounds are rel_mae <= 2e-5 and
+    max_rel <= 1e-4 * max(1, n / 100); an f16 framebuffer adds 2^-10 to rel_mae."""
+    from validate.scene.classes import exact_bounds, scene_class
+
+    scene = make_scene(EXACT_SCENE.replace("SHININESS", repr(shininess))
+                       .replace("FB", framebuffer))
+    assert scene_class(scene) == "exact"
+    bounds = exact_bounds(scene)
+    assert bounds.rel_mae == pytest.approx(rel_mae, rel=1e-12, abs=0)
+    assert bounds.max_rel == pytest.approx(max_rel, rel=1e-12, abs=0)
+    tol = compare.default_tolerance(scene)
+    assert tol is not None and (tol.rel_mae, tol.max_rel) == (bounds.rel_mae, bounds.max_rel)
+
+
+def test_sample_displacement_is_half_a_snap_step_plus_the_hit_round_off(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """Half a step of 1 / 2^bits of a sample (a sample is 1 / ssaa pixels), plus 8 eps32 of
+    the distance seen from the camera: 8 * 2^-24 * f_px, f_px = W / (2 tan(fov / 2))."""
+    scene = make_scene(EXACT_SCENE.replace("SHININESS", "10.0").replace("FB", "f32")
+                       .replace("height = 12", "height = 12\nssaa = 2")
+                       .replace("target = [0.0, 0.0, 0.0]", "target = [0.0, 0.0, 0.0]\nfov = 90.0"))
+    f_px = 16 / (2 * math.tan(math.radians(45.0)))  # 8 px per radian
+    hit = 8 * 2.0**-24 * f_px
+    assert compare.sample_displacement_px(scene, None) == pytest.approx(hit, rel=1e-12, abs=0)
+    snap = 0.5 * 2.0**-8 / 2  # half of 1/256 of a sample, in pixels at ssaa 2
+    assert compare.sample_displacement_px(scene, 8) == pytest.approx(snap + hit, rel=1e-12, abs=0)
+
+
+def test_framebuffer_budget_is_one_half_float_ulp(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """docs/scene-format.md: an f16 pixel's budget is 2^-10 |ref| + 2^-24; f32 adds none."""
+    ref = _img([1.0, -3.0, 2.0**-20, 0.0])
+    f16 = make_scene(EXACT_SCENE.replace("SHININESS", "10.0").replace("FB", "f16"))
+    got = compare.framebuffer_budget(f16, ref)
+    want = [2.0**-10 + 2.0**-24, 3 * 2.0**-10 + 2.0**-24, 2.0**-30 + 2.0**-24, 2.0**-24]
+    np.testing.assert_allclose(np.asarray(got)[0, :, 0], want, rtol=1e-12, atol=0)
+    f32 = make_scene(EXACT_SCENE.replace("SHININESS", "10.0").replace("FB", "f32"))
+    assert compare.framebuffer_budget(f32, ref) == 0.0
+
+
+def test_underflow_matters_only_within_2_24_of_its_budget(make_scene) -> None:  # type: ignore[no-untyped-def]
+    """One light: the budget is 4 FLT_MIN_NORMAL = 2^-124 (the light, ambient, reflection and
+    background terms); it matters where tau P < 2^-124 * 2^24 = 2^-100."""
+    scene = make_scene(EXACT_SCENE.replace("SHININESS", "10.0").replace("FB", "f32"))
+    assert compare.underflow_budget(scene) == 2.0**-124
+    mask = np.ones((1, 1), bool)
+    # tau P = 1e-3 * 2^-92 ~ 2^-102: within 2^24 of the budget
+    assert compare.underflow_matters(scene, _img([2.0**-92]), mask)
+    # tau P ~ 2^-90: beyond it
+    assert not compare.underflow_matters(scene, _img([2.0**-80]), mask)

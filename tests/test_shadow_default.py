@@ -94,3 +94,25 @@ def test_reported_deviation_is_measured_not_judged(expectation: str, ok: bool) -
     assert dev.to_dict()["expectation"] == expectation
     if not ok:
         assert "shadow[0] was expected absent but deviates by up to 1" in dev.reason
+
+
+def test_a_deviation_of_two_percent_in_one_channel_is_present() -> None:
+    """A pixel deviates when SOME channel is more than 1 % off (PRESENT_THRESHOLD); an absent
+    deviation is judged against the scene's max_rel."""
+    model = np.full((4, 4, 3), 0.5, np.float32)
+    real = model.copy()
+    real[0, 0, 0] = 0.5 * 0.98  # 2 % darker, red only
+    mask = np.ones((4, 4), bool)
+    exact = compare.Tolerance(2e-5, 1e-4, "exact", "default")
+    dev = compare.deviation("shadow[0]", "light[0]", model, real, mask, "present", exact)
+    assert dev.ok and dev.fraction == pytest.approx(1 / 16)
+    # 0.5 % off is no deviation: expected present, it fails
+    real[0, 0, 0] = 0.5 * 0.995
+    dev = compare.deviation("shadow[0]", "light[0]", model, real, mask, "present", exact)
+    assert not dev.ok and dev.fraction == 0.0
+    # expected absent: 5e-4 relative is beyond max_rel 1e-4, 5e-5 within it
+    for off, ok in ((5e-4, False), (5e-5, True)):
+        real = model.astype(np.float64)
+        real[2, 1, 1] *= 1.0 + off
+        dev = compare.deviation("shadow[0]", "light[0]", model, real, mask, "absent", exact)
+        assert dev.ok is ok, (off, dev.reason)
