@@ -31,6 +31,7 @@ import moderngl
 import numpy as np
 
 from rt_shading.context import get_context
+from rt_shading.errors import RtShadingError
 from rt_shading.gpu_cache import ResourceCache, release_object
 from validate.scene import environments
 from validate.scene.model import Environment
@@ -146,6 +147,10 @@ def cube_texture(faces: np.ndarray, *, mipmaps: bool = False) -> moderngl.Textur
     faces = environments.validate_faces(faces)
     size = faces.shape[1]
     ctx = get_context()
+    limit = int(ctx.info["GL_MAX_CUBE_MAP_TEXTURE_SIZE"])
+    if size > limit:
+        raise RtShadingError(f"cube faces of {size} pixels are larger than this driver's "
+                             f"GL_MAX_CUBE_MAP_TEXTURE_SIZE {limit}")
     tex = ctx.texture_cube((size, size), 3, dtype="f4")
     for face in range(6):
         tex.write(face, np.ascontiguousarray(faces[face]).tobytes())
@@ -162,7 +167,13 @@ def latlong_texture(latlong: np.ndarray) -> moderngl.Texture:
     Fetched with texelFetch only (environment.glsl filters it as Mitsuba does)."""
     latlong = np.ascontiguousarray(latlong, np.float32)
     h, w = latlong.shape[:2]
-    tex = get_context().texture((w, h), 3, latlong.tobytes(), dtype="f4")
+    ctx = get_context()
+    limit = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
+    if max(w, h) > limit:
+        # GL would leave the texture invalid and every texelFetch 0: a black baseline
+        raise RtShadingError(f"a {w}x{h} lat-long map is larger than this driver's "
+                             f"GL_MAX_TEXTURE_SIZE {limit}")
+    tex = ctx.texture((w, h), 3, latlong.tobytes(), dtype="f4")
     tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
     return tex
 

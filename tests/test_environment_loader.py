@@ -3,6 +3,7 @@ SceneError naming the file and the key."""
 
 from __future__ import annotations
 
+import re
 import textwrap
 from pathlib import Path
 
@@ -169,3 +170,97 @@ def test_environment_tolerances(tmp_path: Path) -> None:
                                     "rel_mae = 0.01\nmax_rel = 1.0\nbackground_max_rel = 5.0"))
     bg = compare.background_tolerance(bounded)
     assert bg is not None and (bg.rel_mae, bg.max_rel) == (0.01, 5.0)
+
+
+def _write_windowed_exr(path: Path, data_window: tuple[int, int, int, int],
+                        display_window: tuple[int, int, int, int]) -> None:
+    import OpenEXR
+
+    x0, y0, x1, y1 = data_window
+    pixels = np.full((y1 - y0 + 1, x1 - x0 + 1), 0.25, np.float32)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              "dataWindow": (np.array([x0, y0], np.int32), np.array([x1, y1], np.int32)),
+              "displayWindow": (np.array(display_window[:2], np.int32),
+                                np.array(display_window[2:], np.int32))}
+    with OpenEXR.File(header, {c: pixels.copy() for c in "RGB"}) as f:
+        f.write(str(path))
+
+
+@pytest.mark.parametrize(("data_window", "display_window"), [
+    ((4, 2, 11, 5), (0, 0, 15, 8)),    # cropped: the data window inside the display window
+    ((-2, -1, 17, 9), (0, 0, 15, 8)),  # overscan: the data window around it
+])
+def test_exr_map_whose_data_window_is_not_the_display_window_is_refused(
+        tmp_path: Path, data_window: tuple[int, int, int, int],
+        display_window: tuple[int, int, int, int]) -> None:
+    """A cropped EXR (pixels stored only where the picture is not black) was read as the whole
+    lat-long map: both renderers used a map that means another one, and the scene passed."""
+    _write_windowed_exr(tmp_path / "sky.exr", data_window, display_window)
+    with pytest.raises(AssetError, match=r"environment.map: 'sky.exr': EXR data window "
+                                         r".* is not its display window \(0, 0\)-\(15, 8\)"):
+        load_scene(scene_with(tmp_path, 'map = "sky.exr"'))
+
+
+def test_png_map_declaring_a_linear_transfer_is_refused(tmp_path: Path) -> None:
+    """A PNG with gAMA 1.0 holds linear codes; it was sRGB-decoded all the same (both
+    renderers alike, so the scene passed with other radiances than the file states)."""
+    import struct
+    import zlib
+
+    def chunk(tag: bytes, body: bytes) -> bytes:
+        return (struct.pack(">I", len(body)) + tag + body
+                + struct.pack(">I", zlib.crc32(tag + body) & 0xFFFFFFFF))
+
+    rows = b"".join(b"\x00" + bytes([100, 50, 25] * 8) for _ in range(5))
+    (tmp_path / "sky.png").write_bytes(
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 8, 5, 8, 2, 0, 0, 0))
+        + chunk(b"gAMA", struct.pack(">I", 100000)) + chunk(b"IDAT", zlib.compress(rows))
+        + chunk(b"IEND", b""))
+    with pytest.raises(AssetError, match=r"environment.map: 'sky.png': a colour PNG is decoded "
+                                         r"as sRGB, but its gAMA chunk declares gamma 1"):
+        load_scene(scene_with(tmp_path, 'map = "sky.png"'))
+
+
+def test_latlong_map_wider_than_a_gl_texture_is_refused(tmp_path: Path) -> None:
+    """A 16385 x 3 map made the raster's lat-long baseline texture invalid (GL_INVALID_VALUE,
+    every texelFetch 0): the scene failed as a 'convention mismatch' (baseline rel_mae 1)."""
+    imageio.write_exr(tmp_path / "sky.exr", np.full((3, 16385, 3), 0.25, np.float32))
+    with pytest.raises(AssetError, match=r"environment.map: 'sky.exr': a lat-long map may have "
+                                         r"at most 16384 texels per side .* got 16385x3"):
+        load_scene(scene_with(tmp_path, 'map = "sky.exr"'))
+
+
+@pytest.mark.parametrize(("peak", "scale", "message"), [
+    (1e30, "1.0", "radiance up to 1e+30, above the float32-safe limit 1e+15"),
+    (1e3, "1e15", "radiance up to 1000 times scale 1e+15 is 1e+18, above the float32-safe"),
+])
+def test_radiance_beyond_the_float32_safe_limit_is_refused(tmp_path: Path, peak: float,
+                                                           scale: str, message: str) -> None:
+    """A texel of 1e30 under scale 1e15 overflowed both renderers (the raster clamped 5
+    pixels to float32's largest value, the reference held infinities): texels are radiances,
+    held to the limit every radiance has."""
+    data = np.full((5, 8, 3), 0.25, np.float32)
+    data[2, 3] = peak
+    imageio.write_exr(tmp_path / "sky.exr", data)
+    with pytest.raises(SceneError, match="environment.map: 'sky.exr': " + re.escape(message)):
+        load_scene(scene_with(tmp_path, f'map = "sky.exr"\nscale = {scale}'))
+    faces = write_faces(tmp_path / "cube")
+    data = np.full((4, 4, 3), 0.5, np.float32)
+    data[1, 1] = peak
+    imageio.write_exr(tmp_path / "cube" / "pz.exr", data)
+    with pytest.raises(SceneError, match=r"environment.faces: the faces': radiance up to"):
+        load_scene(scene_with(tmp_path, faces + f"scale = {scale}"))
+
+
+def test_faces_above_the_cube_size_limit_need_a_cube_size(tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """Faces larger than the cube map's limit were used at their size (the default cube_size
+    is the faces' own, and a default was not range-checked)."""
+    from validate.scene import loader
+
+    monkeypatch.setattr(loader, "MAX_CUBE_SIZE", 2)
+    with pytest.raises(SceneError, match=r"environment.faces: faces of 4 pixels are above the "
+                                         r"cube map's limit 2: give a cube_size"):
+        load_scene(scene_with(tmp_path, write_faces(tmp_path / "cube")))
+    env = load_scene(scene_with(tmp_path, write_faces(tmp_path / "cube") + "cube_size = 2"))
+    assert env.environment is not None and env.environment.cube_size == 2

@@ -432,3 +432,42 @@ def test_normal_mapped_mirror_matches_mitsuba(env_scene, gl_context, mitsuba_var
     assert np.all(ref[cut] == 0.0)
     flat = render(env_scene(text.replace('normal_map = "{map}"\n', "")), REFLECTION, "latlong")
     assert np.abs(flat.rgb - raster.rgb)[lit].max() > 0.05  # the map does tilt the mirror
+
+
+def test_a_flipped_cube_lookup_is_diagnosed_under_loose_bounds(tmp_path: Path) -> None:
+    """A scene whose `[expect]` bounds are loose is failed by the per-pixel resampling model
+    alone (validate.judge.models); its diagnosis only looked at passes beyond the stated
+    bounds, so a flipped cube lookup failed with no finding at all."""
+    import re
+
+    from tests.test_own_shaders import SHADERS, run_with, small_copy
+
+    scene_file = small_copy("env_mirror_sphere", tmp_path, 48)
+    text = scene_file.read_text()
+    for key, value in (("rel_mae", "0.9"), ("max_rel", "1000"), ("background_rel_mae", "0.9"),
+                       ("background_max_rel", "1000")):
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text, count=1)
+    scene_file.write_text(text)
+    r = run_with(scene_file, SHADERS / "bugs/cube_flip_z.frag")
+    assert r.status == "fail"
+    assert r.metrics.rel_mae <= 0.9  # within the stated bound: the model alone fails it
+    assert any("cubemap_resampling model" in reason for reason in r.verdict.reasons)
+    assert r.diagnosis and r.diagnosis[0]["bug"] == "cube_map_convention", r.verdict.reasons
+
+
+def test_a_black_environment_has_a_zero_model_bound(tmp_path: Path) -> None:
+    """environment.scale = 0: the model's bound and the reference are 0, and its mean
+    relative bound was 0 / 0 (NaN in results.json, a RuntimeWarning on the console)."""
+    import warnings
+
+    from tests.test_own_shaders import small_copy
+
+    scene_file = small_copy("env_mirror_sphere", tmp_path, 32)
+    scene_file.write_text(scene_file.read_text().replace(
+        'cube_size = 256', 'cube_size = 32\nscale = 0.0'))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = run_scene(load_scene(scene_file), RunSettings(timing_frames=0, deviations=False))
+    assert r.model is not None and r.status != "fail", r.verdict.reasons
+    for region in ("interior", "background"):
+        assert r.model[region]["rel_mae_bound"] == 0.0 and not r.model[region]["failed"]

@@ -193,7 +193,8 @@ def run_scene(scene: Scene, settings: RunSettings | None = None,
 
             result.diagnosis = diagnose(scene, result.passes, result.interior,
                                         result.tolerance,
-                                        within=_passes_within_budget(scene, result))
+                                        within=_passes_within_budget(scene, result),
+                                        failing=_passes_beyond_model(result))
     except NotApplicableError as err:
         result.not_applicable = str(err)
     except (UserShaderError, ExternalRendererError):
@@ -375,6 +376,21 @@ def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
                                                     budget + amplified)
 
 
+def _passes_beyond_model(result: SceneResult) -> set[str]:
+    """The model passes to diagnose because the scene's error model failed (``_judge_model``)
+    where their own metrics stay within the scene's stated bounds: the passes whose max_rel
+    exceeds the model's limit (the exact scenes' max_rel). A scene whose `[expect]` bounds are
+    loose is failed by the per-pixel model alone (a rotated or mirrored cube map, say), and
+    its diagnosis must still look for the bug."""
+    model = result.model or {}
+    if not any(isinstance(model.get(region), dict) and model[region].get("failed")
+               for region in ("interior", "background")):
+        return set()
+    limit = float(model.get("max_rel", 0.0))
+    return {name for name, p in result.passes.items()
+            if not p.reference.stochastic and not p.metrics.max_rel <= limit}
+
+
 def _passes_within_budget(scene: Scene, result: SceneResult) -> set[str]:
     """The model passes whose raw metrics break the scene's bounds but whose error beyond
     their float32 budget, and the scene's amplifiers' (spot ramps, map lookups), does not: as
@@ -485,11 +501,15 @@ def _judge_model(scene: Scene, full: Any, reference: np.ndarray, interior: np.nd
     for name, mask, base in regions:
         excess, pixel = compare.excess_error(full.rgb, reference, mask, base + model.bound)
         err = np.abs(full.rgb.astype(np.float64) - reference)
+        # a black reference and a zero bound (environment.scale = 0) are a relative bound of 0
+        relative = np.divide(model.bound, denominator, out=np.zeros_like(model.bound),
+                             where=denominator > 0)
         record[name] = {
             "max_rel_excess": excess, "pixel": list(pixel) if pixel else None,
             # the model's mean relative bound, and the share of it the error uses
-            "rel_mae_bound": float((model.bound / denominator)[mask].mean()),
+            "rel_mae_bound": float(relative[mask].mean()),
             "use": float(err[mask].sum() / max(float((model.bound + base)[mask].sum()), 1e-300)),
+            "failed": not excess <= limit,
         }
         if not excess <= limit:
             result.verdict.fail(f"{name}: max_rel {excess:.3g} beyond the {model.name} model's "

@@ -149,17 +149,21 @@ NORMAL_AGREEMENT_MIN = 1.0 / (1.0 + 1e-2)
 
 # -- the whole scene --------------------------------------------------------------------------
 def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
-             tolerance: Any = None, within: set[str] | frozenset[str] = frozenset()
-             ) -> list[dict[str, Any]]:
+             tolerance: Any = None, within: set[str] | frozenset[str] = frozenset(),
+             failing: set[str] | frozenset[str] = frozenset()) -> list[dict[str, Any]]:
     """Findings for the failing model passes of a scene (``validate.runner.PassResult`` per
     name), the most likely first (see the module doc). ``within``: passes whose metrics break
-    ``tolerance`` only within their float32 budgets (``validate.runner``): not failing."""
-    failing = [p for name, p in passes.items() if name not in within and _fails(p, tolerance)]
-    if not failing or interior is None:
+    ``tolerance`` only within their float32 budgets (``validate.runner``): not failing.
+    ``failing``: passes a check beside the metrics failed (the scene's error model), diagnosed
+    although their metrics keep within ``tolerance``."""
+    # a failed error model outweighs the float32 budgets (it is judged beyond them already)
+    failing_passes = [p for name, p in passes.items()
+                      if name in failing or (name not in within and _fails(p, tolerance))]
+    if not failing_passes or interior is None:
         return []
     g = geometry(scene)
     findings: list[Finding] = []
-    for p in failing:
+    for p in failing_passes:
         test = np.asarray(p.raster_rgb, np.float64)
         ref = np.asarray(p.reference.rgb, np.float64)
         if p.metrics.nonfinite_test:

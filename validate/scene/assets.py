@@ -43,12 +43,43 @@ def _check_finite(a: np.ndarray) -> None:
         raise AssetDecodeError(f"contains {bad} non-finite values (NaN or Inf)")
 
 
+def _exr_channels(path: Path) -> dict[str, np.ndarray]:
+    """An EXR asset's channels; its data window must be its display window. A lat-long map
+    or texture is the display window's picture: a cropped data window (an EXR stored as the
+    region where pixels are non-zero) or an overscan one would otherwise be read as the
+    whole image, and both renderers would use a map that means another one."""
+    windows: dict[str, tuple[int, int, int, int]] = {}
+    try:
+        channels, _ = imageio.read_exr_window(path, windows=windows)
+    except ImageError as err:
+        raise AssetDecodeError(err.message) from None
+    data, display = windows["dataWindow"], windows["displayWindow"]
+    if data != display:
+        raise AssetDecodeError(
+            f"EXR data window ({data[0]}, {data[1]})-({data[2]}, {data[3]}) is not its "
+            f"display window ({display[0]}, {display[1]})-({display[2]}, {display[3]}): "
+            "only the display window's picture is an image (pad or crop the file to it, "
+            "e.g. oiiotool FILE --fullpixels -o out.exr)")
+    return channels
+
+
+def _srgb_declared(path: Path) -> None:
+    """An 8/16-bit PNG to be sRGB-decoded must not declare another transfer (a gAMA 1.0
+    file holds linear codes: decoding it as sRGB gives other radiances than the file states,
+    and both renderers would agree on them)."""
+    problem = imageio.png_transfer_problem(path)
+    if problem is not None:
+        raise AssetDecodeError(
+            f"a colour PNG is decoded as sRGB, but {problem}: save it with sRGB encoding "
+            "(or as a linear EXR)")
+
+
 def _read_raw(path: Path) -> tuple[np.ndarray, str]:
     """(data, kind): kind 'srgb8' / 'srgb16' for PNG (values in [0,1]), 'linear' for EXR."""
     suffix = path.suffix.lower()
     try:
         if suffix == ".exr":
-            data = imageio.read_exr_rgb(path)
+            data = imageio.rgb_of_channels(_exr_channels(path), path)
             return data, "linear"
         if suffix in (".png", ".jpg", ".jpeg"):
             raw = imageio.read_png(path)
@@ -62,6 +93,8 @@ def _read_raw(path: Path) -> tuple[np.ndarray, str]:
 @functools.lru_cache(maxsize=64)
 def _color_texture(key: tuple[str, int, int]) -> np.ndarray:
     data, kind = _read_raw(Path(key[0]))
+    if kind != "linear":
+        _srgb_declared(Path(key[0]))
     channels = data.shape[2]
     if channels == 2 or channels > 4:
         raise AssetDecodeError(f"colour texture needs 1, 3 or 4 channels, got {channels}")
@@ -74,10 +107,7 @@ def _color_texture(key: tuple[str, int, int]) -> np.ndarray:
 def _read_exr_data(path: Path) -> np.ndarray:
     """An EXR's channels as raw data: a lone channel (Y, or any single name) stays one channel,
     else R, G, B (and A)."""
-    try:
-        channels = imageio.read_exr(path)
-    except ImageError as err:
-        raise AssetDecodeError(err.message) from None
+    channels = _exr_channels(path)
     if len(channels) == 1:
         return next(iter(channels.values()))[..., None]
     if not all(c in channels for c in "RGB"):
@@ -101,6 +131,8 @@ def _data_texture(key: tuple[str, int, int]) -> np.ndarray:
 @functools.lru_cache(maxsize=16)
 def _environment(key: tuple[str, int, int]) -> np.ndarray:
     data, kind = _read_raw(Path(key[0]))
+    if kind != "linear":
+        _srgb_declared(Path(key[0]))
     # grey (1 channel) and grey + alpha (2: a PNG's LA) are broadcast, alpha is dropped
     rgb = np.repeat(data[..., :1], 3, axis=-1) if data.shape[2] <= 2 else data[..., :3]
     linear = rgb.astype(np.float32) if kind == "linear" else imageio.srgb_to_linear(rgb)
@@ -180,11 +212,20 @@ def check_environment(path: Path) -> None:
 # a 1-row map has no row convention at all (its top row would be both poles). Later Mitsuba
 # versions refuse maps below 2 x 3 ("the environment map resolution must be at least 2x3").
 MIN_LATLONG_ROWS = 3
+# The raster's lat-long baseline holds the map in one 2D texture: OpenGL 4.1+ guarantees
+# GL_MAX_TEXTURE_SIZE >= 16384 (llvmpipe's value); a wider map made the texture invalid and the
+# baseline black, which failed the scene as a 'convention mismatch'.
+MAX_LATLONG_SIZE = 16384
 
 
 def check_latlong_environment(path: Path) -> None:
-    """A lat-long ``environment.map``: decodable, non-negative, at least MIN_LATLONG_ROWS rows."""
+    """A lat-long ``environment.map``: decodable, non-negative, at least MIN_LATLONG_ROWS rows,
+    at most MAX_LATLONG_SIZE texels per side."""
     height, width = load_environment(path).shape[:2]
+    if max(height, width) > MAX_LATLONG_SIZE:
+        raise AssetDecodeError(
+            f"a lat-long map may have at most {MAX_LATLONG_SIZE} texels per side (the "
+            f"largest 2D texture OpenGL guarantees), got {width}x{height}: downsample it")
     if height < MIN_LATLONG_ROWS:
         raise AssetDecodeError(
             f"a lat-long map needs at least {MIN_LATLONG_ROWS} rows (row 0 is +Y, the last row "

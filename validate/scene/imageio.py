@@ -161,12 +161,14 @@ class _MultiPart(Exception):
     """Raised inside ``read_exr_window``'s reading block for a multi-part file."""
 
 
-def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None = None
+def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None = None,
+                    windows: dict[str, tuple[int, int, int, int]] | None = None
                     ) -> tuple[dict[str, np.ndarray], tuple[int, int]]:
     """``read_exr``'s channels, and the (x, y) of the data window's top-left pixel (the first
     stored pixel's coordinates in the EXR's pixel space; (0, 0) for most files). ``types``,
     when given, receives each channel's stored numpy type name ("float16", "float32",
-    "uint32"), which the float32 arrays no longer show."""
+    "uint32"), which the float32 arrays no longer show; ``windows`` receives the header's
+    ``dataWindow`` and ``displayWindow``, each (x_min, y_min, x_max, y_max), inclusive."""
     import OpenEXR
 
     path = Path(path)
@@ -195,8 +197,13 @@ def read_exr_window(path: str | os.PathLike[str], types: dict[str, str] | None =
             if types is not None:
                 types.update({name: np.asarray(ch.pixels).dtype.name
                               for name, ch in stored.items()})
-            window_min = f.header()["dataWindow"][0]
+            header = f.header()
+            window_min = header["dataWindow"][0]
             origin = (int(window_min[0]), int(window_min[1]))
+            if windows is not None:
+                for name in ("dataWindow", "displayWindow"):
+                    lo, hi = header[name]
+                    windows[name] = (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
     except _MultiPart as err:
         raise ImageError(str(path), str(err)) from None
     except Exception as err:  # OpenEXR raises plain RuntimeError/Exception on bad files

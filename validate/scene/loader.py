@@ -289,11 +289,27 @@ def _environment(table: Table) -> Environment:
     if faces is not None:
         # six faces: square and of one size; they are the cube map unless cube_size resamples
         try:
-            default_size = environments.load_faces(faces).shape[1]
+            face_data = environments.load_faces(faces)
         except assets.AssetDecodeError as err:
             raise AssetError(table.ctx.file, table.sub("faces"), str(err)) from None
+        default_size = face_data.shape[1]
+        peak = float(face_data.max())
+        if default_size > MAX_CUBE_SIZE and not table.has("cube_size"):
+            raise table.error("faces", f"faces of {default_size} pixels are above the cube "
+                              f"map's limit {MAX_CUBE_SIZE}: give a cube_size to resample them")
+    else:
+        assert env_map is not None
+        peak = float(assets.load_environment(env_map).max())
     cube_size = table.integer("cube_size", default_size, lo=1, hi=MAX_CUBE_SIZE)
     scale = table.number("scale", 1.0, check=lambda v: v >= 0.0, rule=">= 0", limit=MAX_COLOR)
+    if peak * scale > MAX_COLOR:
+        # texels are radiances: the float32-safe limit of every colour holds for them times
+        # the scale (kr times a radiance then stays far below float32's largest value)
+        key = "faces" if faces is not None else "map"
+        named = "the faces'" if faces is not None else repr(table.raw("map"))
+        raise table.error(key, f"{named}: radiance up to {peak:g}" + (
+            f" times scale {scale:g} is {peak * scale:g}" if scale != 1.0 else "")
+            + f", above the float32-safe limit {MAX_COLOR:g} of a radiance")
     mipmaps = table.boolean("mipmaps", False)
     table.finish()
     return Environment(table.key, env_map, faces, cube_size, scale, mipmaps)
