@@ -14,6 +14,7 @@ import rt_shading
 from validate.judge import bounds
 from validate.judge import metrics as m
 from validate.judge.tolerances import Tolerance, Verdict
+from validate.renderers import BuiltinRaster
 from validate.runner import RunSettings, run_scene
 from validate.scene.classes import JUDGED_FLOORS, scene_class
 from validate.scene.errors import SceneError
@@ -595,3 +596,288 @@ def test_coverage_disagreement_by_side_or_by_one_sample_leaves_a_pixel_unjudged(
     assert not masks.edges[0, 0] and not masks.edges[1, 1]
     assert masks.disagreeing[1, 1] == 0.25 and masks.disagreeing[0, 0] == 0.25
     assert counts["coverage_disagreement"] == 2
+
+
+# -- mutation-tested (round 2): the runner's own checks, each against a chosen error ----------
+class _Perturbed(BuiltinRaster):
+    """rt_shading's raster, its full frame then altered by ``alter(image) -> image`` (the
+    bug a test injects where the judgement must see it)."""
+
+    def __init__(self, alter: Callable[[rt_shading.RasterImage], rt_shading.RasterImage]) -> None:
+        super().__init__()
+        self.alter = alter
+
+    def full_frame(self, scene, timing_frames, warmup_frames):  # type: ignore[no-untyped-def]
+        return self.alter(super().full_frame(scene, timing_frames, warmup_frames))
+
+
+def _scaled(factor: float, where: Callable[[rt_shading.RasterImage], np.ndarray]
+            ) -> Callable[[rt_shading.RasterImage], rt_shading.RasterImage]:
+    """Multiply the pixels ``where(image)`` selects by ``factor`` (a relative error of
+    factor - 1 there, and nowhere else)."""
+    def alter(img):  # type: ignore[no-untyped-def]
+        rgb = np.asarray(img.rgb, np.float64).copy()
+        rgb[where(img)] *= factor
+        return dataclasses.replace(img, rgb=rgb.astype(np.float32))
+    return alter
+
+
+def _seam(img: rt_shading.RasterImage) -> np.ndarray:
+    """(H, W) the pixels whose 2 x 2 samples show two objects and no background."""
+    h, w = img.background.shape
+    ids = np.asarray(img.object_ids).reshape(h, 2, w, 2)
+    return (ids.min(axis=(1, 3)) != ids.max(axis=(1, 3))) & (ids.min(axis=(1, 3)) > 0)
+
+
+def _with(renderer) -> RunSettings:  # type: ignore[no-untyped-def]
+    return RunSettings(timing_frames=0, deviations=False, renderer=renderer)
+
+
+# Two planes of one material side by side, their seam x = 0 crossing the view at a slant: the
+# pixels on it are edge pixels (samples on both planes). Under a directional light the image is
+# one constant, kd E / pi, so their gradient budget is 0 and an error put there is what is left.
+SEAM = """
+name = "seam"
+[render]
+width = 48
+height = 48
+ssaa = 2
+[camera]
+position = [0.4, 2.0, 2.0]
+target = [0.0, 0.0, 0.0]
+fov = 40.0
+[[lights]]
+type = "directional"
+direction = [0.2, -1.0, -0.3]
+irradiance = 3.0
+[materials.m]
+kd = [0.8, 0.6, 0.4]
+[[objects]]
+shape = "plane"
+material = "m"
+position = [-0.75, 0.0, 0.0]
+scale = [1.5, 1.0, 4.0]
+[[objects]]
+shape = "plane"
+material = "m"
+position = [0.75, 0.0, 0.0]
+scale = [1.5, 1.0, 4.0]
+"""
+
+
+def test_edge_pixels_are_judged_against_max_rel_itself(make_scene, gl_context,  # type: ignore[no-untyped-def]
+                                                       mitsuba_variant) -> None:
+    """docs/scene-format.md: what is left of an edge pixel's error beyond its sub-pixel bound
+    must stay within max_rel (1e-4 here). The seam's edge pixels made 1.5e-4 too bright fail
+    (their bound is 0: all of it is left); 0.5e-4 passes."""
+    scene = make_scene(SEAM)
+    honest = run_scene(scene, EXACT)
+    assert honest.passed, honest.verdict.reasons
+    assert honest.edges is not None and honest.edges.pixels >= 20, honest.edges
+    assert honest.tolerance is not None and honest.tolerance.max_rel == 1e-4
+    over = run_scene(scene, _with(_Perturbed(_scaled(1.0 + 1.5e-4, _seam))))
+    assert not over.passed
+    assert over.edges is not None
+    assert over.edges.max_rel_excess == pytest.approx(1.5e-4, rel=0.01), over.edges
+    assert [r for r in over.verdict.reasons if r.startswith("edges:")], over.verdict.reasons
+    assert not [r for r in over.verdict.reasons if r.startswith("interior")], over.verdict.reasons
+    under = run_scene(scene, _with(_Perturbed(_scaled(1.0 + 0.5e-4, _seam))))
+    assert under.passed, under.verdict.reasons
+
+
+def test_an_f16_frames_edge_pixels_are_judged_beyond_its_half_float_rounding(
+        make_scene, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+    """A half-float colour buffer rounds each value by up to one ulp, 2^-10 (9.8e-4) of it: far
+    above max_rel 1e-4. Under a point light 1.5 m above the seam (values varying across it, so
+    they round differently) the gradient budget there is a few 1e-5 and cannot absorb that. The
+    edge pixels are judged beyond the rounding as the interior is (framebuffer_budget), so an
+    honest f16 frame passes with its seam judged."""
+    scene = make_scene(SEAM.replace("ssaa = 2", 'ssaa = 2\nframebuffer = "f16"')
+                       .replace('type = "directional"\ndirection = [0.2, -1.0, -0.3]\nirradiance = 3.0',
+                                'type = "point"\nposition = [0.3, 1.5, 0.5]\nintensity = 3.0'))
+    result = run_scene(scene, EXACT)
+    assert result.passed, result.verdict.reasons
+    assert result.edges is not None and result.edges.pixels >= 40
+    assert result.mask_counts["judged_edges"] == result.edges.pixels
+
+
+def test_nan_samples_replaced_by_the_raster_fail_the_scene(make_scene, gl_context,  # type: ignore[no-untyped-def]
+                                                          mitsuba_variant) -> None:
+    """rt_shading replaces a NaN sample by 0 and counts it (meta["nan_replaced_samples"]): a
+    bug in the raster, which fails the scene even where the replaced value looks right."""
+    scene = make_scene(PLANE)
+
+    def nan_replaced(img):  # type: ignore[no-untyped-def]
+        return dataclasses.replace(img, meta={**img.meta, "nan_replaced_samples": 3})
+
+    result = run_scene(scene, _with(_Perturbed(nan_replaced)))
+    assert not result.passed
+    assert any("3 samples produced NaN" in r for r in result.verdict.reasons), result.verdict.reasons
+    assert run_scene(scene, EXACT).passed
+
+
+# A mirror sphere in a constant environment: the cube map's resampling of a constant is exact,
+# so both renderers agree to float32 (every pixel 0.5) and an error put in is the whole error.
+GREY_ENV = """
+name = "grey_env"
+[render]
+width = 32
+height = 32
+[camera]
+position = [0.0, 0.3, 3.0]
+target = [0.0, 0.0, 0.0]
+fov = 40.0
+[materials.mirror]
+kd = 0.0
+kr = 1.0
+[[objects]]
+shape = "sphere"
+material = "mirror"
+segments = 32
+rings = 16
+[environment]
+map = "grey.exr"
+cube_size = 16
+{mipmaps}
+[expect]
+rel_mae = {rel_mae}
+max_rel = {max_rel}
+background_rel_mae = {bg_rel_mae}
+background_max_rel = {bg_max_rel}
+derivation = "a constant environment: the cube map's resampling is exact, float32 only"
+"""
+
+
+@pytest.fixture
+def grey_env(make_scene, tmp_path):  # type: ignore[no-untyped-def]
+    from validate.scene import imageio
+
+    imageio.write_exr(tmp_path / "grey.exr", np.full((9, 16, 3), 0.5, np.float32))
+
+    def make(mipmaps: bool = False, rel_mae: float = 0.5, max_rel: float = 50.0,
+             bg_rel_mae: float = 0.5, bg_max_rel: float = 50.0) -> Scene:
+        return make_scene(GREY_ENV.format(mipmaps="mipmaps = true" if mipmaps else "",
+                                          rel_mae=rel_mae, max_rel=max_rel,
+                                          bg_rel_mae=bg_rel_mae, bg_max_rel=bg_max_rel))
+    return make
+
+
+def _everywhere(img: rt_shading.RasterImage) -> np.ndarray:
+    return np.ones(img.background.shape, bool)
+
+
+def _background(img: rt_shading.RasterImage) -> np.ndarray:
+    return np.asarray(img.background, bool)
+
+
+def test_the_error_model_check_holds_every_pixel_to_the_exact_max_rel(grey_env, gl_context,  # type: ignore[no-untyped-def]
+                                                                      mitsuba_variant) -> None:
+    """docs/scene-format.md: where an approximation has an error model, every interior and
+    background pixel lies within the model's bound plus its float32 budget to the exact scenes'
+    max_rel (1e-4), whatever its stated bounds (here 0.5 and 50). In a constant environment the
+    cube-map model's bound is 0: a frame 5e-4 too bright fails there, 5e-5 passes."""
+    scene = grey_env()
+    honest = run_scene(scene, EXACT)
+    assert honest.passed, honest.verdict.reasons
+    over = run_scene(scene, _with(_Perturbed(_scaled(1.0 + 5e-4, _everywhere))))
+    assert not over.passed
+    for region in ("interior", "background"):
+        assert any(r.startswith(f"{region}: max_rel") and "model's bound > 0.0001" in r
+                   for r in over.verdict.reasons), over.verdict.reasons
+        assert over.model is not None
+        assert over.model[region]["max_rel_excess"] == pytest.approx(5e-4, rel=1e-3)
+    assert run_scene(scene, _with(_Perturbed(_scaled(1.0 + 5e-5, _everywhere)))).passed
+    assert honest.model is not None and honest.model["max_rel"] == 1e-4
+
+
+def test_the_background_is_judged_by_its_own_bounds(grey_env, gl_context,  # type: ignore[no-untyped-def]
+                                                    mitsuba_variant) -> None:
+    """[expect] background_rel_mae / background_max_rel bound the background pixels, not the
+    scene's rel_mae / max_rel (mipmapped: no error model, so only these bounds judge it). The
+    background 0.5 % too bright passes under background bounds 0.5 / 50 with scene bounds of
+    1e-4, and fails under background bounds 1e-3 with scene bounds 0.5 / 50."""
+    bright = _with(_Perturbed(_scaled(1.005, _background)))
+    loose_bg = run_scene(grey_env(mipmaps=True, rel_mae=1e-4, max_rel=1e-4), bright)
+    assert loose_bg.model is None
+    assert loose_bg.background is not None
+    assert loose_bg.background.max_rel == pytest.approx(5e-3, rel=1e-3)
+    assert loose_bg.passed, loose_bg.verdict.reasons
+    tight_bg = run_scene(grey_env(mipmaps=True, bg_rel_mae=1e-3, bg_max_rel=1e-3), bright)
+    assert not tight_bg.passed
+    assert [r for r in tight_bg.verdict.reasons
+            if r.startswith("background: rel_mae") and r.endswith("> 0.001")]
+    assert [r for r in tight_bg.verdict.reasons
+            if r.startswith("background: max_rel") and "> 0.001" in r]
+
+
+@pytest.mark.parametrize(("rel_mae", "fails"), [(5e-5, True), (1.5e-5, False)])
+def test_the_lat_long_baseline_must_meet_the_exact_rel_mae(grey_env, gl_context, mitsuba_variant,  # type: ignore[no-untyped-def]
+                                                           monkeypatch, rel_mae, fails) -> None:
+    """The lat-long baseline does Mitsuba's lookups: its rel_mae must stay within the exact
+    scenes' 2e-5 (docs/scene-format.md), or the two lookups' conventions differ. A baseline
+    reading 5e-5 (2.5 x) fails naming it; 1.5e-5 passes."""
+    from validate.judge import lookups
+
+    real = lookups.environment_diagnostics
+
+    def baseline_off(*args, **kwargs):  # type: ignore[no-untyped-def]
+        out = real(*args, **kwargs)
+        out["reflection"]["latlong_baseline"] = {**out["reflection"]["latlong_baseline"],
+                                                 "rel_mae": rel_mae}
+        return out
+
+    monkeypatch.setattr(lookups, "environment_diagnostics", baseline_off)
+    result = run_scene(grey_env(), EXACT)
+    named = [r for r in result.verdict.reasons
+             if r.startswith("reflection: the lat-long baseline differs")]
+    assert bool(named) is fails and result.passed is not fails, result.verdict.reasons
+
+
+def test_the_run_verdict_ranks_error_fail_regressed_too_noisy_pass() -> None:
+    """validate.runner.run_verdict's documented order and DESIGN's exit codes: error (2) over
+    fail (1) over regressed (1) over too_noisy (3) over pass (0)."""
+    from types import SimpleNamespace
+
+    from validate.runner import run_verdict
+
+    def res(status: str, error: str = ""):  # type: ignore[no-untyped-def]
+        return SimpleNamespace(status=status, error=error)
+
+    noisy, ok = res("too_noisy"), res("pass")
+    assert run_verdict([ok]) == ("pass", 0)
+    assert run_verdict([ok, noisy]) == ("too_noisy", 3)
+    assert run_verdict([ok, noisy], regressed=1) == ("regressed", 1)
+    assert run_verdict([res("fail"), noisy], regressed=1) == ("fail", 1)
+    assert run_verdict([ok], sweeps_failed=1, regressed=1) == ("fail", 1)
+    assert run_verdict([res("fail", "boom"), noisy], regressed=1) == ("error", 2)
+    assert run_verdict([ok], scene_errors=1) == ("error", 2)
+
+
+def test_a_supersampled_reference_and_mipmapped_lookups_make_an_approximation(  # type: ignore[no-untyped-def]
+        make_scene, tmp_path) -> None:
+    """docs/scene-format.md: an exact scene has per-pixel shading, exact nearest or bilinear
+    lookups and the raster's sample grid; a supersampled reference ([reference] supersample),
+    a trilinear or anisotropic map and a mipmapped cube map each make an approximation."""
+    from validate.scene import imageio
+    from validate.scene.classes import approximations
+
+    assert scene_class(make_scene(PLANE)) == "exact"
+    supersampled = make_scene(PLANE + "[reference]\nsupersample = 4\n")
+    assert scene_class(supersampled) == "approximation"
+    assert any("supersampled" in a for a in approximations(supersampled))
+    imageio.write_png(tmp_path / "map.png", np.full((4, 4, 3), 128, np.uint8))
+    for filt, cls in (("nearest", "exact"), ("bilinear", "exact"),
+                      ("trilinear", "approximation"), ("anisotropic", "approximation")):
+        used = make_scene(PLANE.replace('kd = [0.6, 0.4, 0.2]',
+                                        f'kd = [0.6, 0.4, 0.2]\ndiffuse_map = "map.png"\n'
+                                        f'texture_filter = "{filt}"'))
+        assert scene_class(used) == cls, (filt, approximations(used))
+        if cls == "approximation":
+            assert any(f"exact/{filt} texture path" in a for a in approximations(used))
+    imageio.write_exr(tmp_path / "sky.exr", np.full((9, 16, 3), 0.5, np.float32))
+    env = PLANE + '[environment]\nmap = "sky.exr"\ncube_size = 16\n'
+    plain = approximations(make_scene(env))
+    mipmapped = approximations(make_scene(env + "mipmaps = true\n"))
+    assert not any("mipmap" in a for a in plain)
+    assert [a for a in mipmapped if a not in plain] == [
+        "environment: mipmapped cube-map lookups (Mitsuba's envmap has no mipmaps)"]

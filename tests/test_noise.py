@@ -271,3 +271,128 @@ def test_a_supersampled_scene_too_noisy_is_told_to_raise_supersample(
     for reason in result.verdict.too_noisy:
         assert "raise [reference] supersample" in reason, reason
         assert "raise [reference] spp" not in reason, reason
+
+
+# -- mutation-tested (round 2): the tests' levels and allowances from their closed forms --------
+# Synthetic, noise-free stand-ins whose statistics are set exactly: the deterministic side is 1
+# everywhere (d = 1), the reference's per-pixel variance of the mean is s^2 (s chosen), so the
+# pooled standard error is s / sqrt(N) and every per-pixel z is |r - e| beyond its allowance / s.
+ZERO_TOL = {"rel_mae_tol": 0.0, "max_rel_tol": 0.0}
+SPP = 64
+ACCUM = (SPP - 1) * 2.0**-24  # the film's float32 accumulation allowance, relative
+
+
+def _stand_in(n: int, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(expected 1, reference 1, variance s^2), each (n, n, 3)."""
+    ones = np.ones((n, n, 3))
+    return ones, ones.copy(), np.full((n, n, 3), s * s)
+
+
+def _sidak(alpha: float, n: int) -> float:
+    return 1.0 - (1.0 - alpha) ** (1.0 / n)
+
+
+def _alternate(mask: np.ndarray) -> np.ndarray:
+    """(H, W, 1) +1 and -1 in turn over the pixels of ``mask`` (an even count: their pooled
+    mean is 0), 0 elsewhere."""
+    signs = np.zeros(mask.shape)
+    signs[mask] = np.where(np.arange(int(mask.sum())) % 2 == 0, 1.0, -1.0)
+    return signs[..., None]
+
+
+@pytest.mark.parametrize(("z", "status"), [(3.5, "fail"), (2.5, "pass")])
+def test_the_pooled_test_rejects_at_the_two_sided_level_alpha_over_three_channels(
+        z: float, status: str) -> None:
+    """The pooled test is two-sided at ALPHA = 0.01 Sidak-corrected over the 3 channels: it
+    rejects a bias of z standard errors beyond its allowance where z > Phi^-1(1 - a / 2),
+    a = 1 - 0.99^(1/3) (2.94). 30 x 30 pixels of s = 0.05: se = 0.05 / 30, converged (the
+    required se for a 1 % bias is 0.01 / (2.94 + 2.33) = 0.0019)."""
+    from scipy.special import ndtri
+
+    critical = float(-ndtri(_sidak(0.01, 3) / 2.0))
+    assert 2.5 < critical < 3.5
+    required = 0.01 / (critical + float(ndtri(0.99)))
+    n, s = 30, 0.05
+    se = s / n
+    assert se < required
+    e, r, v = _stand_in(n, s)
+    r = r + ACCUM + z * se  # every pixel: a bias of z pooled standard errors beyond ACCUM
+    c = noise.check("pooled", e, r, v, np.ones((n, n), bool), spp=SPP, **ZERO_TOL)
+    assert c.bias_se == pytest.approx((se,) * 3, rel=1e-9)
+    assert c.se_required == pytest.approx(required, rel=1e-9)
+    assert c.outliers == 0  # each pixel is 0.06 s to 0.09 s off: no per-pixel outlier
+    assert c.status == status, c.reason
+
+
+def test_the_per_pixel_test_is_two_sided() -> None:
+    """Per (pixel, channel) p = 2 P(T > z) with Student's t of spp - 1 degrees of freedom,
+    against the Sidak level over all 3 N values: z between the one-sided and the two-sided
+    critical values is not an outlier. 60 such pixels of 900 (180 values, 6 tolerated)."""
+    from scipy.stats import t as student
+
+    n, s = 30, 0.05
+    alpha_px = _sidak(0.01, 3 * n * n)
+    one, two = (float(student.isf(a, SPP - 1)) for a in (alpha_px, alpha_px / 2.0))
+    z = 0.5 * (one + two)
+    assert two - one > 0.15
+    e, r, v = _stand_in(n, s)
+    chosen = np.zeros((n, n), bool)
+    chosen.flat[::15] = True  # 60 pixels
+    r = r + _alternate(chosen) * (ACCUM + z * s)
+    c = noise.check("per-pixel", e, r, v, np.ones((n, n), bool), spp=SPP, **ZERO_TOL)
+    assert c.alpha_pixel == pytest.approx(alpha_px, rel=1e-9)
+    assert c.worst_z == pytest.approx(z, rel=1e-6)
+    assert c.outliers == 0 and c.status == "pass", c.reason
+    # beyond the two-sided value they are outliers
+    r2 = np.ones((n, n, 3)) + _alternate(chosen) * (ACCUM + (two + 0.1) * s)
+    c2 = noise.check("per-pixel", e, r2, v, np.ones((n, n), bool), spp=SPP, **ZERO_TOL)
+    assert c2.outliers == 3 * 60 and c2.status == "fail"
+
+
+def test_a_pixel_without_variance_borrows_its_neighbours() -> None:
+    """A pixel whose samples all missed a rare event reports variance 0; its variance is raised
+    to the mean over its 3 x 3 neighbourhood (8 s^2 / 9 beside 8 neighbours of s^2). 64
+    isolated such pixels 3 s off pass; judged on their own variance (the rare-event floor
+    alone, ln(400) / (z_px spp) = 0.02 < s / 2) they would be outliers."""
+    n, s = 33, 0.05
+    e, r, v = _stand_in(n, s)
+    empty = np.zeros((n, n), bool)
+    empty[1::4, 1::4] = True  # 8 x 8 pixels, none beside another nor on the image's border
+    v[empty] = 0.0
+    r = r + _alternate(empty) * 3.0 * s
+    c = noise.check("rare", e, r, v, np.ones((n, n), bool), spp=SPP, **ZERO_TOL)
+    assert c.worst_z == pytest.approx((3.0 * s - ACCUM) / (s * math.sqrt(8.0 / 9.0)), rel=1e-6)
+    assert c.outliers == 0 and c.status == "pass", c.reason
+
+
+def test_the_per_pixel_allowance_is_the_max_rel_bound_plus_accumulation() -> None:
+    """a_i = (max_rel_tol + (spp - 1) eps32) d_i: with max_rel_tol = 0.01 and a reference of
+    negligible noise, 60 pixels 0.9 % off pass and 60 pixels 5 % off fail (z beyond a_i)."""
+    n, s, spp = 30, 2e-3, 1024
+    accum = (spp - 1) * 2.0**-24
+    e, _, v = _stand_in(n, s)
+    chosen = np.zeros((n, n), bool)
+    chosen.flat[::15] = True
+    tol = {"rel_mae_tol": 0.0, "max_rel_tol": 0.01}
+    inside = noise.check("allow", e, e + _alternate(chosen) * 0.009, v, np.ones((n, n), bool),
+                         spp=spp, **tol)
+    assert inside.allowance_pixel == pytest.approx(0.01 + accum, rel=1e-12)
+    assert inside.outliers == 0 and inside.status == "pass", inside.reason
+    beyond = noise.check("allow", e, e + _alternate(chosen) * 0.05, v, np.ones((n, n), bool),
+                         spp=spp, **tol)
+    assert beyond.worst_z == pytest.approx((0.05 - 0.01 - accum) / s, rel=1e-6)
+    assert beyond.status == "fail" and beyond.outliers == 3 * 60
+
+
+def test_differ_mode_takes_a_rejection_by_a_noisy_reference() -> None:
+    """A rejection stands even with a reference too noisy to converge (the tests account for
+    its noise, which can hide a difference but not make one): in "differ" mode that is the
+    expected difference, found: pass. 10 x 10 pixels of s = 0.1 (se 0.01 > 0.0019), 50 % off."""
+    e, r, v = _stand_in(10, 0.1)
+    r = 1.5 * r
+    mask = np.ones((10, 10), bool)
+    present = noise.check("present", e, r, v, mask, spp=SPP, mode="differ", **ZERO_TOL)
+    assert not present.converged and present.rejected
+    assert present.status == "pass", present.reason
+    absent = noise.check("absent", e, r, v, mask, spp=SPP, mode="equal", **ZERO_TOL)
+    assert absent.status == "fail"

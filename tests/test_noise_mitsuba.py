@@ -230,3 +230,26 @@ def test_any_stochastic_model_pass_gets_the_noise_aware_verdict(
     assert bad.status == "fail"
     assert any("interior" in r and "global relative bias" in r for r in bad.verdict.reasons)
     assert bad.passes["ambient"].noise.status == "fail"
+
+
+def test_a_stochastic_pass_is_judged_where_the_whole_frame_is(
+        make_scene, gl_context, mitsuba_variant) -> None:  # type: ignore[no-untyped-def]
+    """A stochastic pass samples the whole pixel area, not the k x k grid: each such pass is
+    judged, like the whole frame, only on pixels whose 8 neighbours are interior too (the
+    interior eroded by one pixel; outside the image counts as outside)."""
+    from validate.runner import RunSettings, run_scene
+
+    far = floor_scene(make_scene, size=16, geometry="mesh", centre=np.array([0.0, -5.0, 0.0]))
+    result = run_scene(far, RunSettings(timing_frames=0, deviations=False), StochasticAmbient())
+    interior = result.interior
+    assert interior is not None and interior.sum() > 100
+    h, w = interior.shape
+    padded = np.pad(interior, 1, constant_values=False)
+    core = np.ones_like(interior)
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            core &= padded[dy:dy + h, dx:dx + w]
+    assert core.sum() < interior.sum()  # the border ring at least
+    ambient = result.passes["ambient"].noise
+    assert ambient is not None and result.noise is not None
+    assert ambient.tested == result.noise.tested == 3 * int(core.sum())
