@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import struct
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -182,6 +184,17 @@ def test_ply_positions_only_gets_smooth_normals(tmp_path: Path) -> None:
     d = shapes.read_mesh(_write(tmp_path, "p.ply", PLY.format(extra="", rows=rows)))
     np.testing.assert_allclose(d.normals, np.tile([0.0, 0.0, 1.0], (4, 1)), atol=1e-15)
     assert d.info.normals == "computed" and d.info.uvs == "none"
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n", "\r"])
+def test_ply_ascii_reads_with_any_line_end(tmp_path: Path, newline: str) -> None:
+    # a lone CR (classic Mac OS) was refused as "no end_header": Python's (?m)^ knows only LF
+    rows = "0 0 0\n1 0 0\n1 1 0\n0 1 0\n"
+    text = PLY.format(extra="", rows=rows).replace("\n", newline)
+    path = tmp_path / "p.ply"
+    path.write_bytes(text.encode("ascii"))
+    d = shapes.read_mesh(path)
+    np.testing.assert_array_equal(d.positions, [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
 
 
 def _gltf(uvs: bool, material: bool) -> dict:  # type: ignore[type-arg]
@@ -398,3 +411,206 @@ def test_only_cr_lf_end_obj_lines(tmp_path: Path) -> None:
         with pytest.raises(meshes.MeshError, match=r"c\.obj:6: position index 9 out of range "
                                                     r"\(the file has 4 positions"):
             shapes.read_mesh(path)
+
+
+# -- PLY as Blender, MeshLab and hand-written exporters write it (validate.scene.ply_reader) -----
+# Five vertices; a quad, a triangle and a convex pentagon: mixed corner counts, as Blender's
+# binary PLY export writes n-gons. trimesh's binary reader took every face's count from the
+# first face and refused the file ("PLY is unexpected length!") or misread it.
+PLY_V = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (1.0, 1.0, 0.0), (0.0, 1.0, 0.0), (0.5, 1.5, 0.0),
+         (2.0, 0.0, 0.0), (2.0, 1.0, 0.0)]
+PLY_F = [[0, 1, 2, 3], [3, 2, 4], [1, 5, 6, 2, 4]]
+_CODES = {"uchar": "B", "int": "i", "uint": "I", "float": "f", "double": "d", "ushort": "H"}
+
+
+def _ply(fmt: str, vprops: Sequence[tuple[str, str]], rows: Sequence[tuple[float, ...]],
+         fprops: Sequence[tuple[str, ...]], frows: Sequence[tuple[object, ...]],
+         comments: str = "comment made by hand\nobj_info a line of info\n") -> bytes:
+    """A PLY file: vprops (type, name); fprops ("list", count type, item type, name) or
+    (type, name); frows hold a list for each list property."""
+    head = f"ply\nformat {fmt} 1.0\n{comments}element vertex {len(rows)}\n"
+    head += "".join(f"property {t} {n}\n" for t, n in vprops)
+    head += f"element face {len(frows)}\n"
+    head += "".join(f"property list {p[1]} {p[2]} {p[3]}\n" if p[0] == "list"
+                    else f"property {p[0]} {p[1]}\n" for p in fprops) + "end_header\n"
+    if fmt == "ascii":
+        body = "".join(" ".join(map(str, r)) + "\n" for r in rows)
+        for r in frows:
+            body += " ".join(" ".join(map(str, [len(x), *x])) if p[0] == "list" else str(x)  # type: ignore[arg-type, misc]
+                             for p, x in zip(fprops, r, strict=True)) + "\n"
+        return (head + body).encode()
+    e = "<" if fmt == "binary_little_endian" else ">"
+    data = b"".join(struct.pack(e + "".join(_CODES[t] for t, _ in vprops), *r) for r in rows)
+    for r in frows:
+        for p, x in zip(fprops, r, strict=True):
+            if p[0] == "list":
+                data += struct.pack(e + _CODES[p[1]] + _CODES[p[2]] * len(x), len(x), *x)  # type: ignore[arg-type, misc]
+            else:
+                data += struct.pack(e + _CODES[p[0]], x)
+    return head.encode() + data
+
+
+PLY_FORMATS = ["ascii", "binary_little_endian", "binary_big_endian"]
+XYZ = [("float", "x"), ("float", "y"), ("float", "z")]
+INDICES = [("list", "uchar", "int", "vertex_indices")]
+
+
+@pytest.mark.parametrize("fmt", PLY_FORMATS)
+def test_ply_mixed_polygons_every_format(tmp_path: Path, fmt: str) -> None:
+    # and extra properties in any order (MeshLab's colour, quality), double coordinates, an int
+    # list count with uint indices named vertex_index, a face scalar before the list
+    vprops = [("uchar", "red"), ("double", "z"), ("float", "quality"), ("double", "x"),
+              ("uchar", "green"), ("float", "y"), ("uchar", "blue")]
+    rows = [(200, z, 0.5, x, 100, y, 50) for x, y, z in PLY_V]
+    fprops = [("int", "flags"), ("list", "int", "uint", "vertex_index"), ("uchar", "red")]
+    path = _write(tmp_path, "m.ply", _ply(fmt, vprops, rows, fprops,
+                                          [(7, f, 9) for f in PLY_F]))
+    d = shapes.read_mesh(path)
+    assert d.info.faces == 3 and d.info.triangles == 2 + 1 + 3 == len(d.indices)
+    assert _area(d) == pytest.approx(1.0 + 0.25 + 1.0 + 0.25, rel=1e-12)
+    np.testing.assert_allclose(d.normals, np.tile([0.0, 0.0, 1.0], (len(d.normals), 1)))
+    assert _winding_agrees(d)
+    ascii_ = shapes.read_mesh(_write(tmp_path, "a.ply", _ply("ascii", XYZ, PLY_V, INDICES,
+                                                             [(f,) for f in PLY_F])))
+    np.testing.assert_array_equal(d.positions[d.indices], ascii_.positions[ascii_.indices])
+    assert d.info.ignored == {"vertex property 'red'": 7, "vertex property 'quality'": 7,
+                              "vertex property 'green'": 7, "vertex property 'blue'": 7,
+                              "face property 'flags'": 3, "face property 'red'": 3}
+
+
+@pytest.mark.parametrize("fmt", PLY_FORMATS)
+def test_ply_normals_uvs_and_wedge_uvs(tmp_path: Path, fmt: str) -> None:
+    vprops = [*XYZ, ("float", "nx"), ("float", "ny"), ("float", "nz"), ("float", "s"),
+              ("float", "t")]
+    rows = [(x, y, z, 0.0, 0.0, 2.0, x / 2, y / 2) for x, y, z in PLY_V]
+    d = shapes.read_mesh(_write(tmp_path, "b.ply", _ply(fmt, vprops, rows, INDICES,
+                                                        [(f,) for f in PLY_F])))
+    assert d.info.normals == "file" and d.info.uvs == "file"
+    np.testing.assert_array_equal(d.normals, np.tile([0.0, 0.0, 1.0], (len(PLY_V), 1)))
+    np.testing.assert_allclose(d.uvs, np.array([[x / 2, 1 - y / 2] for x, y, _ in PLY_V]))
+    # MeshLab's per-corner uvs: a face list `texcoord` of 2 values per corner; the quad's corner
+    # at vertex 2 has another uv than the triangle's there, so that vertex is split
+    wedge: list[list[float]] = [[0, 0, 1, 0, 1, 1, 0, 1], [0, 1, 0.5, 0.5, 0.5, 1.5], [0, 0, 1, 0, 1, 1, 0, 1, 0.5, 2]]
+    fprops = [*INDICES, ("list", "uchar", "float", "texcoord")]
+    w = shapes.read_mesh(_write(tmp_path, "w.ply", _ply(fmt, XYZ, PLY_V, fprops,
+                                                        list(zip(PLY_F, wedge, strict=True)))))
+    assert w.info.uvs == "file" and w.info.faces == 3
+    for f, (poly, tc) in enumerate(zip(PLY_F, wedge, strict=True)):
+        for c, vertex in enumerate(poly):  # every corner of the face carries its own uv
+            at = np.all(w.positions == PLY_V[vertex], axis=1) & np.all(
+                w.uvs == [tc[2 * c], 1 - tc[2 * c + 1]], axis=1)
+            assert at.any(), (f, c)
+    np.testing.assert_allclose(w.normals, np.tile([0.0, 0.0, 1.0], (len(w.normals), 1)))
+
+
+def _refusals() -> list[tuple[str, bytes, str]]:
+    good = [(f,) for f in PLY_F]
+    out = []
+    for fmt in PLY_FORMATS:
+        short = fmt.split("_")[1] if "_" in fmt else fmt
+        ok = _ply(fmt, XYZ, PLY_V, INDICES, good)
+        out += [
+            (f"oor_{short}", _ply(fmt, XYZ, PLY_V, INDICES, [([0, 1, 9],), *good]),
+             "face 0: vertex index 9 out of range (the file has 7 vertices"),
+            (f"negative_{short}", _ply(fmt, XYZ, PLY_V, INDICES, [*good, ([0, 1, -1],)]),
+             "face 3: vertex index -1 out of range"),
+            (f"two_corners_{short}", _ply(fmt, XYZ, PLY_V, INDICES, [*good, ([0, 1],)]),
+             "face 3: a face needs at least 3 corners, got 2"),
+            (f"no_faces_{short}", _ply(fmt, XYZ, PLY_V, INDICES, []), "no faces"),
+        ]
+        if fmt != "ascii":
+            out += [(f"truncated_faces_{short}", ok[:-5],
+                     "the file ends inside element 'face' 2 of 3"),
+                    (f"truncated_vertices_{short}", ok[:ok.index(b"end_header\n") + 11 + 30],
+                     "the file ends inside element 'vertex' 2 of 7"),
+                    (f"trailing_{short}", ok + b"\x01\x02", "2 bytes after the last element")]
+    text = _ply("ascii", XYZ, PLY_V, INDICES, good).decode()
+    out += [
+        ("truncated_ascii", text.rsplit("\n", 2)[0].encode() + b"\n",
+         "the file ends at element 'face' 2 of 3"),
+        ("extra_value_ascii", text.replace("3 3 2 4\n", "3 3 2 4 8\n").encode(),
+         "line 20: element 'face' 1 (of 3): 1 values more"),
+        ("bad_number_ascii", text.replace("0.5 1.5 0.0", "0.5 1,5 0.0").encode(),
+         "line 16: element 'vertex' 4 (of 7): 'y' '1,5' is not a number"),
+        ("extra_row_ascii", (text + "3 0 1 2\n").encode(), "data after the last element"),
+        ("no_end_header", text.replace("end_header", "end_head").encode(), "no 'end_header'"),
+        ("not_ply", b"solid x\n", "not a PLY file"),
+        ("bad_format", text.replace("ascii 1.0", "binary 1.0").encode(), "header line 2: format"),
+        ("float_count", text.replace("list uchar int", "list float int").encode(),
+         "header line 10: 'property list COUNT_TYPE ITEM_TYPE NAME' needs an integer count"),
+        ("no_index_list", text.replace("vertex_indices", "corners").encode(),
+         "no list property vertex_indices or vertex_index"),
+    ]
+    return out
+
+
+PLY_REFUSED = _refusals()
+
+
+@pytest.mark.parametrize("name, content, message", PLY_REFUSED, ids=[c[0] for c in PLY_REFUSED])
+def test_ply_refused_naming_element_and_row(tmp_path: Path, name: str, content: bytes,
+                                           message: str) -> None:
+    # before: silently read (a truncated ascii body lost its last face; a negative index went
+    # to the renderers), IndexError tracebacks, or trimesh's "PLY is unexpected length!"
+    with pytest.raises(meshes.MeshError) as err:
+        shapes.read_mesh(_write(tmp_path, f"{name}.ply", content))
+    assert str(err.value).startswith(f"{name}.ply: ") and message in str(err.value)
+
+
+def test_scene_with_broken_ply_names_scene_key_and_face(tmp_path: Path, make_scene) -> None:
+    _write(tmp_path, "broken.ply", _ply("binary_little_endian", XYZ, PLY_V, INDICES,
+                                        [([0, 1, 9],)]))
+    with pytest.raises(SceneError) as err:
+        make_scene(SCENE.format(map="", mesh="broken.ply"), name="s.toml")
+    assert "s.toml: objects[0].path" in str(err.value)
+    assert "broken.ply: face 0: vertex index 9 out of range" in str(err.value)
+
+
+# -- OBJ: numbers as C reads them; zero normals on faces that cover pixels -----------------------
+@pytest.mark.parametrize("text, message", [
+    ("v 1_0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "n.obj:1: cannot parse 'v 1_0 0 0'"),
+    ("v \u0661 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "n.obj:1: cannot parse"),
+    (TRI + "f \uff11 2 3\n", "n.obj:4: bad position index"),
+    (TRI + "f 1_0 2 3\n", "n.obj:4: bad position index '1_0'"),
+    (TRI + "vt 0 0\nf 1/\u0661 2/1 3/1\n", "n.obj:5: bad uv index"),
+])
+def test_obj_numbers_python_would_take(tmp_path: Path, text: str, message: str) -> None:
+    # float('1_0') is 10.0 and int('\u0661') is 1 in Python: no OBJ reader takes them
+    with pytest.raises(meshes.MeshError, match=re.escape(message)):
+        shapes.read_mesh(_write(tmp_path, "n.obj", text))
+    ok = shapes.read_mesh(_write(tmp_path, "ok.obj", "v 0e0 +1.E+00 -.5\nv 1e+02 0 0\n"
+                                 "v 0 1E2 0\nf 1 2 3\n"))
+    np.testing.assert_array_equal(ok.positions[ok.indices[0]],
+                                  [[0.0, 1.0, -0.5], [100.0, 0.0, 0.0], [0.0, 100.0, 0.0]])
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("bowtie.obj", "v 0 0 0\nv 1 1 0\nv 1 0 0\nv 0 1 0\nf 1 2 3 4\n",
+     "bowtie.obj:5: a face of non-zero area gets a zero computed normal at a corner: the "
+     "polygon's "
+     "corners enclose no net area"),
+    ("double.obj", "s 1\n" + QUAD + "f 1 2 3 4\nf 1 4 3 2\n",
+     "double.obj:6: a face of non-zero area gets a zero computed normal at a corner: the "
+     "area-weighted normals of the faces around it cancel"),
+])
+def test_zero_computed_normals_on_visible_faces_refused(tmp_path: Path, name: str, text: str,
+                                                        message: str) -> None:
+    # before: loaded with (0, 0, 0) normals; the scene then failed with "no interior pixels"
+    # (every sample flagged at the n.v = 0 cut), naming no cause
+    with pytest.raises(meshes.MeshError, match=re.escape(message)):
+        shapes.read_mesh(_write(tmp_path, name, text))
+    # a zero normal the FILE gives is its data: kept (hard_degenerate_mesh: black on both
+    # sides, flagged as grazing)
+    kept = shapes.read_mesh(_write(tmp_path, "z.obj", TRI + "vn 0 0 0\nf 1//1 2//1 3//1\n"))
+    assert kept.info.normals == "file" and not np.linalg.norm(kept.normals, axis=1).any()
+
+
+def test_degenerate_faces_keep_loading(tmp_path: Path) -> None:
+    # zero-area faces (a repeated corner, collinear corners) cover no pixel: their zero
+    # normals are harmless, and exporters write such faces
+    d = shapes.read_mesh(_write(tmp_path, "d.obj", QUAD + "v 2 0 0\nf 1 2 2 3 4\nf 1 2 5\n"))
+    assert d.info.faces == 2 and _area(d) == pytest.approx(1.0)
+    double = _ply("ascii", XYZ, PLY_V, INDICES, [([0, 1, 2, 3],), ([0, 3, 2, 1],)])
+    with pytest.raises(meshes.MeshError, match=r"d\.ply: face 0: a face of non-zero area gets "
+                                               r"a zero computed normal .* cancel"):
+        shapes.read_mesh(_write(tmp_path, "d.ply", double))

@@ -1,4 +1,5 @@
-"""Mesh files as they come from other tools: OBJ (parsed here), PLY and glTF (through trimesh).
+"""Mesh files as they come from other tools: OBJ (parsed here), PLY (``validate.scene.ply_reader``),
+STL and glTF (through trimesh).
 
 Every format ends as one ``MeshData``: corner-indexed float64 arrays plus ``MeshInfo`` (what was
 read, what was computed, what was ignored). ``validate.scene.shapes`` turns it into the one
@@ -8,8 +9,9 @@ same on both sides.
 Why OBJ has its own parser (docs/meshes.md): the scene format promises errors naming
 ``file:line``, smoothing groups decide the computed normals, concave polygons must be
 triangulated correctly (ear clipping, not a fan) and the counts of ignored statements go into
-the scene's provenance. Generic loaders (trimesh's included) report none of that; PLY and glTF
-are binary formats with a well-kept reader, so those go through trimesh
+the scene's provenance. Generic loaders (trimesh's included) report none of that. PLY has its
+own reader too (``validate.scene.ply_reader``: trimesh's misreads binary files of mixed polygon
+sizes and lets bad indices through); STL and glTF go through trimesh
 (``validate.scene.trimesh_reader``; ``validate.scene.shapes.read_mesh`` picks the reader).
 
 Conventions (DESIGN.md): uv (0, 0) is the top-left of the image. OBJ and PLY store v = 0 at the
@@ -19,7 +21,10 @@ Normals: those in the file are used (normalized in float64). Missing ones are co
 the triangles: smooth (area-weighted mean of the face normals around a position) within an OBJ
 smoothing group, flat per face outside any group (``s off`` / ``s 0``, or no ``s`` at all), and
 smooth over the whole mesh for PLY / glTF files without normals (no groups there), flat for
-STL (facets).
+STL (facets). A computed normal of zero at a corner of a face of non-zero area (a bow-tie
+polygon, faces of opposite winding on each other in one smoothing group) is refused
+(``check_normals``); a zero normal the file gives is kept (the hard case
+``hard_degenerate_mesh``).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from __future__ import annotations
 import codecs
 import re
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -200,21 +206,27 @@ _IGNORED_OBJ = {"mtllib", "usemtl", "o", "g", "mg", "maplib", "usemap", "lod", "
                 "c_interp", "d_interp", "shadow_obj", "trace_obj"}
 
 
+# What C's strtod reads as a whole token (as OBJ writers and readers do): ASCII digits, a sign,
+# a point, an exponent; nan / inf are read and refused as non-finite. Python's float() would
+# also take '1_0' (as 10) and non-ASCII digits ('\u0661' as 1), which no OBJ tool writes or reads.
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|"
+                     r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
 def _numbers(args: list[str], lo: int, hi: int, tag: str, where: str) -> list[float]:
     if not lo <= len(args) <= hi:
         need = str(lo) if lo == hi else f"{lo} to {hi}"
         raise MeshError(f"{where}: {tag} needs {need} numbers, got {len(args)}")
-    try:
-        return [float(a) for a in args]
-    except ValueError:
-        raise MeshError(f"{where}: cannot parse {' '.join([tag, *args])!r}") from None
+    if not all(_NUMBER.fullmatch(a) for a in args):
+        raise MeshError(f"{where}: cannot parse {' '.join([tag, *args])!r}")
+    return [float(a) for a in args]
 
 
 def _index(token: str, count: int, where: str, what: str) -> int:
-    try:
-        i = int(token)
-    except ValueError:
-        raise MeshError(f"{where}: bad {what} index {token!r}") from None
+    if not _INTEGER.fullmatch(token):
+        raise MeshError(f"{where}: bad {what} index {token!r}")
+    i = int(token)
     if i == 0:
         raise MeshError(f"{where}: {what} index 0 (OBJ indices start at 1, or count back from -1)")
     j = i - 1 if i > 0 else count + i
@@ -238,6 +250,7 @@ def load_obj(path: Path) -> MeshData:
     ignored: Counter[str] = Counter()
     # each face: corners as (position, uv or -1, normal or -1), its smoothing group (0 = none)
     faces: list[tuple[list[tuple[int, int, int]], int]] = []
+    face_lines: list[int] = []
     group = 0
     last_line = 0
     for line_no, line in _logical_lines(text):
@@ -270,6 +283,7 @@ def load_obj(path: Path) -> MeshData:
             if len(corners) < 3:
                 raise MeshError(f"{where}: a face needs at least 3 corners, got {len(corners)}")
             faces.append((corners, group))
+            face_lines.append(line_no)
         elif tag == "s":
             word = args[0].lower() if args else "off"
             if word in ("off", "0"):
@@ -293,7 +307,8 @@ def load_obj(path: Path) -> MeshData:
                                                            "are not rendered)" if what else ""))
     return _build_obj(name, encoding, np.array(v, np.float64).reshape(-1, 3),
                       np.array(vt, np.float64).reshape(-1, 2),
-                      np.array(vn, np.float64).reshape(-1, 3), faces, dict(ignored))
+                      np.array(vn, np.float64).reshape(-1, 3), faces, dict(ignored),
+                      face_lines)
 
 
 def check_coordinates(name: str, what: str, data: np.ndarray) -> None:
@@ -314,7 +329,7 @@ def unit_rows(n: np.ndarray) -> np.ndarray:
 
 def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.ndarray,
                faces: list[tuple[list[tuple[int, int, int]], int]],
-               ignored: dict[str, int]) -> MeshData:
+               ignored: dict[str, int], face_lines: list[int]) -> MeshData:
     check_coordinates(name, "position", v)
     check_coordinates(name, "uv", vt)
     if not np.isfinite(vn).all():
@@ -322,6 +337,7 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
     # Triangulate every face (ear clipping in its plane) and sum the smooth groups' face area
     # vectors per position: the computed normal of a corner in group g at position p.
     tris: list[tuple[int, int, int]] = []  # corner keys
+    tri_faces: list[int] = []  # the face of each triangle
     keys: dict[tuple[int, int, int, int], int] = {}  # (position, uv, normal, source) -> vertex
     area_sums: dict[tuple[int, int], np.ndarray] = {}
     face_vectors: list[np.ndarray] = []
@@ -334,11 +350,13 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
                 at = (c[0], group)
                 area_sums[at] = area_sums.get(at, 0.0) + vec
     counts = {"file": 0, "smooth": 0, "flat": 0}
+    face_source: list[str] = []
     normals: list[np.ndarray] = []
     missing_uv = 0
     for f, (corners, group) in enumerate(faces):
         own = all(c[2] >= 0 for c in corners)
-        counts["file" if own else ("smooth" if group else "flat")] += 1
+        face_source.append("file" if own else ("smooth" if group else "flat"))
+        counts[face_source[-1]] += 1
         ids = []
         for c in corners:
             if own:
@@ -359,6 +377,7 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
             ids.append(keys[key])
         for a, b, c_ in triangulate(v[[c[0] for c in corners]]):
             tris.append((ids[a], ids[b], ids[c_]))
+            tri_faces.append(f)
     k = np.array(list(keys.keys()), dtype=np.int64)
     positions = v[k[:, 0]]
     uvs = np.zeros((len(k), 2), np.float64)
@@ -366,6 +385,9 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
     uvs[has_uv] = vt[k[has_uv, 1]]
     uvs[has_uv, 1] = 1.0 - uvs[has_uv, 1]  # OBJ v = 0 is the bottom of the image
     n = unit_rows(np.array(normals, np.float64).reshape(-1, 3))
+    indices = np.array(tris, np.int64).reshape(-1, 3)
+    check_normals(positions, n, indices, lambda t: f"{name}:{face_lines[tri_faces[t]]}",
+                  lambda t: face_source[tri_faces[t]])
     total = len(faces)
     source = ("file" if counts["file"] == total else
               "computed" if counts["file"] == 0 else "file+computed")
@@ -379,7 +401,40 @@ def _build_obj(name: str, encoding: str, v: np.ndarray, vt: np.ndarray, vn: np.n
                                                 else "partial")
     info = MeshInfo("obj", encoding, total, len(tris), source, "; ".join(how) or "none",
                     uv_source, ignored)
-    return MeshData(positions, n, uvs, np.array(tris, np.int64).reshape(-1, 3), info)
+    return MeshData(positions, n, uvs, indices, info)
+
+
+def check_normals(positions: np.ndarray, normals: np.ndarray, indices: np.ndarray,
+                  where: Callable[[int], str], source: Callable[[int], str]) -> None:
+    """Refuse a COMPUTED zero normal at a corner of a triangle of non-zero area: the file gave
+    no normal there and none can be computed, so the face would be drawn with no normal to
+    shade by (black, every sample flagged, a scene of "no interior pixels"). A zero normal the
+    file itself gives is the file's data and is kept (black in both renderers and flagged as
+    grazing: the hard case ``hard_degenerate_mesh``). Degenerate triangles (zero area) cover no
+    pixel, so their zero normals are harmless. ``where(t)`` names triangle t's face in the
+    file, ``source(t)`` how its normals came: "file", "smooth" (computed over the faces around
+    each vertex) or "flat" (the face's own)."""
+    if not len(indices):
+        return
+    p = positions[indices]
+    area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    zero = np.linalg.norm(normals, axis=1)[indices] == 0
+    bad = [t for t in map(int, np.flatnonzero((area > 0) & zero.any(axis=1)))
+           if source(t) != "file"]
+    if not len(bad):
+        return
+    t = bad[0]
+    why = {"smooth": ("the area-weighted normals of the faces around it cancel (faces of "
+                      "opposite winding on each other, e.g. a double-sided copy of a surface): "
+                      "give normals in the file, or separate the copies (OBJ: different "
+                      "smoothing groups)"),
+           "flat": ("the polygon's corners enclose no net area (a self-intersecting polygon, "
+                    "e.g. a bow-tie quad), so it has no normal: split it into simple polygons "
+                    "or give normals in the file")}[source(t)]
+    more = f"; {len(bad)} such triangles in the file" if len(bad) > 1 else ""
+    raise MeshError(f"{where(t)}: a face of non-zero area gets a zero computed normal at a "
+                    "corner: "
+                    f"{why}{more}")
 
 
 def smooth_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:

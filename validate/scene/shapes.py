@@ -183,13 +183,17 @@ def _mesh_key(path: str | os.PathLike[str]) -> tuple[str, int, int]:
 
 
 def read_mesh(path: Path) -> meshes.MeshData:
-    """Read a mesh file by its suffix (``meshes.MESH_SUFFIXES``): OBJ with the project's own
-    parser (``validate.scene.meshes``), PLY, STL and glTF through trimesh
-    (``validate.scene.trimesh_reader``)."""
+    """Read a mesh file by its suffix (``meshes.MESH_SUFFIXES``): OBJ and PLY with the
+    project's own parsers (``validate.scene.meshes``, ``validate.scene.ply_reader``), STL and
+    glTF through trimesh (``validate.scene.trimesh_reader``)."""
     suffix = path.suffix.lower()
     if suffix == ".obj":
         return meshes.load_obj(path)
-    if suffix in (".ply", ".stl", ".glb", ".gltf"):
+    if suffix == ".ply":
+        from validate.scene import ply_reader
+
+        return ply_reader.load_ply(path)
+    if suffix in (".stl", ".glb", ".gltf"):
         from validate.scene import trimesh_reader
 
         return trimesh_reader.load(path)

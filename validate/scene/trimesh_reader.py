@@ -1,4 +1,5 @@
-"""PLY, STL and glTF (``.glb`` / ``.gltf``) meshes through trimesh, into ``validate.scene.meshes``
+"""STL and glTF (``.glb`` / ``.gltf``) meshes through trimesh (PLY has its own reader,
+``validate.scene.ply_reader``), into ``validate.scene.meshes``
 ``MeshData`` (conventions and provenance there; docs/meshes.md)."""
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from validate.scene.meshes import (
     check_coordinates,
     decode_text,
     smooth_normals,
-    triangulate,
     unit_rows,
 )
 
@@ -61,41 +61,8 @@ def _gltf_with_default_materials(data: bytes, kind: str) -> bytes:
     return struct.pack("<III", GLB_MAGIC, 2, 12 + len(body)) + body
 
 
-def _ply_polygons(path: Path) -> tuple[int, list[np.ndarray]] | None:
-    """(vertex count, the PLY's faces as stored: arrays of vertex indices), or None where they cannot
-    be read this way. trimesh triangulates polygons as fans from their first corner (quads
-    along the 0-2 diagonal), which covers area outside a concave polygon; the faces are
-    triangulated again here by ear clipping (``validate.scene.meshes.triangulate``), as OBJ's."""
-    try:
-        from trimesh.exchange import ply as trimesh_ply
-
-        with open(path, "rb") as f:
-            elements, is_ascii, _ = trimesh_ply._parse_header(f)
-            (trimesh_ply._ply_ascii if is_ascii else trimesh_ply._ply_binary)(elements, f)
-        data = elements["face"]["data"]
-        if isinstance(data, dict):
-            lists = next(data[k] for k in ("vertex_indices", "vertex_index") if k in data)
-        else:
-            name = next(k for k in ("vertex_indices", "vertex_index")
-                        if k in data.dtype.names)
-            lists = data[name]["f1"]
-        count = int(elements["vertex"]["length"])
-        return count, [np.asarray(face, np.int64).reshape(-1) for face in lists]
-    except Exception:  # an unusual layout: keep trimesh's triangles
-        return None
-
-
-def _triangulated(polygons: list[np.ndarray], positions: np.ndarray) -> np.ndarray | None:
-    """(m, 3) triangles of the polygons, ear-clipped in their planes; None if an index is out
-    of range (trimesh's own error is reported then)."""
-    if any(len(f) < 3 or f.min() < 0 or f.max() >= len(positions) for f in polygons):
-        return None
-    return np.array([[f[a], f[b], f[c]] for f in polygons
-                     for a, b, c in triangulate(positions[f])], np.int64).reshape(-1, 3)
-
-
 def load(path: Path) -> MeshData:
-    """A PLY or glTF (.glb / .gltf) mesh: positions, normals and uvs (TEXCOORD_0) where the file
+    """An STL or glTF (.glb / .gltf) mesh: positions, normals and uvs (TEXCOORD_0) where the file
     has them; every mesh of a glTF scene with its node transform applied; glTF materials,
     cameras and lights are ignored (the scene file supplies those)."""
     import trimesh
@@ -114,7 +81,6 @@ def load(path: Path) -> MeshData:
         raise MeshError(f"{name}: cannot read {kind.upper()} file: {type(err).__name__}: "
                         f"{err}") from None
     assert isinstance(loaded, trimesh.Scene)  # force="scene"
-    polygons = _ply_polygons(path) if kind == "ply" else None
     geometries = []
     for node in loaded.graph.nodes_geometry:
         transform, geometry_name = loaded.graph[node]
@@ -132,11 +98,6 @@ def load(path: Path) -> MeshData:
     for transform, geom in geometries:
         p = np.asarray(geom.vertices, np.float64)
         idx = np.asarray(geom.faces, np.int64)
-        if (kind == "ply" and polygons is not None and polygons[0] == len(p)
-                and any(len(f) > 3 for f in polygons[1])):
-            ear_clipped = _triangulated(polygons[1], p)
-            if ear_clipped is not None and len(ear_clipped) == len(idx):
-                idx = ear_clipped
         # the file's normals, if it had any: trimesh keeps them in its cache (with
         # process=False); a trimesh without that cache reads as "none" and they are computed
         cached = getattr(getattr(geom, "_cache", None), "cache", {}).get("vertex_normals")
