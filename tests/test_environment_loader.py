@@ -104,6 +104,19 @@ def test_negative_radiance_is_rejected(tmp_path: Path) -> None:
         load_scene(scene_with(tmp_path, 'map = "sky.exr"'))
 
 
+def test_negative_radiance_error_says_how_many_where_and_why(tmp_path: Path) -> None:
+    """The CC0 HDRIs Blender ships are DWAB-compressed: hundreds of dark texels decode a few
+    1e-3 below 0 and the bare "has negative radiance values" left the user to find them."""
+    data = np.full((5, 8, 3), 0.25, np.float32)
+    data[2, 3, 1] = -1e-4
+    data[4, 6, 2] = -3e-3
+    imageio.write_exr(tmp_path / "sky.exr", data)
+    with pytest.raises(AssetError, match=r"'sky.exr': environment has negative radiance values: "
+                                         r"2 of 120 texel channels, the lowest -0.003 \(row 4, "
+                                         r"column 6, B\); lossy EXR compression .* clamp them"):
+        load_scene(scene_with(tmp_path, 'map = "sky.exr"'))
+
+
 
 @pytest.mark.parametrize("rows", [1, 2])
 def test_latlong_map_needs_three_rows(tmp_path: Path, rows: int) -> None:

@@ -137,8 +137,14 @@ def _environment(key: tuple[str, int, int]) -> np.ndarray:
     rgb = np.repeat(data[..., :1], 3, axis=-1) if data.shape[2] <= 2 else data[..., :3]
     linear = rgb.astype(np.float32) if kind == "linear" else imageio.srgb_to_linear(rgb)
     _check_finite(linear)
-    if np.any(linear < 0):
-        raise AssetDecodeError("environment has negative radiance values")
+    negative = linear < 0
+    if np.any(negative):
+        row, col, ch = np.unravel_index(int(np.argmin(linear)), linear.shape)
+        raise AssetDecodeError(
+            f"environment has negative radiance values: {int(negative.sum())} of "
+            f"{linear.size} texel channels, the lowest {float(linear.min()):.6g} "
+            f"(row {row}, column {col}, {'RGB'[ch]}); lossy EXR compression (DWAA, DWAB, "
+            f"B44) rounds dark texels below 0: clamp them to 0 and save the map losslessly")
     return _freeze(linear)
 
 
