@@ -977,6 +977,62 @@ def test_a_smooth_darkening_is_not_called_holes(tmp_path: Path) -> None:
     assert "holes" not in [d["bug"] for d in r.diagnosis], [d["summary"] for d in r.diagnosis]
 
 
+
+
+def test_a_missing_cosine_and_an_unnormalised_light_on_a_plane_1_m_below_are_alike(
+        tmp_path: Path) -> None:
+    """Found by a probe: the falloff 1 / r (point lights only) on normalized_blinn_plane, whose
+    light[0] is 1 m above the plane: r = 1 / cos there, and missing_cosine (named first) and
+    light_not_normalised fitted at the same residual, each at the factor 1, neither saying
+    the other fits alike."""
+    r = run_port("point_intensity[i] / r2", "point_intensity[i] / sqrt(r2)",
+                 "normalized_blinn_plane", tmp_path)
+    assert r.status == "fail"
+    on_0 = {d["bug"]: d for d in r.diagnosis if d["pass"] == "light[0]"}
+    assert on_0["missing_cosine"]["parameters"]["fits_alike"] == "light_not_normalised"
+    assert on_0["light_not_normalised"]["parameters"]["fits_alike"] == "missing_cosine"
+    # light[1] is 1.2 m above it: the missing cosine's factor 1.2 rules it out there
+    on_1 = {d["bug"]: d for d in r.diagnosis if d["pass"] == "light[1]"}
+    assert "missing_cosine" not in on_1 and "fits_alike" not in on_1["light_not_normalised"][
+        "parameters"]
+
+# a term that breaks at grazing incidence only: sqrt(n.l - 0.01) / sqrt(n.l - 0.01) where
+# n.l < 0.01 (NaN on any driver: 0 / 0 where sqrt of a negative is 0, NaN / NaN elsewhere)
+GRAZING_NAN = ("vec3 f_cos = kd_eff * (n_dot_l / PI);",
+               "float g = sqrt(n_dot_l - 1e-2) / sqrt(n_dot_l - 1e-2);\n"
+               "    vec3 f_cos = kd_eff * (n_dot_l / PI) * (n_dot_l < 1e-2 ? g : 1.0);")
+
+
+# hard_grazing_light: every lit pixel has n.l < 0.01, all of the lobe's region breaks as for an
+# unclamped lobe, and the median n.l alone tells the two apart
+# point_sphere_falloff: no highlight (no lobe to locate), the terminator in view
+@pytest.mark.parametrize(("scene", "share_below"), [("sphere_highlight", 0.5),
+                                                    ("hard_grazing_light", 1.01),
+                                                    ("point_sphere_falloff", None)])
+def test_a_nan_at_grazing_incidence_is_located_there(scene: str, share_below: float | None,
+                                                     tmp_path: Path) -> None:
+    """Found by a probe: a NaN of the diffuse term where the light grazes (0 < n.l < 0.01) got
+    share_where_lobe_base_le_0 = 1 as its only location, which points at an unclamped lobe: a
+    light near the horizon has r.v <= 0 under nearly all it lights. The finding now says how
+    much of that region is broken (all of it for an unclamped lobe) and the median n.l of
+    the broken pixels."""
+    r = run_port(*GRAZING_NAN, scene, tmp_path)
+    assert r.status == "fail"
+    first = r.diagnosis[0]
+    assert first["bug"] == "non_finite", [d["summary"] for d in r.diagnosis]
+    assert first["parameters"]["median_n_dot_l_where_nonfinite"] < 0.05
+    if share_below is not None:
+        assert first["parameters"]["share_of_lit_lobe_base_le_0_nonfinite"] < share_below
+
+
+def test_an_unclamped_lobe_breaks_all_of_its_region(tmp_path: Path) -> None:
+    r = run_with(small_copy("sphere_highlight", tmp_path), SHADERS / "bugs" / "unclamped_lobe.frag")
+    first = r.diagnosis[0]
+    assert first["bug"] == "non_finite"
+    assert first["parameters"]["share_of_lit_lobe_base_le_0_nonfinite"] > 0.9
+    # across the lit part of the sphere where r.v <= 0 (0.28 here), far from grazing
+    assert first["parameters"]["median_n_dot_l_where_nonfinite"] > 0.1
+
 BLOCK_VERT = """#version 330 core
 in vec3 in_position;
 in vec3 in_normal;

@@ -73,9 +73,17 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
     if ok.sum() >= MIN_PIXELS and np.ptp(np.log(cos[ok])) > 0.05:
         p, a, res_c = _linear_fit(np.log(cos[ok]), lq[ok])
         if abs(p + 1.0) < EXPONENT_MATCH and not (unnormalised and abs(a) >= FACTOR_MATCH):
-            out.append(Finding("missing_cosine", name, {"exponent_of_cos": p, "expected": -1.0,
-                                                        "factor": math.exp(a)},
-                               res_c, _rms(lq[ok])))
+            cosine = Finding("missing_cosine", name, {"exponent_of_cos": p, "expected": -1.0,
+                                                      "factor": math.exp(a)},
+                             res_c, _rms(lq[ok]))
+            if unnormalised:
+                # both at the factor 1: a plane with the light h = 1 m above it (r = h / cos),
+                # where the ratio alone does not tell the two apart; each finding says so
+                cosine.parameters["fits_alike"] = "light_not_normalised"
+                for f in out:
+                    if f.bug == "light_not_normalised":
+                        f.parameters["fits_alike"] = "missing_cosine"
+            out.append(cosine)
     return out
 
 

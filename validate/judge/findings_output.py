@@ -101,6 +101,19 @@ def _nonfinite_finding(scene: Scene, name: str, test: np.ndarray, interior: np.n
                     overflow |= sel & (cos > 0) & (log_lobe > np.log(FLOAT32_MAX))
         if np.isfinite(base[bad]).any():
             params["share_where_lobe_base_le_0"] = float((bad & (base <= 0)).sum() / bad.sum())
+            # a light near the horizon puts r.v <= 0 under most of what it lights: the share
+            # above then says little. An unclamped lobe breaks every lit sample of such a
+            # base; a term of the light's own (a grazing n.l) only a part of them
+            region = (g.ids > 0) & (cos > 0) & (base <= 0)
+            if region.any():
+                params["share_of_lit_lobe_base_le_0_nonfinite"] = float(
+                    (bad & region).sum() / region.sum())
+        lit_bad = bad & (cos > 0)
+        if lit_bad.any():
+            # where the light grazes the surface (n.l near 0 on most of them): a term that
+            # breaks at grazing incidence, not below the horizon or in the lobe (the median:
+            # a pixel's mean normal at a silhouette or the terminator strays from its samples')
+            params["median_n_dot_l_where_nonfinite"] = float(np.median(cos[lit_bad]))
         if overflow.any():
             params["share_where_unnormalised_half_vector_pow_overflows"] = float(
                 (bad & overflow).sum() / bad.sum())
