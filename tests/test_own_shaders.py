@@ -1437,3 +1437,51 @@ def test_a_pass_within_its_float32_budgets_is_not_diagnosed(tmp_path: Path) -> N
     assert ("light[0]", "falloff_exponent") in named, r.diagnosis
     spot = [i for i, light in enumerate(r.scene.lights) if light.type == "spot"]
     assert spot and not any(f["pass"] == f"light[{spot[0]}]" for f in r.diagnosis), r.diagnosis
+
+
+# the light's irradiance times pi (the whole light term: the highlight scaled too) and the
+# diffuse term alone without its 1/pi (the specular as declared)
+WHOLE_LIGHT_TIMES_PI = ("return f_cos * e;", "return f_cos * e * PI;")
+DIFFUSE_WITHOUT_INV_PI = ("vec3 f_cos = kd_eff * (n_dot_l / PI);", "vec3 f_cos = kd_eff * n_dot_l;")
+
+
+@pytest.mark.parametrize(("port", "scene", "term"), [
+    (WHOLE_LIGHT_TIMES_PI, "sphere_highlight", "whole light"),
+    (DIFFUSE_WITHOUT_INV_PI, "sphere_highlight", "diffuse"),
+    (WHOLE_LIGHT_TIMES_PI, "point_plane_red", "cannot tell"),
+    (DIFFUSE_WITHOUT_INV_PI, "point_plane_red", "cannot tell"),
+])
+def test_missing_inv_pi_says_which_term_lacks_it(port: tuple[str, str], scene: str, term: str,
+                                                 tmp_path: Path) -> None:
+    """Found by a probe: E * PI (the whole light term, the highlight scaled too) was named
+    "the diffuse term lacks 1/pi", as a diffuse-only slip is. Where a highlight is in view
+    the two models (T = pi R; T = R + (pi - 1) kd/pi E n.l) are told apart; on a diffuse-only
+    material they are the same image, and the finding says so."""
+    r = run_port(*port, scene, tmp_path)
+    assert r.status == "fail", r.error
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert first.get("bug") == "missing_inv_pi", [d["summary"] for d in r.diagnosis]
+    assert first["parameters"]["term"] == term, first["summary"]
+    assert term in first["detail"], first["detail"]
+
+
+def test_no_falloff_with_a_factor_of_pi_says_the_inv_pi_is_missing_too(tmp_path: Path) -> None:
+    """Found by a probe: no 1/r^2 and no 1/pi at once fitted no_falloff at the factor pi, and
+    the finding named only the falloff."""
+    source = PHONG.read_text()
+    old_d, new_d = DIFFUSE_WITHOUT_INV_PI
+    old_f, new_f = "point_intensity[i] / r2", "point_intensity[i]"
+    assert old_d in source and old_f in source
+    frag = tmp_path / "port.frag"
+    frag.write_text(source.replace(old_d, new_d).replace(old_f, new_f))
+    r = run_with(small_copy("point_plane_red", tmp_path), frag)
+    assert r.status == "fail", r.error
+    first = r.diagnosis[0] if r.diagnosis else {}
+    assert first.get("bug") == "no_falloff", [d["summary"] for d in r.diagnosis]
+    assert first["parameters"]["factor"] == pytest.approx(math.pi, rel=0.05)
+    assert first["parameters"]["and_missing_inv_pi"] is True
+    assert "1/pi" in first["detail"]
+    # the falloff alone (factor 1) says nothing of 1/pi
+    r = run_with(small_copy("point_plane_red", tmp_path), SHADERS / "bugs/no_falloff.frag")
+    first = r.diagnosis[0]
+    assert first["bug"] == "no_falloff" and "and_missing_inv_pi" not in first["parameters"]

@@ -6,9 +6,9 @@ image itself, against a list of models, each the signature of a classic shading 
 
 | finding | model fitted | the bug it points to |
 |---|---|---|
-| ``missing_inv_pi`` | log(T/R) = c, c = log(pi) | the diffuse term lacks 1/pi |
+| ``missing_inv_pi`` | log(T/R) = c, c = log(pi); where a highlight is in view, T = pi R (``term`` "whole light") against T = R + (pi - 1) kd/pi E max(n.l, 0) (``term`` "diffuse"), the one fitting better by EXPLAINS; else ``term`` "cannot tell" | the diffuse term lacks 1/pi, or the light's irradiance is multiplied by pi |
 | ``constant_factor`` | log(T/R) = c, c != 0 (also in the ambient and reflection passes); where r varies too little to resolve an exponent, ``or_falloff`` names the exponent (factor 1) the same ratio gives | a light or material scaled by exp(c) |
-| ``no_falloff`` | log(T/R) = a + p log r, p = 2 | no inverse-square falloff |
+| ``no_falloff`` | log(T/R) = a + p log r, p = 2; ``and_missing_inv_pi`` where the factor exp(a) is pi (within 0.05 in log) | no inverse-square falloff (and, at the factor pi, no 1/pi) |
 | ``missing_cosine`` | log(T/R) = a + p log(n.l), p = -1 | n.l missing in the diffuse term |
 | ``light_not_normalised`` | log(T/R) = a + p log r, p = 1, a = 0 | l = light - p not normalised |
 | ``falloff_exponent`` | log(T/R) = a + p log r, p free, 0 < abs(p) <= 0.5, a = 0, the ratio varying beyond a constant by over 1e-3 | the falloff 1 / r^(2 - p) (pow(r2, -1.025), r^-1.9) |
@@ -105,6 +105,7 @@ from validate.judge.findings_geometry import (
 from validate.judge.findings_lighting import (
     _clamp_finding,
     _constant_ratio_finding,
+    _inv_pi_term,
     _ratio_findings,
     _reversed_finding,
     _spot_axis_finding,
@@ -226,7 +227,13 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
         lq = np.log(t_sum[mask] / r_sum[mask])
         nv = np.einsum("...i,...i", g.normal, g.view)[mask]
         if _rms(lq) > 0:
-            findings.extend(_ratio_findings(p.spec.name, lq, masked(light, mask), cos[mask]))
+            ratio = _ratio_findings(p.spec.name, lq, masked(light, mask), cos[mask])
+            lit = (cos > 0)[..., None]
+            for f in ratio:
+                if f.bug == "missing_inv_pi":
+                    _inv_pi_term(f, test, ref, diffuse_signed * lit,
+                                 _ungated_specular(scene, g, light) * lit, mask)
+            findings.extend(ratio)
         for f in (_spot_finding(p.spec.name, test, ref, good, light),
                   _silhouette_finding(p.spec.name, lq, nv) if _rms(lq) > 0 else None):
             if f is not None:

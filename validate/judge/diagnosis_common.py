@@ -58,7 +58,9 @@ class Finding:
 
 # bug -> (what the error looks like, likely bug)
 BUGS: dict[str, tuple[str, str]] = {
-    "missing_inv_pi": ("ratio constant at pi", "missing 1/pi in the diffuse term"),
+    "missing_inv_pi": ("ratio constant at pi", "missing 1/pi in the diffuse term, or the "
+                       "whole light term times pi (`term` says which where a highlight is "
+                       "in view; without one the two give the same image)"),
     "constant_factor": ("ratio constant", "a light or material term scaled by a constant"),
     "no_falloff": ("ratio proportional to r^2", "no inverse-square falloff"),
     "missing_cosine": ("ratio proportional to 1/cos(theta)", "n.l missing"),

@@ -58,8 +58,15 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
     if light.r is not None and np.ptp(np.log(light.r)) > 0.05:
         p, a, res_r = _linear_fit(np.log(light.r), lq)
         if abs(p - 2.0) < EXPONENT_MATCH:
-            out.append(Finding("no_falloff", name, {"exponent_of_r": p, "expected": 2.0,
-                                                    "factor": math.exp(a)}, res_r, base))
+            params: dict[str, float | str] = {"exponent_of_r": p, "expected": 2.0,
+                                              "factor": math.exp(a)}
+            detail = ""
+            if abs(a - math.log(math.pi)) < FACTOR_MATCH:
+                # two bugs at once: no 1 / r^2 and, at the factor pi, no 1/pi either
+                params["and_missing_inv_pi"] = True
+                detail = ("no inverse-square falloff, and the factor is pi: the 1/pi is "
+                          "missing too")
+            out.append(Finding("no_falloff", name, params, res_r, base, detail))
         # l = light - p not normalised: n.l is r cos, the ratio r itself (in metres, factor 1).
         # On a plane under a point light r = h / cos: the missing cosine's fit is as good, at
         # the factor h, which that bug (factor 1) does not have
@@ -85,6 +92,54 @@ def _ratio_findings(name: str, lq: np.ndarray, light: LightField, cos: np.ndarra
                         f.parameters["fits_alike"] = "missing_cosine"
             out.append(cosine)
     return out
+
+
+# Where the declared highlight (ks S E lobe, n.l > 0) is below this over the fitted pixels
+# (RMS, relative to the test's RMS), the two models of a missing 1/pi (the whole light term
+# times pi; the diffuse term alone) differ by (pi - 1) times that and the image does not tell
+# them apart: ten times the largest relative error an exact pass may have (EXACT_MAX_REL), as
+# ``EXPONENT_RESOLVED``. A diffuse-only material's highlight is 0
+LOBE_RESOLVED = 10 * EXACT_MAX_REL
+
+
+def _inv_pi_term(finding: Finding, test: np.ndarray, ref: np.ndarray, diffuse: np.ndarray,
+                 specular: np.ndarray, mask: np.ndarray) -> None:
+    """Which term of ``missing_inv_pi`` lacks its 1/pi: T = pi R (the whole light term, the
+    light's irradiance times pi, the highlight scaled too) against T = R + (pi - 1) D (the
+    diffuse term D = kd/pi E max(n.l, 0) alone, the specular as declared), each as RMS of
+    T minus the model relative to the RMS of T over the ``mask`` pixels. The one whose
+    residual is at most EXPLAINS of the other's is named (``term``: "whole light" or
+    "diffuse"); where the declared highlight ``specular`` (ks S E lobe where n.l > 0) is
+    under ``LOBE_RESOLVED`` of T (no highlight in view: a diffuse-only material, or its lobe
+    negligible there), or neither fits clearly better,
+    ``term`` is "cannot tell"."""
+    t, r, d = test[mask], ref[mask], diffuse[mask]
+    scale = _rms(t)
+    if scale <= 0:
+        return
+    if _rms(specular[mask]) / scale <= LOBE_RESOLVED:
+        finding.parameters["term"] = "cannot tell"
+        finding.detail = ("the ratio is pi; no highlight is in view here, so the diffuse term "
+                          "without 1/pi and the whole light term times pi give the same "
+                          "image: cannot tell which")
+        return
+    res_whole = _rms(t - math.pi * r) / scale
+    res_diffuse = _rms(t - r - (math.pi - 1.0) * d) / scale
+    finding.parameters["residual_whole_light"] = res_whole
+    finding.parameters["residual_diffuse_only"] = res_diffuse
+    if res_whole <= EXPLAINS * res_diffuse:
+        term, detail = "whole light", (
+            "the whole light term is pi times too bright (the highlight too): the light's "
+            "irradiance multiplied by pi, not the diffuse term alone")
+    elif res_diffuse <= EXPLAINS * res_whole:
+        term, detail = "diffuse", (
+            "the diffuse term lacks 1/pi (kd n.l E); the highlight is as declared")
+    else:
+        term, detail = "cannot tell", (
+            "the ratio is pi; neither the diffuse term alone nor the whole light term times "
+            "pi fits clearly better here: cannot tell which")
+    finding.parameters["term"] = term
+    finding.detail = detail
 
 
 def _falloff_exponent_finding(name: str, lq: np.ndarray, r: np.ndarray | None, base: float,
