@@ -193,9 +193,9 @@ def diagnose(scene: Scene, passes: dict[str, Any], interior: np.ndarray | None,
             # fits one colour exactly): where the encoding fits within the pass's own
             # tolerance, the constant says nothing more and is left out
             f = _constant_ratio_finding(p.spec.name, np.log(t_sum[mask] / r_sum[mask]))
-            within = max(f.residual if f else 0.0,
-                         tolerance.rel_mae if tolerance is not None else 1e-3)
-            if f is not None and (encoded is None or encoded.residual > within):
+            encoding_limit = max(f.residual if f else 0.0,
+                                 tolerance.rel_mae if tolerance is not None else 1e-3)
+            if f is not None and (encoded is None or encoded.residual > encoding_limit):
                 findings.append(f)
         if p.spec.kind in ("delta", "ambient"):
             lf = (light_field(scene, p.spec.light_index, g) if p.spec.kind == "delta"
