@@ -267,3 +267,16 @@ def test_underflow_matters_only_within_2_24_of_its_budget(make_scene) -> None:  
     assert compare.underflow_matters(scene, _img([2.0**-92]), mask)
     # tau P ~ 2^-90: beyond it
     assert not compare.underflow_matters(scene, _img([2.0**-80]), mask)
+
+
+def test_peak_is_the_relative_errors_p() -> None:
+    # P over the mask's finite reference values, all channels; none: 0
+    rng = np.random.default_rng(3)
+    ref = rng.uniform(-2.0, 1.0, (8, 8, 3))
+    ref[0, 0, 1] = np.nan
+    ref[1, 1, 2] = 50.0  # outside the mask
+    mask = np.ones((8, 8), bool)
+    mask[1, 1] = False
+    expected = float(np.max(np.abs(np.where(mask[..., None], np.nan_to_num(ref), 0.0))))
+    assert m.peak(ref, mask) == expected == m.relative_error(ref, ref, mask)[1]
+    assert m.peak(ref, np.zeros((8, 8), bool)) == 0.0

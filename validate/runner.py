@@ -81,6 +81,9 @@ class SceneResult:
     # and the scene has a soft spot: validate.judge.spot_ramps)
     rel_mae_excess: float | None = None
     amplifiers: tuple[str, ...] = ()  # what that budget draws: "spot ramps", "map lookups"
+    # the spot ramps' and map lookups' budgets once drawn (``_scene_amplifiers``): the scene's
+    # judgement and its diagnosis read the same drawing
+    drawn_amplifiers: list[tuple[str, np.ndarray]] | None = field(default=None, repr=False)
     interior: np.ndarray | None = None  # (H, W) bool: the mask both renderers agree on
     mask_counts: dict[str, int] = field(default_factory=dict)
     passes: dict[str, PassResult] = field(default_factory=dict)
@@ -247,17 +250,15 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
             spec, m.compute(raster_pass, ref.rgb, pass_mask(spec, full, interior)), ref, cached,
             raster_pass, check)
     ref_time = summed.seconds
-    render_time = sum(ref.time_s for _, ref, _ in summed.passes)
+    render_time = summed.render_seconds
     result.reference_meta = summed.meta
     reference = summed.rgb
     result.reference_rgb = reference
     result.metrics = m.compute(full.rgb, reference, interior)
     edges = ~interior & ~full.background
     result.silhouette = m.compute(full.rgb, reference, edges)
-    bits = str(full.meta.get("subpixel_bits", ""))
-    displacement = compare.sample_displacement_px(scene, int(bits) if bits.isdigit() else None)
-    budget = (compare.float32_budget(scene, reference, interior, displacement)
-              + compare.framebuffer_budget(scene, reference))
+    displacement = _displacement(scene, full)
+    budget = _pixel_budget(scene, reference, interior, displacement)
     result.max_rel_excess, _ = compare.excess_error(full.rgb, reference, interior, budget)
     if not stochastic:
         _judge_amplified(scene, full.rgb, reference, interior, budget, result)
@@ -341,15 +342,40 @@ def _run(scene: Scene, settings: RunSettings, references: ReferenceSource,
     result.reference_render_s = render_time
 
 
+def _displacement(scene: Scene, raster: Any) -> float:
+    """How far a sample may move by float32 (``tolerances.sample_displacement_px``), with the
+    raster's sub-pixel precision where its meta states it."""
+    bits = str(raster.meta.get("subpixel_bits", ""))
+    return compare.sample_displacement_px(scene, int(bits) if bits.isdigit() else None)
+
+
+def _pixel_budget(scene: Scene, reference: np.ndarray, mask: np.ndarray,
+                  displacement: float) -> np.ndarray:
+    """Each pixel's float32 budget: the image-space budget and the colour buffer's rounding."""
+    return (compare.float32_budget(scene, reference, mask, displacement)
+            + compare.framebuffer_budget(scene, reference))
+
+
+def _scene_amplifiers(scene: Scene, result: SceneResult) -> list[tuple[str, np.ndarray]]:
+    """(name, absolute budget) of the scene's amplifiers that the model draws: soft spot ramps
+    and exact map lookups; drawn once per scene (it renders the frame a few times more)."""
+    if result.drawn_amplifiers is None:
+        result.drawn_amplifiers = [
+            (name, b) for name, b in (("spot ramps", spot_ramps.ramp_budget(scene)),
+                                      ("map lookups", texture_budget.lookup_budget(scene)))
+            if b is not None]
+    return result.drawn_amplifiers
+
+
 def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
                      interior: np.ndarray, budget: np.ndarray, result: SceneResult) -> None:
     """Where a metric breaks its bound, judge it beyond the float32 error that the scene's
     amplifiers may add: a narrow spot ramp (``validate.judge.spot_ramps``), exact lookups
     of a detailed map (``validate.judge.texture_budget``), each pixel's share drawn by the
     model, and, where the radiance lies near float32's smallest normal numbers, their flush to
-    zero (``tolerances.underflow_budget``). rel_mae's fixed bound and the image-space budget assume unamplified round-off. Only
-    computed then (it draws the frame a few times more): a scene within its bounds is judged
-    as it is."""
+    zero (``tolerances.underflow_budget``). rel_mae's fixed bound and the image-space budget
+    assume unamplified round-off. Only computed then (it draws the frame a few times more): a
+    scene within its bounds is judged as it is."""
     tol = result.tolerance
     metrics = result.metrics
     if tol is None or metrics is None or not metrics.pixels:
@@ -362,10 +388,8 @@ def _judge_amplified(scene: Scene, test: np.ndarray, reference: np.ndarray,
         return
     underflow = (np.full(reference.shape, compare.underflow_budget(scene))
                  if compare.underflow_matters(scene, reference, interior) else None)
-    drawn = [(name, b) for name, b in (("spot ramps", spot_ramps.ramp_budget(scene)),
-                                        ("map lookups", texture_budget.lookup_budget(scene)),
-                                        ("subnormal values", underflow))
-             if b is not None]
+    drawn = _scene_amplifiers(scene, result) + (
+        [("subnormal values", underflow)] if underflow is not None else [])
     if not drawn:
         return
     result.amplifiers = tuple(name for name, _ in drawn)
@@ -404,17 +428,14 @@ def _passes_within_budget(scene: Scene, result: SceneResult) -> set[str]:
             and not (p.metrics.rel_mae <= tol.rel_mae and p.metrics.max_rel <= tol.max_rel)}
     if not over:
         return set()
-    bits = str(result.raster.meta.get("subpixel_bits", ""))
-    displacement = compare.sample_displacement_px(scene, int(bits) if bits.isdigit() else None)
-    parts = [b for b in (spot_ramps.ramp_budget(scene), texture_budget.lookup_budget(scene))
-             if b is not None]
+    displacement = _displacement(scene, result.raster)
+    parts = [b for _, b in _scene_amplifiers(scene, result)]
     amplified = np.sum(parts, axis=0) if parts else 0.0
     within = set()
     for name, p in over.items():
         mask = pass_mask(p.spec, result.raster, result.interior)
         ref = p.reference.rgb
-        budget = (compare.float32_budget(scene, ref, mask, displacement)
-                  + compare.framebuffer_budget(scene, ref))
+        budget = _pixel_budget(scene, ref, mask, displacement)
         beyond_max, _ = compare.excess_error(p.raster_rgb, ref, mask, budget + amplified)
         beyond_mae = (compare.mean_excess(p.raster_rgb, ref, mask, amplified) if parts
                       else p.metrics.rel_mae)

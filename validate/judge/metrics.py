@@ -23,7 +23,7 @@ import numpy as np
 # reference cache entry: validate.reference.cache.REFERENCE_CODE.)
 TAU = 1e-3
 
-__all__ = ["TAU", "Metrics", "compute", "compute_with_relative_error", "relative_error"]
+__all__ = ["TAU", "Metrics", "compute", "compute_with_relative_error", "peak", "relative_error"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,14 @@ def _relative_error(t: np.ndarray, r: np.ndarray, mask: np.ndarray, finite: np.n
         rel[zero] = np.where(diff[zero] > 0, np.inf, 0.0)
     rel[~finite] = np.nan
     return rel, peak, diff
+
+
+def peak(ref: np.ndarray, mask: np.ndarray) -> float:
+    """P: the largest finite |ref| over the mask and all channels (0 when there is none), as
+    ``relative_error`` takes it where the test is finite too."""
+    r = _as3(ref)
+    sel = mask[..., None] & np.isfinite(r)
+    return float(np.max(np.abs(r), where=sel, initial=0.0)) if sel.any() else 0.0
 
 
 def relative_error(test: np.ndarray, ref: np.ndarray, mask: np.ndarray,

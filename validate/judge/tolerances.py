@@ -348,8 +348,7 @@ def underflow_budget(scene: Scene) -> float:
 def underflow_matters(scene: Scene, reference: np.ndarray, mask: np.ndarray) -> bool:
     """Whether ``underflow_budget`` can move a relative error by more than float32's own
     epsilon: the metric's floor tau P lies within 2^24 of it."""
-    _, peak = m.relative_error(reference, reference, mask)
-    return m.TAU * peak < underflow_budget(scene) * 2.0**24
+    return m.TAU * m.peak(reference, mask) < underflow_budget(scene) * 2.0**24
 
 
 def framebuffer_budget(scene: Scene, reference: np.ndarray) -> np.ndarray | float:

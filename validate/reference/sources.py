@@ -86,6 +86,11 @@ class ModelSum:
         return sum(0.0 if cached else ref.time_s for _, ref, cached in self.passes)
 
     @property
+    def render_seconds(self) -> float:
+        """Render time of every pass, cached ones at the time they took when rendered."""
+        return sum(ref.time_s for _, ref, _ in self.passes)
+
+    @property
     def cached(self) -> bool:
         return all(cached for _, _, cached in self.passes)
 
