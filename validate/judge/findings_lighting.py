@@ -196,7 +196,7 @@ def _constant_ratio_finding(name: str, lq: np.ndarray) -> Finding | None:
     c = float(np.mean(lq))
     if abs(c) <= 0.01:
         return None
-    return Finding("constant_factor", name, {"ratio": math.exp(c)}, _rms(lq - c), _rms(lq))
+    return _constant_finding(name, lq, None, c, _rms(lq - c), _rms(lq))
 
 
 FACTOR_MATCH = 0.05  # |log factor| within which a fit's free factor is the bug's own 1
